@@ -1,0 +1,360 @@
+"""Compile a validated :class:`~trajectories.spec.MotionSpec` into closed-form motion terms.
+
+The motion is the composition of
+
+- a **path**: speed ``V(t)``, path heading ``chi(t)`` and flight-path angle ``gamma(t)``,
+  each a sum of smoothstep ramps (turns ramp the *rate* of heading, so ``chi`` is a sum of
+  smoothstep integrals); the bank of a coordinated turn is ``atan(V chi' / g0)``;
+- a chain of **body rotations** after the path attitude and the constant mount rotation:
+  rate-table spins and angular vibrations about fixed body axes, and classical coning;
+- **linear offsets** of the sensor point: linear vibration in the path-body frame and the
+  lever arm (rotated by the full attitude).
+
+Continuity: every term is C3 in time (smoothstep ramps, smoothstep envelopes), so the body
+rate is C2, angular acceleration C1, angular jerk continuous and its derivative bounded.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ins_sim.rotations import euler_to_dcm, skew
+
+from . import jet as J
+from .jet import Jet
+from .profiles import _AFTER, _INSIDE, envelope, smoothstep, tones
+from .spec import MotionSpec, Segment
+
+#: Nominal gravity used only to set the bank angle of coordinated turns, m/s^2.
+G0_BANK = 9.80665
+
+
+@dataclass(frozen=True)
+class Ramp:
+    """``delta * S((t - t0)/T)`` integrated ``n_int`` times (0: step, 1: ramp, 2: parabola)."""
+
+    t0: float
+    duration: float
+    delta: float
+    n_int: int = 0
+
+    def jet(self, t: np.ndarray, order: int) -> Jet:
+        if float(t.max()) <= self.t0:  # not started anywhere in t
+            return Jet.constant(0.0, order, t.shape)
+        return smoothstep(t, self.t0, self.duration, order, self.n_int) * self.delta
+
+    def value(self, t: float) -> float:
+        """Scalar value at one time (fast path for the ODE right-hand side)."""
+        u = (t - self.t0) / self.duration
+        if u <= 0.0:
+            return 0.0
+        coef = _INSIDE_LISTS[self.n_int] if u < 1.0 else _AFTER_LISTS[self.n_int]
+        acc = 0.0
+        for a in reversed(coef):  # Horner
+            acc = acc * u + a
+        return self.delta * acc * self.duration**self.n_int
+
+
+_INSIDE_LISTS = [list(c) for c in _INSIDE]
+_AFTER_LISTS = [list(c) for c in _AFTER]
+
+
+def _sum_ramps(base: float, ramps: list[Ramp], t: np.ndarray, order: int) -> Jet:
+    out = Jet.constant(base, order, t.shape)
+    for r in ramps:
+        out = out + r.jet(t, order)
+    return out
+
+
+@dataclass(frozen=True)
+class Window:
+    """An active time window with the highest frequency of the term (for quadrature)."""
+
+    start: float
+    end: float
+    f_max_hz: float
+
+    def overlaps(self, t_lo: float, t_hi: float) -> bool:
+        return self.end > t_lo and self.start < t_hi
+
+
+@dataclass(frozen=True)
+class AxisRotation:
+    """Rotation by ``beta(t)`` about the fixed unit body axis ``axis`` (Rodrigues).
+
+    ``beta`` is either ramped rate (``ramps``, integrated smoothsteps) or an enveloped sum of
+    tones. ``R = I + sin(beta) K + (1 - cos(beta)) K^2``, ``K = [axis x]``.
+    """
+
+    axis: np.ndarray
+    window: Window
+    ramps: tuple[Ramp, ...] = ()
+    tone_f: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    tone_a: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    tone_p: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    ramp_s: float = 0.0
+    net_rate: float = 0.0
+    merged_from: "AxisRotation | None" = field(default=None, compare=False, repr=False)
+
+    def angle(self, t: np.ndarray, order: int) -> Jet:
+        if self.ramps:
+            return _sum_ramps(0.0, list(self.ramps), t, order)
+        env = envelope(t, self.window.start, self.window.end, self.ramp_s, order)
+        return env * tones(t, self.tone_f, self.tone_a, self.tone_p, order)
+
+    def matrix(self, t: np.ndarray, order: int) -> Jet:
+        s, c = J.sin_cos(self.angle(t, order))
+        k = skew(self.axis)
+        k2 = k @ k
+        out = s.c[..., None, None] * k - c.c[..., None, None] * k2
+        out[0] += np.eye(3) + k2
+        return Jet(out)
+
+
+@dataclass(frozen=True)
+class ConingRotation:
+    """Classical coning: rotation by ``alpha(t)`` about ``u(t) = cos(wt) e2 + sin(wt) e3``.
+
+    ``(e1, e2, e3)`` are the columns of ``frame`` with ``e1`` the cone axis; the body's ``e1``
+    axis sweeps a cone of half-angle ``alpha`` around it. ``alpha`` fades in and out with a
+    smoothstep envelope.
+    """
+
+    frame: np.ndarray
+    half_angle_rad: float
+    frequency_hz: float
+    window: Window
+    ramp_s: float
+
+    def matrix(self, t: np.ndarray, order: int) -> Jet:
+        w = 2.0 * math.pi * self.frequency_hz
+        alpha = envelope(t, self.window.start, self.window.end, self.ramp_s, order) * self.half_angle_rad
+        sa, ca = J.sin_cos(alpha)
+        phase = Jet.constant(0.0, order, t.shape)
+        phase.c[0] = w * t
+        if order >= 1:
+            phase.c[1] = w
+        su, cu = J.sin_cos(phase)
+        e2, e3 = self.frame[:, 1], self.frame[:, 2]
+        u = Jet(cu.c[..., None] * e2 + su.c[..., None] * e3)  # (P+1, N, 3)
+        k = Jet(skew(u.c))  # linear in u, so coefficient-wise
+        k2 = u[..., :, None] * u[..., None, :] - np.eye(3)  # [u x]^2 = u u^T - I for |u| = 1
+        return sa[..., None, None] * k + (1.0 - ca)[..., None, None] * k2 + np.eye(3)
+
+
+@dataclass(frozen=True)
+class LinearOffset:
+    """Sensor displacement ``axis * E(t) * sum_j -(a_j / w_j^2) sin(w_j t + p_j)`` in path-body axes.
+
+    ``a_j`` are acceleration amplitudes (m/s^2): in the steady part of the envelope the
+    displacement's second derivative is ``sum_j a_j sin(w_j t + p_j)``.
+    """
+
+    axis: np.ndarray
+    window: Window
+    tone_f: np.ndarray
+    tone_a: np.ndarray
+    tone_p: np.ndarray
+    ramp_s: float
+
+    def displacement(self, t: np.ndarray, order: int) -> Jet:
+        w = 2.0 * math.pi * self.tone_f
+        env = envelope(t, self.window.start, self.window.end, self.ramp_s, order)
+        s = env * tones(t, self.tone_f, -self.tone_a / w**2, self.tone_p, order)
+        return s[..., None] * self.axis
+
+
+Rotation = AxisRotation | ConingRotation
+
+
+@dataclass(frozen=True)
+class Program:
+    """The compiled motion: path ramps, rotation chain, offsets and where each is active."""
+
+    earth: str
+    gravity_m_per_s2: float
+    duration_s: float
+    pos0: np.ndarray
+    speed0: float
+    heading0: float
+    fpa0: float
+    speed_ramps: tuple[Ramp, ...]
+    heading_ramps: tuple[Ramp, ...]
+    fpa_ramps: tuple[Ramp, ...]
+    C_mount: np.ndarray
+    rotations: tuple[Rotation, ...]
+    offsets: tuple[LinearOffset, ...]
+    lever_arm_b: np.ndarray
+    path_windows: tuple[Window, ...]
+    knots: np.ndarray
+
+    def path(self, t: np.ndarray, order: int) -> tuple[Jet, Jet, Jet]:
+        """Speed, path heading and flight-path angle jets."""
+        v = _sum_ramps(self.speed0, list(self.speed_ramps), t, order)
+        chi = _sum_ramps(self.heading0, list(self.heading_ramps), t, order)
+        gamma = _sum_ramps(self.fpa0, list(self.fpa_ramps), t, order)
+        return v, chi, gamma
+
+    def path_values(self, t: float) -> tuple[float, float, float]:
+        """Speed, path heading and flight-path angle at one time."""
+        return (self.speed0 + sum(r.value(t) for r in self.speed_ramps),
+                self.heading0 + sum(r.value(t) for r in self.heading_ramps),
+                self.fpa0 + sum(r.value(t) for r in self.fpa_ramps))
+
+    def f_max_hz(self, t_lo: float, t_hi: float) -> float:
+        """Highest frequency content of the terms active in ``[t_lo, t_hi]`` (for quadrature)."""
+        windows = [r.window for r in self.rotations] + [o.window for o in self.offsets] + list(self.path_windows)
+        return max([w.f_max_hz for w in windows if w.overlaps(t_lo, t_hi)], default=0.0)
+
+
+def _cone_frame(axis: np.ndarray) -> np.ndarray:
+    """Right-handed frame with the cone axis first; cyclic for the body axes."""
+    a = np.asarray(axis, dtype=float)
+    for i in range(3):
+        if abs(a[i] - 1.0) < 1e-15:
+            return np.eye(3)[:, [i, (i + 1) % 3, (i + 2) % 3]]
+    ref = np.eye(3)[int(np.argmin(np.abs(a)))]
+    e2 = np.cross(a, ref)
+    e2 /= np.linalg.norm(e2)
+    return np.column_stack([a, e2, np.cross(a, e2)])
+
+
+def _vib_ramp(seg: Segment, f_low: float) -> float:
+    ramp = seg.values.get("ramp_s")
+    if ramp is not None:
+        return float(ramp)
+    return min(seg.duration_s / 4.0, max(0.05, 3.0 / f_low))
+
+
+def _tone_arrays(seg: Segment) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return (np.array([t.frequency_hz for t in seg.tones]), np.array([t.amplitude for t in seg.tones]),
+            np.array([t.phase_rad for t in seg.tones]))
+
+
+def _vibration_terms(seg: Segment) -> tuple[list[Rotation], list[LinearOffset]]:
+    v, t0, t1 = seg.values, seg.start_s, seg.end_s
+    if seg.kind == "angular_vibration":
+        f, a, p = _tone_arrays(seg)
+        ramp = _vib_ramp(seg, f.min())
+        return [AxisRotation(np.array(v["axis"]), Window(t0, t1, f.max()), tone_f=f, tone_a=a, tone_p=p, ramp_s=ramp)], []
+    if seg.kind == "linear_vibration":
+        f, a, p = _tone_arrays(seg)
+        ramp = _vib_ramp(seg, f.min())
+        return [], [LinearOffset(np.array(v["axis"]), Window(t0, t1, f.max()), f, a, p, ramp)]
+    if seg.kind == "coning":
+        f = v["frequency_hz"]
+        ramp = _vib_ramp(seg, f)
+        return [ConingRotation(_cone_frame(np.array(v["axis"])), math.radians(v["half_angle_deg"]), f,
+                               Window(t0, t1, f), ramp)], []
+    if seg.kind == "sculling":
+        f = v["frequency_hz"]
+        ramp = _vib_ramp(seg, f)
+        win = Window(t0, t1, f)
+        rot = AxisRotation(np.array(v["angular_axis"]), win, tone_f=np.array([f]),
+                           tone_a=np.array([math.radians(v["angular_amplitude_deg"])]), tone_p=np.zeros(1), ramp_s=ramp)
+        off = LinearOffset(np.array(v["linear_axis"]), win, np.array([f]),
+                           np.array([v["linear_accel_amplitude_m_per_s2"]]), np.array([math.radians(v["phase_deg"])]), ramp)
+        return [rot], [off]
+    if seg.kind == "random_angular_vibration":
+        rng = np.random.default_rng(v["seed"])
+        n = v["n_tones"]
+        f_lo, f_hi = v["f_min_hz"], v["f_max_hz"]
+        df = (f_hi - f_lo) / n
+        f = f_lo + (np.arange(n) + rng.uniform(0.0, 1.0, n)) * df
+        accel_amp = np.sqrt(2.0 * v["accel_psd_rad2_per_s4_per_hz"] * df)
+        a = accel_amp / (2.0 * math.pi * f) ** 2
+        p = rng.uniform(0.0, 2.0 * math.pi, n)
+        ramp = _vib_ramp(seg, f_lo)
+        return [AxisRotation(np.array(v["axis"]), Window(t0, t1, f_hi), tone_f=f, tone_a=a, tone_p=p, ramp_s=ramp)], []
+    raise AssertionError(seg.kind)
+
+
+def _spin(seg: Segment, previous: Rotation | None) -> AxisRotation:
+    """Rate-table motion about a body axis: a ``rate`` segment (spin up, hold, spin down) or an
+    ``angular_acceleration`` segment (smoothstep-ramped acceleration plateau). Consecutive
+    spins about the same axis merge into one rotation whose angle sums their ramps."""
+    v, t0, t1, dur = seg.values, seg.start_s, seg.end_s, seg.duration_s
+    axis = np.array(v["axis"])
+    if seg.kind == "rate":
+        ramp = v["ramp_s"] if v["ramp_s"] is not None else min(1.0, dur / 4.0)
+        rate = math.radians(v["rate_deg_per_s"])
+        ramps = (Ramp(t0, ramp, rate, n_int=1), Ramp(t1 - ramp, ramp, -rate, n_int=1))
+        peak, net = abs(rate), 0.0
+    else:
+        ramp = v["jerk_time_s"] if v["jerk_time_s"] is not None else min(0.1, dur / 4.0)
+        acc = v["accel_rad_per_s2"]
+        ramps = (Ramp(t0, ramp, acc, n_int=2), Ramp(t1 - ramp, ramp, -acc, n_int=2))
+        net = acc * (dur - ramp)
+        peak = abs(net)
+    start, merged = t0, None
+    if (isinstance(previous, AxisRotation) and previous.ramps and np.allclose(previous.axis, axis)):
+        ramps = previous.ramps + ramps
+        net += previous.net_rate
+        peak = max(peak + abs(previous.net_rate), previous.window.f_max_hz * 2 * math.pi)
+        start, merged = previous.window.start, previous
+    end = t1 if abs(net) < 1e-12 else math.inf
+    win = Window(start, end, max(1.0 / ramp, peak / (2 * math.pi)))
+    return AxisRotation(axis, win, ramps=ramps, net_rate=net, merged_from=merged)
+
+
+def compile_spec(spec: MotionSpec) -> Program:
+    """Turn a validated spec into closed-form terms (see the module docstring)."""
+    ini = spec.initial
+    if spec.earth == "wgs84":
+        pos0 = np.array([math.radians(ini["lat_deg"]), math.radians(ini["lon_deg"]), ini["height_m"]])
+    else:
+        pos0 = np.array([ini["north_m"], ini["east_m"], -ini["height_m"]])
+    speed_r, head_r, fpa_r, rots, offs, windows = [], [], [], [], [], []
+    knots = {0.0, spec.duration_s}
+    fpa = math.radians(ini["flight_path_deg"])
+    for seg in spec.segments:
+        v, t0, t1, dur = seg.values, seg.start_s, seg.end_s, seg.duration_s
+        if seg.kind in ("accelerate", "decelerate"):
+            sign = 1.0 if seg.kind == "accelerate" else -1.0
+            speed_r.append(Ramp(t0, dur, sign * v["delta_speed_m_per_s"]))
+            windows.append(Window(t0, t1, 1.0 / dur))
+            knots |= {t0, t1}
+        elif seg.kind == "turn":
+            ramp = v["ramp_s"] if v["ramp_s"] is not None else min(2.0, dur / 4.0)
+            rate = math.radians(v["heading_change_deg"]) / (dur - ramp)
+            head_r += [Ramp(t0, ramp, rate, n_int=1), Ramp(t1 - ramp, ramp, -rate, n_int=1)]
+            windows.append(Window(t0, t1, 1.0 / ramp))
+            knots |= {t0, t0 + ramp, t1 - ramp, t1}
+        elif seg.kind in ("climb", "descend"):
+            target = math.radians(v["flight_path_deg"])
+            fpa_r.append(Ramp(t0, dur, target - fpa))
+            fpa = target
+            windows.append(Window(t0, t1, 1.0 / dur))
+            knots |= {t0, t1}
+        elif seg.kind in ("rate", "angular_acceleration"):
+            rots.append(_spin(seg, rots[-1] if rots else None))
+            if len(rots) > 1 and rots[-1].merged_from is rots[-2]:
+                del rots[-2]
+        elif seg.kind != "hold":
+            r, o = _vibration_terms(seg)
+            rots += r
+            offs += o
+    for seg in spec.overlays:
+        r, o = _vibration_terms(seg)
+        rots += r
+        offs += o
+    return Program(
+        earth=spec.earth,
+        gravity_m_per_s2=spec.gravity_m_per_s2,
+        duration_s=spec.duration_s,
+        pos0=pos0,
+        speed0=ini["speed_m_per_s"],
+        heading0=math.radians(ini["heading_deg"]),
+        fpa0=math.radians(ini["flight_path_deg"]),
+        speed_ramps=tuple(speed_r),
+        heading_ramps=tuple(head_r),
+        fpa_ramps=tuple(fpa_r),
+        C_mount=euler_to_dcm(np.radians(ini["mount_rpy_deg"])),
+        rotations=tuple(rots),
+        offsets=tuple(offs),
+        lever_arm_b=np.array(spec.lever_arm_m),
+        path_windows=tuple(windows),
+        knots=np.array(sorted(knots)),
+    )
