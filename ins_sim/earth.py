@@ -39,8 +39,8 @@ GM = 3.986004418e14
 #: Normal gravity at the equator and at the poles, m/s^2 (TR8350.2 table 3.4).
 GAMMA_E = 9.7803253359
 GAMMA_P = 9.8321849378
-#: Somigliana constant k = (b gamma_p - a gamma_e) / (a gamma_e).
-SOMIGLIANA_K = (B * GAMMA_P - A * GAMMA_E) / (A * GAMMA_E)
+#: Somigliana constant k = (b gamma_p - a gamma_e) / (a gamma_e), as published (TR8350.2 eq 4-1).
+SOMIGLIANA_K = 0.00193185265241
 #: m = omega^2 a^2 b / GM.
 M_RATIO = RATE**2 * A**2 * B / GM
 
