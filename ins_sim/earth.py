@@ -72,6 +72,18 @@ def normal_gravity(lat: np.ndarray, h: np.ndarray) -> np.ndarray:
     return gamma0 * (1.0 - 2.0 / A * (1.0 + F + M_RATIO - 2.0 * F * sin2) * h + 3.0 / A**2 * h**2)
 
 
+def normal_gravity_gradient(lat: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(d gamma / d lat, d gamma / d h)`` of :func:`normal_gravity` (exact derivatives of its formula)."""
+    s, c = np.sin(lat), np.cos(lat)
+    w = 1.0 - E2 * s**2
+    gamma0 = GAMMA_E * (1.0 + SOMIGLIANA_K * s**2) / np.sqrt(w)
+    dgamma0 = GAMMA_E * (2.0 * SOMIGLIANA_K * s * c / np.sqrt(w) + (1.0 + SOMIGLIANA_K * s**2) * E2 * s * c / w**1.5)
+    height = 1.0 - 2.0 / A * (1.0 + F + M_RATIO - 2.0 * F * s**2) * h + 3.0 / A**2 * h**2
+    dheight_dlat = 8.0 * F * s * c * h / A
+    dheight_dh = -2.0 / A * (1.0 + F + M_RATIO - 2.0 * F * s**2) + 6.0 * h / A**2
+    return dgamma0 * height + gamma0 * dheight_dlat, gamma0 * dheight_dh
+
+
 def lla_to_ecef(lla: np.ndarray) -> np.ndarray:
     """Geodetic ``(lat, lon, h)`` to ECEF ``(x, y, z)`` in m (Titterton & Weston eq 3.91)."""
     lla = np.asarray(lla, dtype=float)
