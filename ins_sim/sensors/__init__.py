@@ -1,0 +1,1 @@
+"""Inertial sensors: physics-level dithered ring laser gyros, dither stripping, analytic models."""

@@ -1,0 +1,275 @@
+"""The IMU: three dithered RLGs and three accelerometers, MotionChunk in, ImuData out.
+
+Geometry. Gyro ``j`` has nominal (i, o, s) axes ``(x, y, z)``, ``(y, z, x)``, ``(z, x, y)`` for
+``j = x, y, z`` (right-handed, cyclic). Its actual axes are the nominal ones rotated by the
+small rotation vector ``axis_misalignment_arcsec`` (body axes): the rows of
+``gyro_axes_b[j] = N_j @ C_j^T``, ``C_j = exp([m_j x])``, are the unit vectors i, o, s in body
+axes. Accelerometer ``j``'s sensitive axis is ``C_j e_j`` likewise. Every gyro sees the case
+motion in its own axes, ``omega_ios = gyro_axes_b[j] @ omega_ib_b`` (and the same for its
+derivatives and the exact increments; the axes are fixed in the body).
+
+Modes. ``"model"``: the chunk must be on the navigation grid (``nav_rate_hz``); each gyro is a
+:class:`~ins_sim.sensors.gyro_model.ModelGyro`. ``"physics"``: the chunk must be on the
+counter grid (``counter_rate_hz``, whole navigation intervals); each gyro is a
+:class:`PhysicsGyro` (``RlgPhysics`` + the configured dither stripper of
+``ins_sim.sensors.stripping``, decimating to the navigation rate); the accelerometers run on
+the navigation-rate sums of the exact increments. ``K_true`` is the analytic model's
+coefficients from the same physical parameters in both modes.
+
+Randomness: six child Generators are spawned from the one passed in (gyro x, y, z, accel
+x, y, z), so each sensor consumes its own stream in interval order and chunked runs equal the
+one-shot run bit for bit. The seed (``SeedSequence`` entropy and spawn key of the Generator)
+is recorded in the metadata.
+"""
+from __future__ import annotations
+
+import importlib.metadata
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+from ins_sim.imu_data import ImuData
+from ins_sim.motion import MotionChunk
+from ins_sim.rotations import rotvec_to_dcm
+from ins_sim.sensors import dynamic_error as de
+from ins_sim.sensors.accelerometer import Accelerometer
+from ins_sim.sensors.config import ARCSEC, DEG_PER_H, GyroConfig, TriadConfig
+from ins_sim.sensors.gyro_model import ModelGyro, dynamic_coefficients
+from ins_sim.sensors.rlg_physics import RlgPhysics, RlgPhysicsParams
+from ins_sim.sensors.stripping import make_stripper
+
+NOMINAL_GYRO_AXES = np.array(
+    [
+        [[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]],
+        [[0, 1.0, 0], [0, 0, 1.0], [1.0, 0, 0]],
+        [[0, 0, 1.0], [1.0, 0, 0], [0, 1.0, 0]],
+    ]
+)
+"""Rows i, o, s of gyro x, y, z in body axes before misalignment."""
+
+
+def gyro_axes_b(misalignment_rad: np.ndarray) -> np.ndarray:
+    """``(3, 3, 3)``: for each gyro the rows i, o, s in body axes (see module docstring)."""
+    m = np.asarray(misalignment_rad, dtype=float)
+    return np.stack([NOMINAL_GYRO_AXES[j] @ rotvec_to_dcm(m[j]).T for j in range(3)])
+
+
+def accel_axes_b(misalignment_rad: np.ndarray) -> np.ndarray:
+    """``(3, 3)``: row ``j`` is accelerometer ``j``'s sensitive axis in body axes."""
+    m = np.asarray(misalignment_rad, dtype=float)
+    return np.stack([rotvec_to_dcm(m[j])[:, j] for j in range(3)])
+
+
+def project(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``v @ u`` for one axis ``u`` (3,) and vectors ``v`` (N, 3), written out element-wise
+    (no BLAS) so the result does not depend on the array length (chunking invariance)."""
+    return u[0] * v[:, 0] + u[1] * v[:, 1] + u[2] * v[:, 2]
+
+
+def project_ios(axes: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``(N, 3)`` components of ``v`` along the rows of ``axes`` (3, 3)."""
+    return np.stack([project(axes[a], v) for a in range(3)], axis=1)
+
+
+def _seed_record(rng: np.random.Generator) -> dict:
+    ss = rng.bit_generator.seed_seq
+    return {
+        "entropy": getattr(ss, "entropy", None),
+        "spawn_key": list(getattr(ss, "spawn_key", ())),
+        "n_children_spawned": getattr(ss, "n_children_spawned", None),
+        "bit_generator": type(rng.bit_generator).__name__,
+    }
+
+
+def _versions() -> dict:
+    try:
+        ins = importlib.metadata.version("ins-sim")
+    except importlib.metadata.PackageNotFoundError:
+        ins = "unknown"
+    return {"ins_sim": ins, "numpy": np.__version__}
+
+
+def physics_params(cfg: GyroConfig, counter_rate_hz: float, bias_deg_per_h: float) -> RlgPhysicsParams:
+    """The physics gyro's parameters from a :class:`GyroConfig` (bias given: fixed + turn-on).
+
+    Bending is enabled for the flexible dynamic-error models; the rigid misalignment
+    ``dither_axis_misalignment_arcsec`` always applies.
+    """
+    th_o, th_s = (x * ARCSEC for x in cfg.dither_axis_misalignment_arcsec)
+    return RlgPhysicsParams(
+        natural_frequency_hz=cfg.natural_frequency_hz,
+        q_factor=cfg.q_factor,
+        dither_amplitude_arcsec=cfg.dither_amplitude_arcsec,
+        dither_noise_fraction=cfg.dither_noise_fraction,
+        misalignment_o_rad=th_o,
+        misalignment_s_rad=th_s,
+        bending_enabled=cfg.dynamic_error_model.startswith("flexible"),
+        bending_natural_frequency_o_hz=cfg.bending_natural_frequency_o_hz,
+        bending_natural_frequency_s_hz=cfg.bending_natural_frequency_s_hz,
+        bending_damping_ratio_o=cfg.bending_damping_ratio_o,
+        bending_damping_ratio_s=cfg.bending_damping_ratio_s,
+        scale_factor_arcsec_per_pulse=cfg.scale_factor_arcsec_per_pulse,
+        scale_factor_error_ppm=cfg.scale_factor_error_ppm,
+        bias_deg_per_h=bias_deg_per_h,
+        arw_deg_per_sqrt_h=cfg.arw_deg_per_sqrt_h,
+        lock_in_deg_per_s=cfg.lock_in_deg_per_s,
+        counter_rate_hz=counter_rate_hz,
+    )
+
+
+class PhysicsGyro:
+    """One physics-level gyro and its dither stripper: counter-grid motion in, nav-rate out.
+
+    The turn-on bias is drawn from ``rng`` first (like :class:`ModelGyro`), then ``rng`` is
+    handed to :class:`RlgPhysics`.
+    """
+
+    def __init__(self, cfg: GyroConfig, triad: TriadConfig, rng: np.random.Generator):
+        bias_deg_per_h = cfg.bias_deg_per_h + cfg.bias_repeatability_deg_per_h * rng.standard_normal()
+        self.bias_rad_s = bias_deg_per_h * DEG_PER_H
+        self.scale_factor_error = cfg.scale_factor_error_ppm * 1e-6
+        self.params = physics_params(cfg, triad.counter_rate_hz, bias_deg_per_h)
+        self.rlg = RlgPhysics(self.params, rng)
+        self.stripper = make_stripper(triad.stripping, self.params, triad.nav_rate_hz)
+        self.decimation = triad.decimation
+
+    def process(self, omega_ios: np.ndarray, omega_dot_ios: np.ndarray, dtheta_ios: np.ndarray):
+        """Returns ``(dtheta (K,), flexure (K,))``: stripped nav-rate increments and the increments
+        of the true case-driven flexure angle over the same (undelayed) nav intervals."""
+        counts = self.rlg.process(omega_ios, omega_dot_ios, dtheta_ios)
+        out = self.stripper.process(counts)
+        return out.dtheta_rad, np.diff(counts.flexure_dynamic_rad[:: self.decimation])
+
+
+class SensorTriad:
+    """Streaming IMU. ``process(chunk)`` -> :class:`ImuData` for that chunk.
+
+    Parameters
+    ----------
+    config : TriadConfig
+    rng : numpy.random.Generator (its seed is recorded; the triad spawns its streams from it)
+    threads : model mode runs the six independent sensors on this many threads (their noise
+        draws and JIT kernels release the GIL); the output does not depend on it.
+    """
+
+    def __init__(self, config: TriadConfig, rng: np.random.Generator, threads: int = 2):
+        if not (isinstance(threads, int) and threads >= 1):
+            raise ValueError(f"threads = {threads!r} must be an integer >= 1")
+        self.config = config
+        self._pool = ThreadPoolExecutor(max_workers=threads) if threads > 1 and config.mode == "model" else None
+        seed = _seed_record(rng)
+        streams = rng.spawn(6)
+        self.gyro_axes_b = gyro_axes_b(np.array([g.axis_misalignment_arcsec for g in config.gyros]) * ARCSEC)
+        self.accel_axes_b = accel_axes_b(np.array([a.axis_misalignment_arcsec for a in config.accels]) * ARCSEC)
+        self.accels = [Accelerometer(c, s, ax) for c, s, ax in zip(config.accels, streams[3:], self.accel_axes_b)]
+        self.kind = config.gyros[0].dynamic_error_model
+        if config.mode == "model":
+            self.gyros = [ModelGyro(c, s, ax) for c, s, ax in zip(config.gyros, streams[:3], self.gyro_axes_b)]
+            self._grid_dt = 1.0 / config.nav_rate_hz
+        else:
+            self.gyros = [PhysicsGyro(c, config, s) for c, s in zip(config.gyros, streams[:3])]
+            self._grid_dt = 1.0 / config.counter_rate_hz
+        self.K_full = np.array([dynamic_coefficients(c) for c in config.gyros])
+        self.K_true = (
+            np.zeros((3, 0)) if self.kind == "none" else np.array([de.to_identifiable(self.kind, k) for k in self.K_full])
+        )
+        self.metadata = {
+            "config": config.to_dict(),
+            "seed": seed,
+            "versions": _versions(),
+            "mode": config.mode,
+            "dynamic_error_model": self.kind,
+            "K_names": [] if self.kind == "none" else list(de.IDENTIFIABLE_NAMES[self.kind]),
+            "sensor_truth": {
+                "gyro_bias_rad_s": [g.bias_rad_s for g in self.gyros],
+                "gyro_scale_factor_error": [g.scale_factor_error for g in self.gyros],
+                "K_full": self.K_full.tolist(),
+                "gyro_axes_b": self.gyro_axes_b.tolist(),
+                "accel_bias_m_s2": [a.bias_m_s2 for a in self.accels],
+                "accel_scale_factor_error": [a.scale_factor_error for a in self.accels],
+                "accel_axes_b": self.accel_axes_b.tolist(),
+            },
+        }
+
+    def _check_grid(self, chunk: MotionChunk) -> None:
+        dt = chunk.dt
+        if abs(dt - self._grid_dt) > 1e-9 * self._grid_dt:
+            rate = "nav_rate_hz" if self.config.mode == "model" else "counter_rate_hz"
+            raise ValueError(
+                f"MotionChunk spacing dt = {dt!r} s does not match triad.{rate} = {1.0 / self._grid_dt:g} Hz "
+                f"required in {self.config.mode!r} mode"
+            )
+
+    def _model_sensors(self, chunk: MotionChunk):
+        """Model mode: ``(dtheta, dyn_error, dv, truth)``, each ``(N, 3)``; the truth is the chunk."""
+        n = chunk.n_intervals
+        dtheta = np.empty((n, 3))
+        dyn = np.empty((n, 3))
+        dv = np.empty((n, 3))
+
+        def gyro(j):
+            out = self.gyros[j].process(chunk.dtheta_b, chunk.omega_dot_ib_b, chunk.omega_ddot_ib_b, chunk.omega_dddot_ib_b, chunk.dt)
+            dtheta[:, j] = out.dtheta
+            dyn[:, j] = out.dyn_error
+
+        def accel(j):
+            dv[:, j] = self.accels[j].process(chunk.dv_b, chunk.dt)
+
+        jobs = [(gyro, j) for j in range(3)] + [(accel, j) for j in range(3)]
+        if self._pool is None:
+            for f, j in jobs:
+                f(j)
+        else:
+            for fut in [self._pool.submit(f, j) for f, j in jobs]:
+                fut.result()
+        return dtheta, dyn, dv, chunk
+
+    def _physics_gyros(self, chunk: MotionChunk):
+        """Physics mode: ``(dtheta, flexure, truth)`` on the nav grid; the truth is the chunk
+        decimated (grid points every ``D``-th, increments summed over ``D``)."""
+        d = self.config.decimation
+        n = chunk.n_intervals
+        if n % d:
+            raise ValueError(
+                f"physics mode needs whole navigation intervals per chunk: n_intervals = {n} is not a "
+                f"multiple of counter_rate_hz / nav_rate_hz = {d}"
+            )
+        k = n // d
+        dtheta = np.empty((k, 3))
+        dyn = np.empty((k, 3))
+        for j, g in enumerate(self.gyros):
+            axes = self.gyro_axes_b[j]
+            dtheta[:, j], dyn[:, j] = g.process(
+                project_ios(axes, chunk.omega_ib_b), project_ios(axes, chunk.omega_dot_ib_b), project_ios(axes, chunk.dtheta_b)
+            )
+        pts = {f: getattr(chunk, f)[::d] for f in ("t", "pos", "v_n", "C_nb", "omega_ib_b", "omega_dot_ib_b", "omega_ddot_ib_b", "omega_dddot_ib_b", "f_b")}
+        truth = MotionChunk(
+            **pts,
+            dtheta_b=chunk.dtheta_b.reshape(k, d, 3).sum(axis=1),
+            dv_b=chunk.dv_b.reshape(k, d, 3).sum(axis=1),
+        )
+        return dtheta, dyn, truth
+
+    def process(self, chunk: MotionChunk) -> ImuData:
+        """Sensor output for one chunk (state carried to the next one). In physics mode the
+        gyro increments carry the stripper's delay (``stripping`` docs); ``dyn_error`` is then
+        the true case-driven flexure increment (undelayed), in model mode the analytic one."""
+        self._check_grid(chunk)
+        if self.config.mode == "model":
+            dtheta, dyn, dv, truth = self._model_sensors(chunk)
+        else:
+            dtheta, dyn, truth = self._physics_gyros(chunk)
+            dv = np.stack([a.process(truth.dv_b, truth.dt) for a in self.accels], axis=1)
+        return ImuData(
+            t=truth.t,
+            dtheta=dtheta,
+            dv=dv,
+            pos=truth.pos,
+            v_n=truth.v_n,
+            C_nb=truth.C_nb,
+            dtheta_true=truth.dtheta_b,
+            dv_true=truth.dv_b,
+            dyn_error=dyn,
+            K_true=self.K_true,
+            metadata=self.metadata,
+        )

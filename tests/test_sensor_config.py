@@ -1,0 +1,101 @@
+"""Sensor configuration: presets, overrides, table-driven validation with clear messages."""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+
+from ins_sim.sensors.config import (
+    GyroConfig,
+    TriadConfig,
+    available_presets,
+    load_sensor_config,
+)
+
+
+def test_presets_load_and_round_trip():
+    names = available_presets()
+    assert {"navigation-grade", "tactical-grade"} <= set(names)
+    for name in names:
+        cfg = load_sensor_config(name)
+        assert cfg.name == name
+        assert TriadConfig.from_dict(cfg.to_dict()) == cfg
+    nav = load_sensor_config("navigation-grade")
+    assert [g.natural_frequency_hz for g in nav.gyros] == [380.0, 440.0, 520.0]
+    assert nav.gyros[0].scale_factor_arcsec_per_pulse == 2.42
+    assert nav.gyros[0].q_factor == 150.0
+    assert nav.nav_rate_hz == 200.0 and nav.counter_rate_hz == 10000.0 and nav.decimation == 50
+    assert nav.gyros[1].dither_axis_misalignment_arcsec == (-10.0, 20.0)
+
+
+def test_overrides_dotted_and_nested(tmp_path):
+    cfg = load_sensor_config("navigation-grade", overrides={"gyro.arw_deg_per_sqrt_h": 0.01, "gyro": {"y": {"q_factor": 99.0}}})
+    assert all(g.arw_deg_per_sqrt_h == 0.01 for g in cfg.gyros)
+    assert [g.q_factor for g in cfg.gyros] == [150.0, 99.0, 150.0]
+    p = tmp_path / "mine.toml"
+    p.write_text('name = "mine"\n[gyro.x]\nnatural_frequency_hz = 400.0\n[gyro.z]\nnatural_frequency_hz = 500.0\n')
+    mine = load_sensor_config(p)
+    assert mine.name == "mine" and mine.gyros[0].natural_frequency_hz == 400.0
+    assert mine.gyros[1] == GyroConfig()  # defaults elsewhere
+
+
+def test_frozen():
+    cfg = load_sensor_config("navigation-grade")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.nav_rate_hz = 100.0  # type: ignore[misc]
+
+
+BAD = [
+    # (overrides, substrings the message must contain)
+    ({"gyro.q_factor": -1.0}, ["gyro.x.q_factor", "-1.0", "[5, 10000]"]),
+    ({"gyro.y.natural_frequency_hz": 20.0}, ["gyro.y.natural_frequency_hz", "20.0", "[50, 5000]"]),
+    ({"gyro.z.arw_deg_per_sqrt_h": math.nan}, ["gyro.z.arw_deg_per_sqrt_h", "nan", "[0, 100]"]),
+    ({"gyro.q_factor": "high"}, ["gyro.x.q_factor", "'high'", "expected a number"]),
+    ({"gyro.q_factor": True}, ["gyro.x.q_factor", "True", "expected a number"]),
+    ({"gyro.x.axis_misalignment_arcsec": [1.0, 2.0]}, ["gyro.x.axis_misalignment_arcsec", "list of 3"]),
+    ({"gyro.x.dither_axis_misalignment_arcsec": [1.0, 5000.0]}, ["gyro.x.dither_axis_misalignment_arcsec[1]", "5000.0", "[-2000, 2000]"]),
+    ({"gyro.dynamic_error_model": "eq45"}, ["gyro.x.dynamic_error_model", "'eq45'", "rigid"]),
+    ({"gyro.y.dynamic_error_model": "flexible_printed"}, ["gyro.y.dynamic_error_model", "share one"]),
+    ({"gyro.qfactor": 100.0}, ["gyro.qfactor", "unknown key", "q_factor"]),
+    ({"gyro.w": {"q_factor": 1.0}}, ["gyro.w", "unknown key"]),
+    ({"accel.vrw_m_per_s_per_sqrt_h": -0.1}, ["accel.x.vrw_m_per_s_per_sqrt_h", "-0.1", "[0, 10]"]),
+    ({"accel.y.bias_correlation_time_s": 0.0}, ["accel.y.bias_correlation_time_s", "0.0"]),
+    ({"triad.mode": "fast"}, ["triad.mode", "'fast'", "model", "physics"]),
+    ({"triad.stripping": "magic"}, ["triad.stripping", "'magic'", "whole_period"]),
+    ({"triad.nav_rate_hz": 300.0}, ["triad.counter_rate_hz", "integer multiple", "300"]),
+    ({"triad.counter_rate_hz": 3000.0}, ["triad.counter_rate_hz", "3000.0", ">= 4500", "harmonics", "520 Hz dither", "Nyquist"]),
+    ({"triad.counter_rate_hz": 6000.0, "gyro.z.natural_frequency_hz": 900.0}, ["triad.counter_rate_hz", "6000.0", ">= 7200", "900 Hz dither"]),
+    ({"gyro.y.natural_frequency_hz": 385.0}, ["gyro.y.natural_frequency_hz", "385.0", "differ by >= 10"]),
+    ({"gyro.z.natural_frequency_hz": 500.0}, ["gyro.z.natural_frequency_hz", "500.0", "intermodulation", "2 f_y - f_x"]),
+    ({"triad.speed": 1.0}, ["triad.speed", "unknown key"]),
+    ({"colour": "red"}, ["colour", "unknown top-level key"]),
+]
+
+
+@pytest.mark.parametrize("overrides, parts", BAD, ids=[next(iter(o)) for o, _ in BAD])
+def test_invalid_values_are_refused_with_clear_message(overrides, parts):
+    with pytest.raises(ValueError) as exc:
+        load_sensor_config("navigation-grade", overrides=overrides)
+    msg = str(exc.value)
+    for p in parts:
+        assert p in msg, (p, msg)
+
+
+def test_counter_rate_rule_scales_with_dither_frequency():
+    # 4600 Hz is enough for a 520 Hz dither (needs 4500), not for 600 Hz (needs 8 x 600).
+    load_sensor_config("navigation-grade", overrides={"triad.counter_rate_hz": 4600.0})
+    with pytest.raises(ValueError, match=">= 4800 Hz.*600 Hz dither"):
+        load_sensor_config("navigation-grade", overrides={"triad.counter_rate_hz": 4600.0, "gyro.z.natural_frequency_hz": 600.0})
+
+
+def test_unknown_preset():
+    with pytest.raises(ValueError, match="navigation-grade"):
+        load_sensor_config("space-grade")
+
+
+def test_direct_construction_validates():
+    with pytest.raises(ValueError, match=r"gyro\.q_factor = 0"):
+        GyroConfig(q_factor=0)
+    with pytest.raises(ValueError, match="expected three GyroConfig"):
+        TriadConfig(gyros=(GyroConfig(),))
