@@ -9,7 +9,8 @@ Kinds (``Measurement.kind``), their measured quantity ``z`` and residual units:
   part of the lever-arm velocity, < 1e-4 m/s for metre arms, is neglected); m/s;
 - ``"attitude"``: a reference attitude ``C_nb`` (rate-table encoder, star tracker); its
   error is ``n_n`` with ``C_ref = exp(-[n x]) C_true`` (the phi convention); rad;
-- ``"zupt"``: zero velocity; m/s.
+- ``"zupt"``: zero velocity, ``z = 0`` with ``R`` the variance of the true residual motion;
+  simulated as ``v_true + noise`` so that its NIS is chi-square when the body is nearly still; m/s.
 
 Residual convention: ``dz = h(x_est) - z`` (predicted minus measured, in the local units
 above), linearised as ``dz = H e + noise`` with ``e = [phi_n, dv_n, dr_n]`` the navigation
@@ -27,9 +28,9 @@ import numpy as np
 
 from ins_sim import earth as E
 from ins_sim.metrics import position_error_n
-from ins_sim.rotations import attitude_error_n, rotvec_to_dcm, skew
+from ins_sim.rotations import attitude_error_n, rotvec_to_dcm
 
-from .ins_error_model import DR, DV, N_NAV, PHI
+from .ins_error_model import DR, DV, N_NAV, PHI, skew
 
 KINDS = ("gnss_position", "gnss_velocity", "attitude", "zupt")
 
@@ -116,8 +117,8 @@ def simulate(sources: list[AidingSource], truth: TruthFn, t_end: float, earth: E
                 z = v_n[k] + C_nb[k] @ np.cross(w_nb[k], l_b) + noise[k]
             elif src.kind == "attitude":
                 z = rotvec_to_dcm(-noise[k]) @ C_nb[k]
-            else:
-                z = noise[k] * 0.0
+            else:  # zero velocity: the deviation of the true velocity from zero is the noise
+                z = v_n[k] + noise[k]
             out.append(Measurement(src.kind, float(t[k]), z, R, l_b))
     out.sort(key=lambda m: m.t)
     return out

@@ -1,34 +1,54 @@
 """Closed-loop (feedback) error-state EKF with the dynamic-error coefficients as states.
 
-Built on ``filterpy.kalman.KalmanFilter`` (``predict`` with our transition and process noise,
-``update`` with our Jacobian: filterpy applies the Joseph form ``(I-KH)P(I-KH)^T + KRK^T``).
+Built on ``filterpy.kalman.KalmanFilter``: ``predict(F=Phi, Q=Q)`` with the transition and
+process noise below, ``update(z, R, H)`` with our Jacobian (filterpy applies the Joseph form
+``(I-KH)P(I-KH)^T + KRK^T``, so the covariance stays symmetric positive definite).
 
 State (errors of the current estimates; names in :attr:`AugmentedEkf.state_names`):
-``phi_n (3), dv_n (3), dr_n (3)`` — navigation error, estimate minus truth
-(:mod:`compensation.ins_error_model`); ``b_g (3)`` rad/s and ``b_a (3)`` m/s^2 — residual
-gyro/accelerometer biases; ``s_g (3)`` — residual gyro scale-factor errors (optional,
-needed to separate K1 from scale factor, PHYSICS.md §5); ``K (3p)`` — residual dynamic-error
-coefficients of the three gyros in the identifiable set of the chosen model (optional).
+
+- ``phi_n (3), dv_n (3), dr_n (3)``: navigation error, estimate minus truth
+  (:mod:`compensation.ins_error_model`);
+- ``b_g (3)`` rad/s, ``b_a (3)`` m/s^2: residual gyro/accelerometer biases;
+- gyro error matrix entries ``M_ij`` (``gyro_errors``): ``"scale_factor"`` (the diagonal:
+  needed to separate K1 from scale factor, PHYSICS.md §5), ``"full"`` (plus the six axis
+  misalignments: a lab calibration needs them, 5″ of misalignment under 0.06 rad of
+  vibration is 0.3″ of attitude), or ``"none"``;
+- ``K (3p)``: residual dynamic-error coefficients of the three gyros in the identifiable set
+  of the chosen model (``dynamic_error``), or none;
+Gyro quantization (``gyro_quantum_rad > 0``, ``q``): the integrated output of each gyro is
+off by a bounded remainder. Between two attitude updates a gyro whose angle swept a range
+``r`` crosses a pulse boundary with probability ``p = min(r/q, 1)``, which changes the
+remainder by about one pulse, so the update adds ``C_nb diag(v) C_nb^T`` to ``R`` with
+``v_j = q^2 p(1-p)`` (the Bernoulli variance) up to ``p(1-p) = 1/12`` and the uniform
+``q^2/12`` beyond, once the remainder is new. A slowly turning gyro's remainder is a sawtooth, not Gaussian: this is a
+moment match; treating it as white ``q^2/12`` on every axis left the NIS at 2.2 instead of 3
+on a lab calibration and a first-order Markov state for it was gated out at every pulse.
+Reported attitude sigmas include the remainder's variance ``min(range, q)^2/12``.
+
 Sensor states are scaled internally (``STATE_SCALES``) so the covariance stays well
 conditioned (K ~ 1e-7 s^2 next to positions ~ 1 m).
 
-Measured-increment compensation (the compensator, :func:`compensate`):
-``dtheta_c = (dtheta_m - b_g dt - R K) / (1 + s_g)``, ``dv_c = dv_m - b_a dt``, with the
-regressors ``R`` estimated from the measured increments (:mod:`compensation.regressors`).
+The compensator (:func:`compensate`): ``dtheta_c = (I + M)^-1 (dtheta_m - b_g dt - R K)``,
+``dv_c = dv_m - b_a dt``. Regressors ``R`` (:mod:`compensation.regressors`) are recomputed
+for every propagation step from increments already compensated with the current ``K``: the
+gyro output contains the dynamic error itself, ``omega (1 + (f/f_n)^2)`` for a tone, so
+regressors from raw output overstate ``omega_dot`` by the weighted ``(f/f_n)^2`` (4.7% on
+the lab-calibration tones) and bias K by as much.
 
 Propagation over a step of ``M`` IMU samples (``propagation_samples``): navigation block
 ``Phi = I + F T + (F T)^2 / 2`` with ``F`` (:func:`~compensation.ins_error_model.nav_error_matrix`)
-at the step midpoint and the mean specific force; the sensor columns accumulated sample by
-sample (``compensation._ekf_jit.sensor_columns``), so the regressors' and the specific
-force's variation inside a step is kept; process noise ``Q`` from angle and velocity random
-walk and bias random walks, ``Q = diag(q) T`` (first order, documented choice).
+at the step's middle epoch and mean specific force; sensor columns accumulated sample by
+sample (``compensation._ekf_jit.sensor_columns``); process noise ``Q = diag(q) T`` from angle
+and velocity random walk and bias random walks (first order in ``T``).
 
 Measurements (:mod:`compensation.aiding`) are applied at the last coning-group epoch at or
-before their time, extrapolated over the remainder ``tau``. Innovation gating: a
-measurement whose NIS exceeds the chi-square quantile ``gate_probability`` (3 dof) is
-rejected and logged. Divergence check: a non-finite or non-positive covariance diagonal, or
+before their time and extrapolated over the remainder; measurements in the last
+``FIR_HALF_LENGTH`` samples (beyond the regressor look-ahead) are listed in ``rejected``
+with NIS NaN and logged. Innovation gating at the chi-square
+quantile ``gate_probability`` (3 dof), rejections logged (``logging`` and the result's
+``rejected``). A non-finite or non-positive covariance diagonal, or
 ``max_consecutive_rejections`` rejections in a row, stops the run with
-:class:`FilterDivergence` explaining why.
+:class:`FilterDivergence` saying why.
 """
 from __future__ import annotations
 
@@ -43,19 +63,32 @@ from scipy.stats import chi2
 from ins_sim import earth as E
 from ins_sim.imu_data import ImuData
 from ins_sim.metrics import NavErrors, nav_errors
-from ins_sim.rotations import attitude_error_n, rotvec_to_dcm
+from ins_sim.rotations import rotvec_to_dcm
 from ins_sim.strapdown import CONING_SAMPLES, NavState, Strapdown
 
 from . import aiding
 from ._ekf_jit import sensor_columns
 from .ins_error_model import N_NAV, nav_error_matrix
-from .regressors import measured_regressors
+from .regressors import FIR_HALF_LENGTH, gyro_regressors, rate_derivatives
 from .results import EstimationResult
 
 log = logging.getLogger(__name__)
 
 #: Internal scaling of the sensor states (state = physical value / scale).
-STATE_SCALES = {"b_g": 1e-7, "b_a": 1e-4, "s_g": 1e-6, "K": 1e-7}
+STATE_SCALES = {"b_g": 1e-7, "b_a": 1e-4, "M": 1e-6, "K": 1e-7}
+#: Gyro error matrix entries estimated for each ``gyro_errors`` option.
+GYRO_ERRORS = {
+    "none": (),
+    "scale_factor": ((0, 0), (1, 1), (2, 2)),
+    "full": ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1)),
+}
+NOMINAL_GYRO_AXES = (((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
+                     ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0)),
+                     ((0.0, 0.0, 1.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)))
+
+
+#: Where the Bernoulli variance p(1-p) of a pulse emission reaches the uniform 1/12.
+_P_UNIFORM = 0.5 - np.sqrt(0.25 - 1.0 / 12.0)
 
 
 class FilterDivergence(RuntimeError):
@@ -68,7 +101,7 @@ class EkfConfig:
     :mod:`ins_sim.sensors.dynamic_error`; its identifiable set is estimated."""
 
     dynamic_error: str | None = "rigid"
-    scale_factor: bool = True
+    gyro_errors: str = "scale_factor"
     coning: str = "two-sample"
     propagation_samples: int = 20
     sigma_attitude0_rad: float = 1e-4
@@ -76,29 +109,29 @@ class EkfConfig:
     sigma_position0_m: float = 0.1
     sigma_gyro_bias0_rad_per_s: float = 1e-7
     sigma_accel_bias0_m_per_s2: float = 1e-3
-    sigma_scale_factor0: float = 1e-4
+    sigma_gyro_matrix0: float = 1e-4
     sigma_K0_s2: float = 1e-6
     arw_rad_per_sqrt_s: float = 1e-6
     vrw_m_per_s_per_sqrt_s: float = 1e-4
     gyro_bias_rw_rad_per_s_per_sqrt_s: float = 1e-11
     accel_bias_rw_m_per_s2_per_sqrt_s: float = 1e-7
     gyro_quantum_rad: float = 0.0
-    gate_probability: float = 0.99999
+    gate_probability: float = 0.999999
     max_consecutive_rejections: int = 50
-    gyro_axes_b: tuple = ((( 1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
-                          ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0)),
-                          ((0.0, 0.0, 1.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)))
+    gyro_axes_b: tuple = NOMINAL_GYRO_AXES
 
     def __post_init__(self) -> None:
         if self.coning not in CONING_SAMPLES:
             raise ValueError(f"EkfConfig.coning = {self.coning!r}: allowed {', '.join(CONING_SAMPLES)}")
+        if self.gyro_errors not in GYRO_ERRORS:
+            raise ValueError(f"EkfConfig.gyro_errors = {self.gyro_errors!r}: allowed {', '.join(GYRO_ERRORS)}")
         n = CONING_SAMPLES[self.coning]
         if not (isinstance(self.propagation_samples, int) and self.propagation_samples >= n
                 and self.propagation_samples % n == 0):
             raise ValueError(f"EkfConfig.propagation_samples = {self.propagation_samples!r}: must be a positive "
                              f"multiple of {n} (samples per {self.coning} update)")
         for name in ("sigma_attitude0_rad", "sigma_velocity0_m_per_s", "sigma_position0_m", "sigma_gyro_bias0_rad_per_s",
-                     "sigma_accel_bias0_m_per_s2", "sigma_scale_factor0", "sigma_K0_s2"):
+                     "sigma_accel_bias0_m_per_s2", "sigma_gyro_matrix0", "sigma_K0_s2"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0.0):
                 raise ValueError(f"EkfConfig.{name} = {v!r}: must be finite and > 0")
@@ -119,13 +152,13 @@ def n_coefficients(kind: str | None) -> int:
 
 
 def compensate(dtheta: np.ndarray, dv: np.ndarray, dt: float, b_g: np.ndarray, b_a: np.ndarray,
-               s_g: np.ndarray, K: np.ndarray, R: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-    """The compensator: ``((dtheta - b_g dt - R K) / (1 + s_g), dv - b_a dt)`` (module docstring).
+               M: np.ndarray, K: np.ndarray, R: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """The compensator: ``((I + M)^-1 (dtheta - b_g dt - R K), dv - b_a dt)`` (module docstring).
 
-    ``R`` is ``(N, 3, p)`` and ``K`` is ``(3, p)``; either may be empty.
+    ``M`` is the 3x3 gyro error matrix, ``R`` ``(N, 3, p)`` and ``K`` ``(3, p)``; R/K may be empty.
     """
     dyn = np.einsum("njp,jp->nj", R, K) if R is not None and K.size else 0.0
-    return (dtheta - b_g * dt - dyn) / (1.0 + s_g), dv - b_a * dt
+    return (dtheta - b_g * dt - dyn) @ np.linalg.inv(np.eye(3) + M).T, dv - b_a * dt
 
 
 @dataclass
@@ -136,61 +169,60 @@ class _Run:
     sd: Strapdown
     b_g: np.ndarray
     b_a: np.ndarray
-    s_g: np.ndarray
+    M: np.ndarray
     K: np.ndarray
+    state: NavState
     k: int = 0
     last_dtheta: np.ndarray = field(default_factory=lambda: np.zeros(3))
     last_acc: np.ndarray = field(default_factory=lambda: np.zeros(3))
     consecutive: int = 0
-    # log
+    w1_raw: np.ndarray | None = None
+    R_raw: np.ndarray | None = None
+    angle: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    lo: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    hi: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    lo_u: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    hi_u: np.ndarray = field(default_factory=lambda: np.zeros(3))
     idx: list = field(default_factory=list)
     pos: list = field(default_factory=list)
     v: list = field(default_factory=list)
     C: list = field(default_factory=list)
-    P_nav: list = field(default_factory=list)
+    P_att: list = field(default_factory=list)
+    sigma: list = field(default_factory=list)
     K_t: list = field(default_factory=list)
     K_hist: list = field(default_factory=list)
     K_sigma: list = field(default_factory=list)
     nis: dict = field(default_factory=lambda: {kind: [] for kind in aiding.KINDS})
     rejected: list = field(default_factory=list)
 
-    def record(self, P_scaled_nav: np.ndarray) -> None:
-        st = self.sd.state
-        self.idx.append(self.k)
-        self.pos.append(st.pos)
-        self.v.append(st.v_n)
-        self.C.append(st.C_nb)
-        self.P_nav.append(P_scaled_nav)
-
 
 class AugmentedEkf:
     """The augmented EKF (module docstring). ``run`` processes one record."""
 
     def __init__(self, config: EkfConfig, earth: E.EarthModel):
+        from ins_sim.sensors.dynamic_error import IDENTIFIABLE_NAMES
+
         self.config = config
         self.earth = earth
         self.p = n_coefficients(config.dynamic_error)
+        self.m_pairs = np.array(GYRO_ERRORS[config.gyro_errors], dtype=np.int64).reshape(-1, 2)
         names = [f"phi_{a}" for a in "NED"] + [f"dv_{a}" for a in "NED"] + [f"dr_{a}" for a in "NED"]
         names += [f"b_g_{a}" for a in "xyz"] + [f"b_a_{a}" for a in "xyz"]
-        if config.scale_factor:
-            names += [f"s_g_{a}" for a in "xyz"]
+        names += [f"M_{'xyz'[i]}{'xyz'[j]}" for i, j in self.m_pairs]
         if self.p:
-            from ins_sim.sensors.dynamic_error import IDENTIFIABLE_NAMES
-
             names += [f"{k}_{a}" for a in "xyz" for k in IDENTIFIABLE_NAMES[config.dynamic_error]]
         self.state_names = tuple(names)
         self.n = len(names)
         i = N_NAV
-        self.sl_bg = slice(i, i + 3)
-        self.sl_ba = slice(i + 3, i + 6)
+        self.sl_bg, self.sl_ba = slice(i, i + 3), slice(i + 3, i + 6)
         i += 6
-        self.sl_sf = slice(i, i + 3) if config.scale_factor else slice(i, i)
-        i = self.sl_sf.stop
-        self.sl_K = slice(i, i + 3 * self.p)
+        self.sl_M = slice(i, i + len(self.m_pairs))
+        self.sl_K = slice(self.sl_M.stop, self.sl_M.stop + 3 * self.p)
+        self.n_sensor_cols = self.n - N_NAV
         scales = np.ones(self.n)
         scales[self.sl_bg] = STATE_SCALES["b_g"]
         scales[self.sl_ba] = STATE_SCALES["b_a"]
-        scales[self.sl_sf] = STATE_SCALES["s_g"]
+        scales[self.sl_M] = STATE_SCALES["M"]
         scales[self.sl_K] = STATE_SCALES["K"]
         self.scales = scales
         self._gate = chi2.ppf(config.gate_probability, 3)
@@ -202,7 +234,7 @@ class AugmentedEkf:
         sig = np.concatenate([
             np.full(3, c.sigma_attitude0_rad), np.full(3, c.sigma_velocity0_m_per_s), np.full(3, c.sigma_position0_m),
             np.full(3, c.sigma_gyro_bias0_rad_per_s), np.full(3, c.sigma_accel_bias0_m_per_s2),
-            np.full(self.sl_sf.stop - self.sl_sf.start, c.sigma_scale_factor0), np.full(3 * self.p, c.sigma_K0_s2),
+            np.full(len(self.m_pairs), c.sigma_gyro_matrix0), np.full(3 * self.p, c.sigma_K0_s2),
         ]) / self.scales
         return np.diag(sig**2)
 
@@ -223,12 +255,12 @@ class AugmentedEkf:
 
     # ----------------------------------------------------------------------------------
     def run(self, imu: ImuData, measurements: list[aiding.Measurement], initial: NavState,
-            regressors: np.ndarray | None = None, log_every: int = 1) -> EstimationResult:
+            regressors: np.ndarray | None = None) -> EstimationResult:
         """Filter the record ``imu`` with ``measurements`` from ``initial``.
 
-        ``regressors`` (N, 3, p) overrides the ones estimated from ``imu.dtheta`` (ablation
-        with truth regressors). Raises ValueError for measurements out of time order or
-        outside the record, :class:`FilterDivergence` if the filter diverges.
+        ``regressors`` (N, 3, p) replaces the ones estimated from the compensated output
+        (ablation with truth regressors). Raises ValueError for measurements out of time
+        order or outside the record, :class:`FilterDivergence` if the filter diverges.
         """
         t_start = time.perf_counter()
         c = self.config
@@ -241,41 +273,77 @@ class AugmentedEkf:
             raise ValueError(f"measurements out of time order at index {k + 1}: t = {times[k + 1]} s after {times[k]} s")
         if len(times) and (times[0] < imu.t[0] or times[-1] > imu.t[-1]):
             raise ValueError(f"measurement times [{times[0]}, {times[-1]}] s outside the IMU record [{imu.t[0]}, {imu.t[-1]}] s")
-        if self.p:
-            R = measured_regressors(c.dynamic_error, self.axes, imu.dtheta, dt) if regressors is None else regressors
-            if R.shape != (N, 3, self.p):
-                raise ValueError(f"regressors have shape {R.shape}, expected {(N, 3, self.p)}")
-        else:
-            R = np.zeros((N, 3, 0))
+        if regressors is not None and regressors.shape != (N, 3, self.p):
+            raise ValueError(f"regressors have shape {regressors.shape}, expected {(N, 3, self.p)}")
+        if self.p and N < 2 * FIR_HALF_LENGTH + 2:
+            raise ValueError(f"record of {N} samples is too short for the regressor estimate (>= {2 * FIR_HALF_LENGTH + 2})")
 
         kf = KalmanFilter(dim_x=self.n, dim_z=3)
         kf.x = np.zeros((self.n, 1))
         kf.P = self._initial_covariance()
-        run = _Run(kf, Strapdown(initial, dt, self.earth, c.coning), np.zeros(3), np.zeros(3), np.zeros(3),
-                   np.zeros((3, self.p)))
-        k_end = N - (N % group)
-        run.record(kf.P[:N_NAV, :N_NAV].copy())
-        epochs = (np.floor((times - imu.t[0]) / dt / group + 1e-9).astype(int) * group).clip(0, k_end)
+        run = _Run(kf, Strapdown(initial, dt, self.earth, c.coning), np.zeros(3), np.zeros(3), np.zeros((3, 3)),
+                   np.zeros((3, self.p)), initial)
+        if self.p and regressors is None:
+            w1, w2, w3 = rate_derivatives(imu.dtheta, dt)
+            run.w1_raw = w1
+            run.R_raw = gyro_regressors(c.dynamic_error, self.axes, w1, w2, w3, dt)
+        self._record(run)
+        # the regressor estimate looks ahead FIR_HALF_LENGTH samples: the filter ends that early
+        usable = N - (FIR_HALF_LENGTH + 1 if self.p and regressors is None else 0)
+        k_end = usable - (usable % group)
+        epochs = np.floor((times - imu.t[0]) / dt / group + 1e-9).astype(int) * group
         for m, epoch in zip(measurements, epochs):
-            self._propagate(run, imu, R, int(epoch))
+            if epoch > k_end:
+                run.rejected.append((m.t, m.kind, float("nan")))
+                log.warning("EKF: %s measurement at t = %.4f s is after the last epoch the regressor look-ahead "
+                            "allows (t = %.4f s); not used", m.kind, m.t, imu.t[0] + k_end * dt)
+                continue
+            self._propagate(run, imu, regressors, int(epoch))
             self._update(run, m)
-        self._propagate(run, imu, R, k_end)
+        self._propagate(run, imu, regressors, k_end)
         return self._result(imu, run, time.perf_counter() - t_start)
 
-    def _propagate(self, run: _Run, imu: ImuData, R: np.ndarray, target: int) -> None:
+    def _regressors(self, run: _Run, imu: ImuData, start: int, stop: int) -> np.ndarray:
+        """Regressors of intervals ``start..stop-1`` from increments compensated for the current K̂
+        (one fixed-point step: the dynamic error in the raw output is removed with regressors
+        from the raw output; the error left is second order, ~(f/f_n)^4)."""
+        # only once K is known to 10%: with |K| Omega^2 near 1 a wrong K would wreck the regressor
+        sig = np.sqrt(np.diag(run.kf.P)[self.sl_K]).reshape(3, self.p) * STATE_SCALES["K"]
+        K = np.where(sig[:, :1] < 0.1 * np.abs(run.K[:, :1]), run.K, 0.0)
+        if not np.any(K):
+            return run.R_raw[start:stop]
+        kind, dt = self.config.dynamic_error, imu.dt
+        pad = 2 * FIR_HALF_LENGTH + 2
+        lo, hi = max(0, start - pad), min(imu.n_intervals, stop + pad)
+        if kind == "rigid":
+            # linear in w1: subtract the w1 of the estimated dynamic error (FIR of its increments)
+            dyn = np.einsum("njp,jp->nj", run.R_raw[lo:hi], K)
+            dw1 = rate_derivatives(dyn, dt)[0][start - lo:stop - lo + 1]
+            w1 = run.w1_raw[start:stop + 1] - dw1
+            R = np.stack([np.diff(w1 @ self.axes[j].T, axis=0) for j in range(3)], axis=1)
+            return R
+        compensated = imu.dtheta[lo:hi] - np.einsum("njp,jp->nj", run.R_raw[lo:hi], K)
+        return gyro_regressors(kind, self.axes, *rate_derivatives(compensated, dt), dt)[start - lo:stop - lo]
+
+    def _propagate(self, run: _Run, imu: ImuData, regressors: np.ndarray | None, target: int) -> None:
         """Strapdown and covariance propagation from ``run.k`` to the IMU epoch ``target``."""
         c, dt, group = self.config, imu.dt, CONING_SAMPLES[self.config.coning]
-        cols = np.arange(N_NAV, self.n)
+        cols = np.arange(N_NAV, N_NAV + self.n_sensor_cols)
         while run.k < target:
             m_end = min(run.k + c.propagation_samples, target)
             sl = slice(run.k, m_end)
-            dth, dvc = compensate(imu.dtheta[sl], imu.dv[sl], dt, run.b_g, run.b_a, run.s_g, run.K, R[sl])
-            before = run.sd.state
+            if not self.p:
+                R = np.zeros((m_end - run.k, 3, 0))
+            elif regressors is not None:
+                R = regressors[sl]
+            else:
+                R = self._regressors(run, imu, run.k, m_end)
+            dth, dvc = compensate(imu.dtheta[sl], imu.dv[sl], dt, run.b_g, run.b_a, run.M, run.K, R)
+            before = run.state
             sol = run.sd.run(dth, dvc)
-            # attitude during each coning group: the one at its start
             Cs = np.repeat(np.concatenate([before.C_nb[None], sol.C_nb[:-1]]), group, axis=0)
             f_n = np.einsum("nij,nj->ni", Cs, dvc / dt)
-            A_phi, A_dv, A_dr = sensor_columns(Cs, f_n, dth, R[sl], dt, c.scale_factor, self.p > 0)
+            A_phi, A_dv, A_dr = sensor_columns(Cs, f_n, dth, R, dt, self.m_pairs, self.p > 0)
             T = (m_end - run.k) * dt
             mid = len(sol) // 2
             F = nav_error_matrix(self.earth, sol.pos[mid], sol.v_n[mid], sol.C_nb[mid],
@@ -286,25 +354,34 @@ class AugmentedEkf:
             Phi[0:3, cols] = A_phi * self.scales[cols]
             Phi[3:6, cols] = A_dv * self.scales[cols]
             Phi[6:9, cols] = A_dr * self.scales[cols]
+            if c.gyro_quantum_rad > 0.0:
+                cum = run.angle + np.cumsum(dth, axis=0)  # each gyro's integrated angle
+                run.angle = cum[-1]
+                run.lo_u, run.hi_u = np.minimum(run.lo_u, cum.min(axis=0)), np.maximum(run.hi_u, cum.max(axis=0))
+                run.lo, run.hi = np.minimum(run.lo, cum.min(axis=0)), np.maximum(run.hi, cum.max(axis=0))
             run.kf.predict(F=Phi, Q=self._process_noise(T))
             self._check(run.kf, float(sol.t[-1]))
             run.last_dtheta = dth[-1]
             run.last_acc = (sol.v_n[-1] - before.v_n) / T
+            run.state = NavState(float(sol.t[-1]), sol.pos[-1], sol.v_n[-1], sol.C_nb[-1])
             run.k = m_end
-            run.record(run.kf.P[:N_NAV, :N_NAV].copy())
+            self._record(run)
 
     def _update(self, run: _Run, m: aiding.Measurement) -> None:
         """Gate, update, feed back (module docstring)."""
-        c, kf = self.config, run.kf
-        st = run.sd.state
+        c, kf, st = self.config, run.kf, run.state
         dt = run.sd.dt
         dz, H_nav = aiding.predict(m, self.earth, st.pos, st.v_n, st.C_nb, run.last_dtheta / dt, run.last_acc,
                                    m.t - st.t)
-        Rm = m.R.copy()
-        if m.kind == "attitude" and c.gyro_quantum_rad > 0.0:
-            Rm += np.eye(3) * c.gyro_quantum_rad**2 / 12.0  # the attitude carries one pulse of quantization
         H = np.zeros((3, self.n))
         H[:, :N_NAV] = H_nav
+        Rm = m.R
+        if m.kind == "attitude" and c.gyro_quantum_rad > 0.0:
+            q = c.gyro_quantum_rad
+            p_emit = np.minimum((run.hi_u - run.lo_u) / q, 1.0)  # chance a pulse boundary was crossed
+            v = q**2 * np.where(p_emit < _P_UNIFORM, p_emit * (1.0 - p_emit), 1.0 / 12.0)
+            Rm = Rm + st.C_nb @ np.diag(v) @ st.C_nb.T
+            run.lo_u = run.hi_u = run.angle.copy()
         S = H @ kf.P @ H.T + Rm
         q = float(dz @ np.linalg.solve(S, dz))
         if q > self._gate:
@@ -321,48 +398,67 @@ class AugmentedEkf:
         run.nis[m.kind].append(q)
         kf.update(dz.reshape(3, 1), R=Rm, H=H)
         self._check(kf, m.t)
-        # feedback: the true state is the estimate minus the estimated error; x returns to zero
+        # feedback: the true state is the estimate minus the estimated error
         x = kf.x.ravel() * self.scales
         U, _, Vt = np.linalg.svd(rotvec_to_dcm(x[0:3]) @ st.C_nb)
         pos = E.ned_to_lla(-x[6:9], st.pos) if isinstance(self.earth, E.Wgs84) else st.pos - x[6:9]
-        run.sd = Strapdown(NavState(st.t, pos, st.v_n - x[3:6], U @ Vt), dt, self.earth, c.coning)
+        run.state = NavState(st.t, pos, st.v_n - x[3:6], U @ Vt)
+        run.sd = Strapdown(run.state, dt, self.earth, c.coning)
         run.b_g = run.b_g + x[self.sl_bg]
         run.b_a = run.b_a + x[self.sl_ba]
-        run.s_g = run.s_g + x[self.sl_sf] if c.scale_factor else run.s_g
+        for q_i, (i, j) in enumerate(self.m_pairs):
+            run.M[i, j] += x[self.sl_M][q_i]
         if self.p:
             run.K = run.K + x[self.sl_K].reshape(3, self.p)
             run.K_t.append(m.t)
             run.K_hist.append(run.K.copy())
             run.K_sigma.append(np.sqrt(np.diag(kf.P)[self.sl_K]).reshape(3, self.p) * STATE_SCALES["K"])
         kf.x = np.zeros((self.n, 1))
-        run.idx.pop(), run.pos.pop(), run.v.pop(), run.C.pop(), run.P_nav.pop()
-        run.record(kf.P[:N_NAV, :N_NAV].copy())
+        for lst in (run.idx, run.pos, run.v, run.C, run.P_att, run.sigma):
+            lst.pop()
+        self._record(run)
+
+    def _record(self, run: _Run) -> None:
+        st, P = run.state, run.kf.P
+        run.idx.append(run.k)
+        run.pos.append(st.pos)
+        run.v.append(st.v_n)
+        run.C.append(st.C_nb)
+        # the actual attitude error also holds the gyros' current quantization remainders: uniform
+        # over the part of a pulse each gyro's angle has swept since the start
+        v = np.minimum(run.hi - run.lo, self.config.gyro_quantum_rad) ** 2 / 12.0
+        P_att = P[0:3, 0:3] + st.C_nb @ np.diag(v) @ st.C_nb.T
+        run.P_att.append(P_att)
+        run.sigma.append(np.sqrt(np.concatenate([np.diag(P_att), np.diag(P)[3:N_NAV]])))
 
     def _result(self, imu: ImuData, run: _Run, wall: float) -> EstimationResult:
         idx = np.array(run.idx)
         errs: NavErrors = nav_errors(imu.t[idx], np.array(run.pos), np.array(run.v), np.array(run.C),
                                      imu.pos[idx], imu.v_n[idx], imu.C_nb[idx], self.earth)
-        P_nav = np.array(run.P_nav)
-        nees = np.einsum("ni,nij,nj->n", errs.phi_n, np.linalg.inv(P_nav[:, 0:3, 0:3]), errs.phi_n)
+        nees = np.einsum("ni,nij,nj->n", errs.phi_n, np.linalg.inv(np.array(run.P_att)), errs.phi_n)
         P = run.kf.P * np.outer(self.scales, self.scales)
         sig = np.sqrt(np.diag(P))
         K_true = np.asarray(imu.K_true, dtype=float)
         if K_true.shape != (3, self.p):
             K_true = np.full((3, self.p), np.nan)
+        M_sigma = np.zeros((3, 3))
+        for q_i, (i, j) in enumerate(self.m_pairs):
+            M_sigma[i, j] = sig[self.sl_M][q_i]
         return EstimationResult(
             method="ekf",
             state_names=self.state_names,
             nav_errors=errs,
-            nav_sigma=np.sqrt(np.diagonal(P_nav, axis1=1, axis2=2)),
+            nav_sigma=np.array(run.sigma),
             K_hat=run.K,
             K_true=K_true,
             K_cov=P[self.sl_K, self.sl_K],
             K_history_t=np.array(run.K_t),
             K_history=np.array(run.K_hist).reshape(-1, 3, self.p),
             K_history_sigma=np.array(run.K_sigma).reshape(-1, 3, self.p),
-            sensor_hat={"gyro_bias_rad_s": run.b_g, "accel_bias_m_s2": run.b_a, "gyro_scale_factor": run.s_g},
+            sensor_hat={"gyro_bias_rad_s": run.b_g, "accel_bias_m_s2": run.b_a,
+                        "gyro_scale_factor": np.diag(run.M).copy(), "gyro_matrix": run.M.copy()},
             sensor_sigma={"gyro_bias_rad_s": sig[self.sl_bg], "accel_bias_m_s2": sig[self.sl_ba],
-                          "gyro_scale_factor": sig[self.sl_sf] if self.config.scale_factor else np.zeros(3)},
+                          "gyro_scale_factor": np.diag(M_sigma).copy(), "gyro_matrix": M_sigma},
             nis={k: np.array(v) for k, v in run.nis.items()},
             nees_attitude=nees,
             rejected=run.rejected,

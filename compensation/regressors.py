@@ -2,21 +2,23 @@
 
 The analytic models (:mod:`ins_sim.sensors.dynamic_error`) need the case angular
 acceleration ``w1``, jerk ``w2`` and snap ``w3`` of each gyro at the grid points. An honest
-estimator has only the measured increments ``dtheta_k`` (rad per interval ``k``, centred at
-``t_k + dt/2``), so:
+estimator has only the measured increments ``dtheta_k`` (rad per interval ``k``), so:
 
-- mean rates ``w_{k+1/2} = dtheta_k / dt``;
-- ``w1(t_k) = (dtheta_k - dtheta_{k-1}) / dt^2`` (central difference, error ``dt^2 w'''/24``);
-- ``w2(t_k) = (w1(t_{k+1}) - w1(t_{k-1})) / (2 dt)``, ``w3(t_k) = (w1(t_{k+1}) - 2 w1(t_k) + w1(t_{k-1})) / dt^2``;
-- at the two ends of a record the nearest interior value is repeated.
+- ``w1(t_k)`` comes from a band-limited least-squares differentiator over the ``2L``
+  increments around ``t_k`` (skipping the two next to it) (:func:`_design_differentiator`): gain 1 to ~1e-4 up to
+  ``FIR_PASS`` of the sample rate, and suppression of quantization noise above
+  ``FIR_STOP``. (The plain central difference ``(dtheta_k - dtheta_{k-1})/dt^2`` has gain
+  ``sinc^2(pi f/f_s)``: -19% at a quarter of the rate, which biases K by as much.)
+- ``w2(t_k) = (w1(t_{k+1}) - w1(t_{k-1})) / (2 dt)``,
+  ``w3(t_k) = (w1(t_{k+1}) - 2 w1(t_k) + w1(t_{k-1})) / dt^2`` (used by the flexible models only);
+- at the two ends of a record (``L`` samples) the nearest interior value is repeated.
 
-The rigid model's interval regressor is then ``Delta w1`` over the interval — a second
-difference of the increments, which is why one derivative less is needed than in the rate
-form (PHYSICS.md §5). Quantization noise ``q/sqrt(12)`` per increment becomes
-``~ sqrt(6) q / (sqrt(12) dt^2)`` on ``Delta w1``; content near the Nyquist rate is distorted
-(a 50 Hz tone at 200 Hz loses 19% in ``w1``): run vibration calibrations at a nav rate well
-above the vibration band. ``truth_regressors`` gives the same regressors from the exact
-derivatives, for ablation studies only.
+The rigid model's interval regressor is then ``Delta w1`` over the interval: one derivative
+less than the rate form needs (PHYSICS.md §5). The estimate needs ``L`` samples of
+look-ahead (16 ms at 1 kHz), so the EKF computes regressors over the record before filtering.
+Above ``FIR_PASS`` the estimate rolls off: run vibration calibrations at a nav rate of at
+least ~5x the highest vibration frequency. ``truth_regressors`` gives the same regressors
+from the exact derivatives, for ablation studies only.
 """
 from __future__ import annotations
 
@@ -25,16 +27,56 @@ import numpy as np
 from ins_sim.sensors import dynamic_error as de
 from ins_sim.sensors.triad import project_ios
 
+#: Half-length L of the band-limited differentiator (2L increments per estimate).
+FIR_HALF_LENGTH = 16
+#: Passband and stopband edges as fractions of the sample rate.
+FIR_PASS, FIR_STOP = 0.22, 0.36
+
+
+def _design_differentiator(L: int, f_pass: float, f_stop: float) -> np.ndarray:
+    """Antisymmetric FIR ``c`` (2L taps, ``i = -L .. L-1``) with ``sum_i c_i dtheta_{k+i} ~ omega_dot(t_k)``
+    for unit ``dt``.
+
+    For a tone ``e^{jWt}`` the increments are ``dtheta_{k+i} = e^{jW t_k} e^{jW(i+1/2)} sinc(W/2)``,
+    so the gain relative to ``omega_dot`` is ``2 sum_{i>=0} c_i sin(W(i+1/2)) sinc(W/2) / W``.
+    Weighted least squares: 1 on ``[0, f_pass]``, 0 (weight 0.1) on ``[f_stop, 1/2]``.
+
+    The two taps next to ``t_k`` are held at zero: the quantization error of the integrated
+    angle at ``t_k``, ``e_k``, enters ``sum_i c_i dtheta_{k+i}`` with weight ``c_{-1} - c_0``; with
+    it nonzero the regressor correlates with the attitude error an aiding update sees at
+    ``t_k`` (errors in variables), which biased K by several percent in a lab calibration.
+    """
+    f = np.concatenate([np.linspace(1e-4, f_pass, 200), np.linspace(f_stop, 0.5, 200)])
+    W = 2 * np.pi * f
+    target = np.concatenate([np.ones(200), np.zeros(200)])
+    weight = np.concatenate([np.ones(200), np.full(200, 0.1)])
+    i = np.arange(1, L)
+    A = 2 * np.sin(np.outer(W, i + 0.5)) * (np.sinc(W / (2 * np.pi)) / W)[:, None]
+    half = np.concatenate([[0.0], np.linalg.lstsq(A * weight[:, None], target * weight, rcond=None)[0]])
+    return np.concatenate([-half[::-1], half])
+
+
+_FIR = _design_differentiator(FIR_HALF_LENGTH, FIR_PASS, FIR_STOP)
+
+
+def differentiator_gain(f_over_fs: np.ndarray) -> np.ndarray:
+    """Gain of the ``w1`` estimate relative to the true ``omega_dot`` at ``f / f_s``."""
+    W = 2 * np.pi * np.asarray(f_over_fs, dtype=float)
+    half = _FIR[FIR_HALF_LENGTH:]
+    return 2 * (np.sin(np.outer(W, np.arange(FIR_HALF_LENGTH) + 0.5)) @ half) * np.sinc(W / (2 * np.pi)) / W
+
 
 def rate_derivatives(dtheta: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(w1, w2, w3)`` at the ``N+1`` grid points from ``N`` increments (module docstring)."""
     dtheta = np.asarray(dtheta, dtype=float)
     n = len(dtheta)
-    if n < 4:
-        raise ValueError(f"rate_derivatives needs at least 4 increments, got {n}")
+    L = FIR_HALF_LENGTH
+    if n < 2 * L + 2:
+        raise ValueError(f"rate_derivatives needs at least {2 * L + 2} increments, got {n}")
     w1 = np.empty((n + 1, 3))
-    w1[1:n] = (dtheta[1:] - dtheta[:-1]) / dt**2
-    w1[0], w1[n] = w1[1], w1[n - 1]
+    for a in range(3):  # grid point k uses increments k-L .. k+L-1
+        w1[L:n - L + 1, a] = np.correlate(dtheta[:, a], _FIR, mode="valid") / dt**2
+    w1[:L], w1[n - L + 1:] = w1[L], w1[n - L]
     w2 = np.empty_like(w1)
     w2[1:n] = (w1[2:] - w1[:-2]) / (2 * dt)
     w2[0], w2[n] = w2[1], w2[n - 1]
@@ -72,3 +114,4 @@ def truth_regressors(kind: str, gyro_axes_b: np.ndarray, omega_dot_b: np.ndarray
                      omega_dddot_b: np.ndarray, dt: float) -> np.ndarray:
     """Regressors from exact derivatives at the grid points (ablation only)."""
     return gyro_regressors(kind, gyro_axes_b, omega_dot_b, omega_ddot_b, omega_dddot_b, dt)
+

@@ -57,6 +57,7 @@ so that a static or slowly turning system does not collect a systematic rounding
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from fractions import Fraction
 
@@ -129,7 +130,12 @@ class IncrementCoefficients:
 
 def increment_coefficients(coning: str) -> IncrementCoefficients:
     """The coefficient tables for a coning-correction name (one of :data:`CONING_SAMPLES`)."""
-    n = _check_coning(coning)
+    return _coefficients(_check_coning(coning))
+
+
+@functools.lru_cache(maxsize=None)
+def _coefficients(n: int) -> IncrementCoefficients:
+    """Exact-fraction derivation of the tables, done once per group size."""
     b = [[Fraction(1, 2)] * n for _ in range(n)]
     for (i, j), k in _CONING[n].items():
         b[i][j] += k

@@ -28,10 +28,7 @@ def _perturbed(e):
 def test_residual_zero_at_truth_and_jacobian_matches_perturbation(kind):
     src = AidingSource(kind, 1.0, 1e-9, lever_arm_b=tuple(L))
     m = simulate([src], _truth, 0.5, E.WGS84, np.random.default_rng(0))[0]
-    if kind == "zupt":
-        v0 = np.zeros(3)
-    else:
-        v0 = V
+    v0 = V  # the simulated zero-velocity measurement carries the true (residual) velocity
     dz0, H = predict(m, E.WGS84, POS, v0, C, W, 0.0 * A, 0.0)
     assert np.abs(dz0).max() < 1e-7
     rng = np.random.default_rng(3)

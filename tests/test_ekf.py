@@ -1,0 +1,144 @@
+"""Augmented EKF: regressors against closed forms, K recovery on a lab calibration against
+truth (with the truth-regressor ablation), the compensator, and bad-input handling."""
+import os
+
+import numpy as np
+import pytest
+
+from compensation import aiding
+from compensation.ekf import AugmentedEkf, EkfConfig, FilterDivergence, compensate
+from compensation.regressors import differentiator_gain, measured_regressors, rate_derivatives, truth_regressors
+from ins_sim import earth as E
+from ins_sim.imu_data import ImuData
+from ins_sim.sensors.config import ARCSEC, DEG_PER_SQRT_H, load_sensor_config
+from ins_sim.sensors.triad import SensorTriad
+from ins_sim.strapdown import NavState
+from trajectories import Trajectory
+
+FULL = os.environ.get("INS_SIM_FULL") == "1"
+RATE = 1000.0
+
+
+def test_differentiator_gain_is_flat_in_band_and_suppressed_above():
+    f = np.linspace(1e-3, 0.22, 200)
+    assert np.abs(differentiator_gain(f) - 1.0).max() < 6e-3
+    assert np.abs(differentiator_gain(np.linspace(0.36, 0.5, 50))).max() < 0.05
+    # the same on data: exact increments of a tone, against its closed-form acceleration
+    dt, w, a = 1e-3, 2 * np.pi * 97.0, 0.01
+    t = dt * np.arange(2001)
+    # rate a w sin(w t): exact increments a (cos w t_k - cos w t_k+1), acceleration a w^2 cos(w t)
+    dtheta = (a * np.cos(w * t[:-1]) - a * np.cos(w * t[1:]))[:, None] * np.ones(3)
+    w1 = rate_derivatives(dtheta, dt)[0]
+    exact = a * w**2 * np.cos(w * t)
+    core = slice(40, -40)
+    gain = differentiator_gain(np.array([97.0 * dt]))[0]
+    assert np.allclose(w1[core, 0], gain * exact[core], rtol=0, atol=1e-9 * a * w**2)
+
+
+def _lab(seed: int, t_end: float, overrides: dict | None = None):
+    ov = {"triad.nav_rate_hz": RATE}
+    ov.update(overrides or {})
+    cfg = load_sensor_config("navigation-grade", overrides=ov)
+    traj = Trajectory.from_catalogue("lab-calibration")
+    chunks = list(traj.iter_motion(RATE, chunk_s=5.0, t_end=t_end))
+    imu = ImuData.concatenate([SensorTriad(cfg, np.random.default_rng(seed)).process(c) for c in chunks])
+
+    def truth(t):
+        tr = traj.evaluate(np.asarray(t), 0)
+        return tr.pos, tr.v_n, tr.C_nb, tr.omega[0]
+
+    sources = [aiding.AidingSource("attitude", 100.0, 0.1 * ARCSEC), aiding.AidingSource("zupt", 10.0, 1e-3)]
+    ms = aiding.simulate(sources, truth, t_end, E.WGS84, np.random.default_rng(1000 + seed))
+    cat = lambda f: np.concatenate([getattr(chunks[0], f)] + [getattr(c, f)[1:] for c in chunks[1:]])  # noqa: E731
+    return imu, ms, cat, cfg
+
+
+def _ekf(cfg) -> AugmentedEkf:
+    g = cfg.gyros[0]
+    return AugmentedEkf(EkfConfig(dynamic_error="rigid", gyro_errors="full",
+                                  arw_rad_per_sqrt_s=g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H,
+                                  gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC,
+                                  sigma_gyro_bias0_rad_per_s=3 * 0.005 * np.pi / 180 / 3600), E.WGS84)
+
+
+def test_raw_output_overstates_the_regressor_by_the_transmissibility():
+    """The gyro output carries the dynamic error itself: for a tone its rate is
+    omega (1 - K1 W^2), so regressors from raw output are too large by -K1 W^2 = (f/f_n)^2."""
+    imu, _, cat, cfg = _lab(0, 6.0, {"gyro.arw_deg_per_sqrt_h": 0.0, "gyro.scale_factor_arcsec_per_pulse": 0.01})
+    axes = np.array(imu.metadata["sensor_truth"]["gyro_axes_b"])
+    Rm = measured_regressors("rigid", axes, imu.dtheta, imu.dt)
+    Rt = truth_regressors("rigid", axes, cat("omega_dot_ib_b"), cat("omega_ddot_ib_b"), cat("omega_dddot_ib_b"), imu.dt)
+    a, b = np.cumsum(Rm[:, 0, 0])[200:-200], np.cumsum(Rt[:, 0, 0])[200:-200]
+    slope = (a @ b) / (b @ b)
+    # energy-weighted (f/f_n)^2 of the x tones (5, 17, 43, 97, 150 Hz, equal omega_dot amplitude)
+    f = np.array([5.0, 17.0, 43.0, 97.0, 150.0])
+    expected = np.mean((f / cfg.gyros[0].natural_frequency_hz) ** 2 * differentiator_gain(f / RATE)) + np.mean(
+        differentiator_gain(f / RATE))
+    assert slope == pytest.approx(expected, rel=3e-3)
+    assert slope > 1.04
+
+
+@pytest.mark.parametrize("seed", [0] if not FULL else list(range(5)))
+def test_lab_calibration_recovers_K1_of_the_excited_gyro(seed):
+    """First 20 s of lab-calibration (vibration about x, 1 kHz, navigation-grade preset with
+    its misalignments, ARW and 2.42" pulses; 0.1" attitude reference at 100 Hz): K1 of gyro x
+    within 2% of truth and within 3 sigma, from measured regressors; the truth-regressor
+    ablation is no better than the statistical sigma allows."""
+    imu, ms, cat, cfg = _lab(seed, 20.0)
+    init = NavState(0.0, imu.pos[0], imu.v_n[0], imu.C_nb[0])
+    res = _ekf(cfg).run(imu, ms, init)
+    k_true, k_hat, k_sig = res.K_true[0, 0], res.K_hat[0, 0], res.K_sigma[0, 0]
+    assert abs(k_hat - k_true) < 0.02 * abs(k_true), (k_hat, k_true)
+    assert abs(k_hat - k_true) < 3 * k_sig, (k_hat, k_true, k_sig)
+    assert k_sig < 0.01 * abs(k_true)
+    axes = np.array(imu.metadata["sensor_truth"]["gyro_axes_b"])
+    Rt = truth_regressors("rigid", axes, cat("omega_dot_ib_b"), cat("omega_ddot_ib_b"), cat("omega_dddot_ib_b"), imu.dt)
+    ab = _ekf(cfg).run(imu, ms, init, regressors=Rt)
+    assert abs(ab.K_hat[0, 0] - k_true) < 3 * ab.K_sigma[0, 0]
+    # scale-factor error of gyro x separated from K1 (2 ppm true): under one tone K1 looks like a
+    # scale-factor error -K1 W^2 (PHYSICS.md §5), 170 ppm at the lowest tone (5 Hz); the
+    # multi-tone motion pins the scale factor far below that
+    sf_true = imu.metadata["sensor_truth"]["gyro_scale_factor_error"][0]
+    sf_sigma = res.sensor_sigma["gyro_scale_factor"][0]
+    assert abs(res.sensor_hat["gyro_scale_factor"][0] - sf_true) < 3 * sf_sigma
+    assert sf_sigma < 0.05 * abs(k_true) * (2 * np.pi * 5.0) ** 2
+    # the gate throws out the rare innovations where a slowly turning gyro emits a pulse (the
+    # sawtooth remainder is not Gaussian, see compensation.ekf): well under 1% of updates
+    n_att = sum(m.kind == "attitude" for m in ms)
+    assert len(res.rejected) < 0.01 * n_att
+
+
+def test_compensator_inverts_the_sensor_model():
+    rng = np.random.default_rng(4)
+    true = rng.normal(size=(50, 3)) * 1e-3
+    dv_true = rng.normal(size=(50, 3)) * 1e-2
+    b_g, b_a = np.array([1e-6, -2e-6, 3e-6]), np.array([1e-3, 2e-3, -1e-3])
+    M = np.array([[2e-5, 1e-5, 0.0], [-3e-5, 1e-5, 2e-5], [0.0, 4e-6, -1e-5]])
+    R = rng.normal(size=(50, 3, 3))
+    K = np.array([[-1.7e-7, 1e-11, 2e-11], [-1.3e-7, 0.0, 0.0], [-9e-8, 0.0, 0.0]])
+    dt = 5e-3
+    dyn = np.einsum("njp,jp->nj", R, K)
+    meas = true @ (np.eye(3) + M).T + b_g * dt + dyn
+    dth, dv = compensate(meas, dv_true + b_a * dt, dt, b_g, b_a, M, K, R)
+    assert np.allclose(dth, true, atol=1e-17) and np.allclose(dv, dv_true, atol=1e-16)
+
+
+def test_bad_inputs_and_divergence_are_reported():
+    imu, ms, _, cfg = _lab(1, 3.0)
+    init = NavState(0.0, imu.pos[0], imu.v_n[0], imu.C_nb[0])
+    ekf = _ekf(cfg)
+    with pytest.raises(ValueError, match="out of time order"):
+        ekf.run(imu, [ms[3], ms[1]], init)
+    late = aiding.Measurement("zupt", 99.0, np.zeros(3), np.eye(3))
+    with pytest.raises(ValueError, match="outside the IMU record"):
+        ekf.run(imu, [late], init)
+    with pytest.raises(ValueError, match="propagation_samples"):
+        EkfConfig(propagation_samples=3)
+    with pytest.raises(ValueError, match="sigma_K0_s2"):
+        EkfConfig(sigma_K0_s2=float("nan"))
+    # an attitude reference that is off by 10 degrees: every update is gated out, then the run stops
+    bad = [aiding.Measurement("attitude", m.t, m.z @ np.array([[1, 0, 0], [0, np.cos(0.17), -np.sin(0.17)],
+                                                                 [0, np.sin(0.17), np.cos(0.17)]]), m.R)
+           for m in ms if m.kind == "attitude"]
+    with pytest.raises(FilterDivergence, match="consecutive measurements rejected"):
+        ekf.run(imu, bad, init)
