@@ -173,9 +173,9 @@ class _Run:
     K: np.ndarray
     state: NavState
     k: int = 0
-    last_dtheta: np.ndarray = field(default_factory=lambda: np.zeros(3))
     last_acc: np.ndarray = field(default_factory=lambda: np.zeros(3))
     consecutive: int = 0
+    imu: ImuData | None = None
     w1_raw: np.ndarray | None = None
     R_raw: np.ndarray | None = None
     angle: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -283,6 +283,7 @@ class AugmentedEkf:
         kf.P = self._initial_covariance()
         run = _Run(kf, Strapdown(initial, dt, self.earth, c.coning), np.zeros(3), np.zeros(3), np.zeros((3, 3)),
                    np.zeros((3, self.p)), initial)
+        run.imu = imu
         if self.p and regressors is None:
             w1, w2, w3 = rate_derivatives(imu.dtheta, dt)
             run.w1_raw = w1
@@ -361,7 +362,6 @@ class AugmentedEkf:
                 run.lo, run.hi = np.minimum(run.lo, cum.min(axis=0)), np.maximum(run.hi, cum.max(axis=0))
             run.kf.predict(F=Phi, Q=self._process_noise(T))
             self._check(run.kf, float(sol.t[-1]))
-            run.last_dtheta = dth[-1]
             run.last_acc = (sol.v_n[-1] - before.v_n) / T
             run.state = NavState(float(sol.t[-1]), sol.pos[-1], sol.v_n[-1], sol.C_nb[-1])
             run.k = m_end
@@ -371,7 +371,7 @@ class AugmentedEkf:
         """Gate, update, feed back (module docstring)."""
         c, kf, st = self.config, run.kf, run.state
         dt = run.sd.dt
-        dz, H_nav = aiding.predict(m, self.earth, st.pos, st.v_n, st.C_nb, run.last_dtheta / dt, run.last_acc,
+        dz, H_nav = aiding.predict(m, self.earth, st.pos, st.v_n, st.C_nb, self._rate_at(run, m.t), run.last_acc,
                                    m.t - st.t)
         H = np.zeros((3, self.n))
         H[:, :N_NAV] = H_nav
@@ -417,6 +417,16 @@ class AugmentedEkf:
         for lst in (run.idx, run.pos, run.v, run.C, run.P_att, run.sigma):
             lst.pop()
         self._record(run)
+
+    def _rate_at(self, run: _Run, t: float) -> np.ndarray:
+        """Body rate at time ``t`` by quadratic interpolation of the mean rates of the three
+        intervals around it (error ~ omega_dddot dt^2/8, against omega_dot dt/2 for the last
+        increment alone: it matters for the lever-arm velocity under vibration)."""
+        imu, dt = run.imu, run.sd.dt
+        j = int(np.clip(np.floor((t - imu.t[0]) / dt), 1, imu.n_intervals - 2))
+        x = (t - (imu.t[0] + (j + 0.5) * dt)) / dt  # offset from the middle of interval j, in samples
+        r = imu.dtheta[j - 1:j + 2] / dt
+        return r[1] + 0.5 * x * (r[2] - r[0]) + 0.5 * x * x * (r[2] - 2.0 * r[1] + r[0])
 
     def _record(self, run: _Run) -> None:
         st, P = run.state, run.kf.P
