@@ -142,3 +142,46 @@ def test_bad_inputs_and_divergence_are_reported():
            for m in ms if m.kind == "attitude"]
     with pytest.raises(FilterDivergence, match="consecutive measurements rejected"):
         ekf.run(imu, bad, init)
+
+
+def test_gnss_aided_field_isolator_is_consistent():
+    """field-isolator (random angular vibration 20-60 Hz, turns; 400 Hz IMU, K x10 by lowering
+    f_n by sqrt(10)), GNSS position + velocity at 1 Hz with a 1 m lever arm at times off the IMU
+    grid: mean NIS of each kind inside its 99% chi-square interval, no gating, and every K
+    coefficient within 3 sigma of truth (over 2 minutes K is barely observable and the
+    reported sigma says so)."""
+    from scipy.stats import chi2
+
+    rate, t_end = 400.0, 120.0
+    ov = {"triad.nav_rate_hz": rate}
+    for a, f in zip("xyz", (380.0, 440.0, 560.0)):
+        ov[f"gyro.{a}.natural_frequency_hz"] = f / np.sqrt(10.0)
+    cfg = load_sensor_config("navigation-grade", overrides=ov)
+    traj = Trajectory.from_catalogue("field-isolator")
+    imu = ImuData.concatenate([SensorTriad(cfg, np.random.default_rng(3)).process(c)
+                               for c in traj.iter_motion(rate, chunk_s=10.0, t_end=t_end)])
+
+    def truth(t):
+        tr = traj.evaluate(np.asarray(t), 0)
+        return tr.pos, tr.v_n, tr.C_nb, tr.omega[0]
+
+    arm = (0.5, 0.2, -0.8)
+    sources = [aiding.AidingSource("gnss_position", 1.0, 0.5, offset_s=0.37, lever_arm_b=arm),
+               aiding.AidingSource("gnss_velocity", 1.0, 0.02, offset_s=0.37, lever_arm_b=arm)]
+    ms = aiding.simulate(sources, truth, t_end, E.WGS84, np.random.default_rng(7))
+    g = cfg.gyros[0]
+    ekf = AugmentedEkf(EkfConfig(
+        dynamic_error="rigid", propagation_samples=40, sigma_K0_s2=1e-5, sigma_attitude0_rad=1e-3,
+        sigma_velocity0_m_per_s=0.1, sigma_position0_m=1.0, arw_rad_per_sqrt_s=g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H,
+        vrw_m_per_s_per_sqrt_s=cfg.accels[0].vrw_m_per_s_per_sqrt_h / 60.0, accel_bias_rw_m_per_s2_per_sqrt_s=1e-6,
+        gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC, sigma_gyro_bias0_rad_per_s=3 * 0.005 * np.pi / 180 / 3600),
+        E.WGS84)
+    res = ekf.run(imu, ms, NavState(0.0, imu.pos[0], imu.v_n[0], imu.C_nb[0]))
+    assert not res.rejected
+    for kind in ("gnss_position", "gnss_velocity"):
+        nis = res.nis[kind]
+        n = len(nis)
+        lo, hi = chi2.ppf([0.005, 0.995], 3 * n) / n
+        assert n >= 119 and lo < nis.mean() < hi, (kind, nis.mean(), lo, hi)
+    z = (res.K_hat - res.K_true) / res.K_sigma
+    assert np.all(np.abs(z) < 3.0), z
