@@ -1,0 +1,63 @@
+"""Throughput of the augmented EKF: IMU samples/s for a GNSS-aided record.
+
+    python benchmarks/bench_ekf.py [--seconds 600] [--rate-hz 200] [--gnss-hz 1] [--steps 20 40 100]
+
+Simulates ``field-isolator`` with the navigation-grade preset in model mode (not timed), then
+times the filter (rigid K: 27 states with scale factors, 33 with the full gyro matrix) for
+each propagation step length. Prints samples/s and the ratio to the 100 k/s target.
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from compensation import aiding
+from compensation.ekf import AugmentedEkf, EkfConfig
+from ins_sim import earth as E
+from ins_sim.imu_data import ImuData
+from ins_sim.sensors.config import ARCSEC, DEG_PER_SQRT_H, load_sensor_config
+from ins_sim.sensors.triad import SensorTriad
+from ins_sim.strapdown import NavState
+from trajectories import Trajectory
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=600.0)
+    ap.add_argument("--rate-hz", type=float, default=200.0)
+    ap.add_argument("--gnss-hz", type=float, default=1.0)
+    ap.add_argument("--steps", type=int, nargs="+", default=[20, 40, 100])
+    args = ap.parse_args()
+    cfg = load_sensor_config("navigation-grade", overrides={"triad.nav_rate_hz": args.rate_hz})
+    traj = Trajectory.from_catalogue("field-isolator")
+    imu = ImuData.concatenate([SensorTriad(cfg, np.random.default_rng(0)).process(c)
+                               for c in traj.iter_motion(args.rate_hz, chunk_s=20.0, t_end=args.seconds)])
+
+    def truth(t):
+        tr = traj.evaluate(np.asarray(t), 0)
+        return tr.pos, tr.v_n, tr.C_nb, tr.omega[0]
+
+    sources = [aiding.AidingSource("gnss_position", args.gnss_hz, 0.5, offset_s=0.37 / args.gnss_hz),
+               aiding.AidingSource("gnss_velocity", args.gnss_hz, 0.02, offset_s=0.37 / args.gnss_hz)]
+    ms = aiding.simulate(sources, truth, args.seconds, E.WGS84, np.random.default_rng(1))
+    g = cfg.gyros[0]
+    init = NavState(0.0, imu.pos[0], imu.v_n[0], imu.C_nb[0])
+    print(f"record: {imu.n_intervals} IMU samples at {args.rate_hz:g} Hz, {len(ms)} GNSS measurements")
+    for gyro_errors in ("scale_factor", "full"):
+        for steps in args.steps:
+            ekf = AugmentedEkf(EkfConfig(dynamic_error="rigid", gyro_errors=gyro_errors, propagation_samples=steps,
+                                         sigma_attitude0_rad=1e-3, sigma_velocity0_m_per_s=0.1, sigma_position0_m=1.0,
+                                         arw_rad_per_sqrt_s=g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H,
+                                         gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC), E.WGS84)
+            t0 = time.perf_counter()
+            ekf.run(imu, ms, init)
+            wall = time.perf_counter() - t0
+            rate = imu.n_intervals / wall
+            print(f"{ekf.n:3d} states, step {steps:4d} samples: {wall:7.2f} s, {rate / 1e3:8.1f} k samples/s "
+                  f"({rate / 1e5:.2f} x the 100 k/s target)")
+
+
+if __name__ == "__main__":
+    main()
