@@ -28,9 +28,9 @@ import numpy as np
 
 from ins_sim import earth as E
 from ins_sim.metrics import position_error_n
-from ins_sim.rotations import attitude_error_n, rotvec_to_dcm
+from ins_sim.rotations import attitude_error_n, rotvec_to_dcm, rotvec_to_dcm3, skew3
 
-from .ins_error_model import DR, DV, N_NAV, PHI, skew
+from .ins_error_model import DR, DV, N_NAV, PHI
 
 KINDS = ("gnss_position", "gnss_velocity", "attitude", "zupt")
 
@@ -132,7 +132,7 @@ def predict(m: Measurement, earth: E.EarthModel, pos: np.ndarray, v_n: np.ndarra
     ``omega_nb_b``.
     """
     H = np.zeros((3, N_NAV))
-    C_t = C_nb @ rotvec_to_dcm(omega_nb_b * tau)
+    C_t = C_nb @ rotvec_to_dcm3(omega_nb_b * tau)
     v_t = v_n + a_n * tau
     if m.kind == "gnss_position":
         l_n = C_t @ m.lever_arm_b
@@ -142,12 +142,12 @@ def predict(m: Measurement, earth: E.EarthModel, pos: np.ndarray, v_n: np.ndarra
         else:
             dz = pos + d_n - m.z
         H[:, DR] = np.eye(3)
-        H[:, PHI] = skew(l_n)  # C_est l = C l + (C l) x phi
+        H[:, PHI] = skew3(l_n)  # C_est l = C l + (C l) x phi
     elif m.kind == "gnss_velocity":
         lv_n = C_t @ np.cross(omega_nb_b, m.lever_arm_b)
         dz = v_t + lv_n - m.z
         H[:, DV] = np.eye(3)
-        H[:, PHI] = skew(lv_n)
+        H[:, PHI] = skew3(lv_n)
     elif m.kind == "attitude":
         dz = attitude_error_n(C_t, m.z)
         H[:, PHI] = np.eye(3)

@@ -63,7 +63,7 @@ from scipy.stats import chi2
 from ins_sim import earth as E
 from ins_sim.imu_data import ImuData
 from ins_sim.metrics import NavErrors, nav_errors
-from ins_sim.rotations import rotvec_to_dcm
+from ins_sim.rotations import rotvec_to_dcm3
 from ins_sim.strapdown import CONING_SAMPLES, NavState, Strapdown
 
 from . import aiding
@@ -144,6 +144,16 @@ class EkfConfig:
             raise ValueError(f"EkfConfig.gate_probability = {self.gate_probability!r}: must be in (0.5, 1)")
 
 
+def _offset(earth: E.EarthModel, pos: np.ndarray, d_n: np.ndarray) -> np.ndarray:
+    """``pos`` moved by the small NED vector ``d_n`` (first order in ``d_n/R``: exact to 1e-7 m
+    for the metre-level corrections of a feedback step)."""
+    if isinstance(earth, E.FlatEarth):
+        return pos + d_n
+    r_m, r_n = E.principal_radii(pos[0])
+    h = pos[2]
+    return pos + np.array([d_n[0] / (r_m + h), d_n[1] / ((r_n + h) * np.cos(pos[0])), -d_n[2]])
+
+
 def n_coefficients(kind: str | None) -> int:
     """Identifiable coefficients per gyro of a dynamic-error model (0 for ``None``)."""
     from ins_sim.sensors.dynamic_error import IDENTIFIABLE_NAMES
@@ -161,6 +171,16 @@ def compensate(dtheta: np.ndarray, dv: np.ndarray, dt: float, b_g: np.ndarray, b
     return (dtheta - b_g * dt - dyn) @ np.linalg.inv(np.eye(3) + M).T, dv - b_a * dt
 
 
+@dataclass(frozen=True)
+class _Nav:
+    """Navigation state at an epoch (internal: no validation on the hot path)."""
+
+    t: float
+    pos: np.ndarray
+    v_n: np.ndarray
+    C_nb: np.ndarray
+
+
 @dataclass
 class _Run:
     """Mutable state of one filtering run."""
@@ -171,7 +191,7 @@ class _Run:
     b_a: np.ndarray
     M: np.ndarray
     K: np.ndarray
-    state: NavState
+    state: _Nav
     k: int = 0
     last_acc: np.ndarray = field(default_factory=lambda: np.zeros(3))
     consecutive: int = 0
@@ -282,7 +302,7 @@ class AugmentedEkf:
         kf.x = np.zeros((self.n, 1))
         kf.P = self._initial_covariance()
         run = _Run(kf, Strapdown(initial, dt, self.earth, c.coning), np.zeros(3), np.zeros(3), np.zeros((3, 3)),
-                   np.zeros((3, self.p)), initial)
+                   np.zeros((3, self.p)), _Nav(initial.t, initial.pos, initial.v_n, initial.C_nb))
         run.imu = imu
         if self.p and regressors is None:
             w1, w2, w3 = rate_derivatives(imu.dtheta, dt)
@@ -363,7 +383,7 @@ class AugmentedEkf:
             run.kf.predict(F=Phi, Q=self._process_noise(T))
             self._check(run.kf, float(sol.t[-1]))
             run.last_acc = (sol.v_n[-1] - before.v_n) / T
-            run.state = NavState(float(sol.t[-1]), sol.pos[-1], sol.v_n[-1], sol.C_nb[-1])
+            run.state = _Nav(float(sol.t[-1]), sol.pos[-1], sol.v_n[-1], sol.C_nb[-1])
             run.k = m_end
             self._record(run)
 
@@ -400,10 +420,9 @@ class AugmentedEkf:
         self._check(kf, m.t)
         # feedback: the true state is the estimate minus the estimated error
         x = kf.x.ravel() * self.scales
-        U, _, Vt = np.linalg.svd(rotvec_to_dcm(x[0:3]) @ st.C_nb)
-        pos = E.ned_to_lla(-x[6:9], st.pos) if isinstance(self.earth, E.Wgs84) else st.pos - x[6:9]
-        run.state = NavState(st.t, pos, st.v_n - x[3:6], U @ Vt)
-        run.sd = Strapdown(run.state, dt, self.earth, c.coning)
+        pos = _offset(self.earth, st.pos, -x[6:9])
+        run.sd.correct(x[0:3], x[3:6], pos)
+        run.state = _Nav(st.t, pos, st.v_n - x[3:6], rotvec_to_dcm3(x[0:3]) @ st.C_nb)
         run.b_g = run.b_g + x[self.sl_bg]
         run.b_a = run.b_a + x[self.sl_ba]
         for q_i, (i, j) in enumerate(self.m_pairs):

@@ -27,12 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from ins_sim import earth as E
-
-def skew(v: np.ndarray) -> np.ndarray:
-    """``[v x]`` of one 3-vector (a fast scalar version of :func:`ins_sim.rotations.skew`)."""
-    x, y, z = float(v[0]), float(v[1]), float(v[2])
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-
+from ins_sim.rotations import skew3 as skew
 
 #: Indices of the navigation error blocks.
 PHI, DV, DR = slice(0, 3), slice(3, 6), slice(6, 9)

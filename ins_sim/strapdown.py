@@ -268,6 +268,21 @@ class Strapdown:
         """State at the last update epoch (pending samples are not included)."""
         return NavState(self._t0 + self._n_used * self.dt, self._pos.copy(), self._v.copy(), quat_to_dcm(self._q))
 
+    def correct(self, phi_n: np.ndarray, dv_n: np.ndarray, pos: np.ndarray) -> None:
+        """Closed-loop feedback at the current epoch: remove an estimated attitude error
+        ``phi_n`` (``C_nb <- exp([phi_n x]) C_nb``, the phi convention of
+        :mod:`ins_sim.rotations`), subtract ``dv_n`` and set the position to ``pos``.
+
+        Only between update epochs (no samples pending), so the correction applies to a
+        well-defined state.
+        """
+        if len(self._pending_dtheta):
+            raise ValueError(f"Strapdown.correct: {len(self._pending_dtheta)} samples are pending; correct only at an update epoch")
+        q = quat_multiply(rotvec_to_quat(np.asarray(phi_n, dtype=float)), self._q)
+        self._q = q / np.linalg.norm(q)
+        self._v = self._v - np.asarray(dv_n, dtype=float)
+        self._pos = np.array(pos, dtype=float)
+
     def run(self, dtheta_b: np.ndarray, dv_b: np.ndarray) -> NavSolution:
         """Consume ``(n, 3)`` gyro and accelerometer increments; return the new update epochs."""
         dtheta_b, dv_b = _check_increments(dtheta_b, dv_b)
