@@ -282,3 +282,17 @@ def test_integrate_includes_initial_epoch_and_rejects_partial_group():
     np.testing.assert_array_equal(sol.pos[0], s0.pos)
     with pytest.raises(ValueError, match="7 samples is not a multiple of 3"):
         integrate(s0, np.zeros((7, 3)), np.zeros((7, 3)), 0.01, FlatEarth(), "three-sample")
+
+
+def test_correct_applies_feedback_in_the_phi_convention():
+    C = euler_to_dcm([0.1, -0.2, 0.3])
+    sd = Strapdown(NavState(0.0, [0.7, 0.1, 10.0], [1.0, 2.0, 3.0], C), 0.01, WGS84, "two-sample")
+    phi = np.array([1e-4, -2e-4, 3e-4])
+    sd.correct(phi, np.array([0.1, 0.2, 0.3]), [0.7, 0.1, 11.0])
+    st = sd.state
+    assert np.allclose(st.C_nb, rotvec_to_dcm(phi) @ C, atol=1e-15)
+    assert np.allclose(attitude_error_n(C, st.C_nb), phi, atol=1e-15)  # the removed error
+    assert np.allclose(st.v_n, [0.9, 1.8, 2.7]) and st.pos[2] == 11.0
+    sd.run(np.zeros((1, 3)), np.zeros((1, 3)))  # one sample pending in a two-sample group
+    with pytest.raises(ValueError, match="pending"):
+        sd.correct(phi, np.zeros(3), st.pos)
