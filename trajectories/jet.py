@@ -14,6 +14,9 @@ Recurrences used (``u``, ``v`` input jets, ``k >= 1``):
 - square root ``s_k = (u_k - sum_{j=1..k-1} s_j s_{k-j}) / (2 s_0)``;
 - sine/cosine ``s_k = (1/k) sum_j j u_j c_{k-j}``, ``c_k = -(1/k) sum_j j u_j s_{k-j}``;
 - arctangent ``a' = u' / (1 + u^2)`` integrated term by term.
+
+The same recurrences are compiled point-wise (one sample's coefficient vector at a time) in
+:mod:`.trajectory`; this class is their vectorised numpy reference.
 """
 from __future__ import annotations
 

@@ -12,7 +12,8 @@ Every motion in ins-sim is built from three primitives:
   vibration in and out over ``T_r``, so an enveloped tone is C3 too.
 
 All functions take a time array ``t`` (s) and the jet order ``P`` and return a
-:class:`~trajectories.jet.Jet` of shape ``(P+1, len(t))``.
+:class:`~trajectories.jet.Jet` of shape ``(P+1, len(t))``. ``RAMP_TABLE`` holds the
+smoothstep polynomials and their derivatives for the compiled evaluator in :mod:`.trajectory`.
 """
 from __future__ import annotations
 
@@ -63,6 +64,24 @@ def _after_poly(n_int: int) -> np.ndarray:
 
 _INSIDE = [_S, P.polyint(_S), P.polyint(_S, 2)]
 _AFTER = [_after_poly(n) for n in range(3)]
+
+
+#: Highest jet order ``RAMP_TABLE`` supports.
+RAMP_MAX_ORDER = 8
+
+
+def _ramp_tables() -> np.ndarray:
+    """``D[after, n_int, k, j]``: coefficient of ``u^j`` in ``poly^(k)(u) / k!``."""
+    d = np.zeros((2, 3, RAMP_MAX_ORDER + 1, 10))
+    for after, polys in enumerate((_INSIDE, _AFTER)):
+        for n_int, c in enumerate(polys):
+            for k in range(RAMP_MAX_ORDER + 1):
+                d[after, n_int, k, : len(c)] = c / factorial(k)
+                c = P.polyder(c) if len(c) > 1 else np.zeros(1)
+    return d
+
+
+RAMP_TABLE = _ramp_tables()
 
 
 def smoothstep(t: np.ndarray, t0: float, duration: float, order: int, n_int: int = 0) -> Jet:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -24,7 +25,7 @@ from ins_sim.rotations import euler_to_dcm, skew
 
 from . import jet as J
 from .jet import Jet
-from .profiles import _AFTER, _INSIDE, envelope, smoothstep, tones
+from .profiles import _AFTER, _INSIDE, RAMP_TABLE, envelope, smoothstep, tones
 from .spec import MotionSpec, Segment
 
 #: Nominal gravity used only to set the bank angle of coordinated turns, m/s^2.
@@ -203,10 +204,61 @@ class Program:
                 self.heading0 + sum(r.value(t) for r in self.heading_ramps),
                 self.fpa0 + sum(r.value(t) for r in self.fpa_ramps))
 
+    @cached_property
+    def _ramp_rows(self) -> np.ndarray:
+        """All path ramps as rows ``(q, t0, duration, delta, n_int)``."""
+        rows = [(q, r.t0, r.duration, r.delta, r.n_int)
+                for q, ramps in enumerate((self.speed_ramps, self.heading_ramps, self.fpa_ramps)) for r in ramps]
+        return np.array(rows, dtype=float).reshape(-1, 5)
+
+    def path_table(self, t_lo: float, t_hi: float) -> tuple[np.ndarray, np.ndarray]:
+        """The path on ``[t_lo, t_hi]`` for the compiled evaluator: ``(base, ramps)``.
+
+        ``base[q]`` (``q`` = speed, heading, flight-path angle) holds Taylor coefficients in
+        ``t - t_lo`` of the initial value plus every ramp already finished at ``t_lo``
+        (beyond its end a ramp is a polynomial of degree ``n_int <= 2``, so three
+        coefficients are exact); ``ramps`` rows ``(q, t0, duration, delta, n_int)`` are the
+        ramps that are not finished at ``t_lo`` and start before ``t_hi``.
+        """
+        rows = self._ramp_rows
+        base = np.zeros((3, 3))
+        base[:, 0] = (self.speed0, self.heading0, self.fpa0)
+        q, t0, dur, delta, n_int = rows.T
+        done = t0 + dur <= t_lo
+        if np.any(done):
+            n_i = n_int[done].astype(int)
+            u = (t_lo - t0[done]) / dur[done]
+            tab = RAMP_TABLE[1, n_i, :3, :3]  # (n, k, j): after-polynomials, degree <= 2
+            poly = tab[..., 0] + u[:, None] * (tab[..., 1] + u[:, None] * tab[..., 2])
+            coef = (delta[done] * dur[done] ** n_i)[:, None] * poly / dur[done][:, None] ** np.arange(3)
+            np.add.at(base, q[done].astype(int), coef)
+        return base, np.ascontiguousarray(rows[~done & (t0 < t_hi)])
+
+    @cached_property
+    def profile_knots(self) -> np.ndarray:
+        """Every time where a term switches polynomial piece (ramp starts and ends, envelope
+        corners): the points where the fourth derivative of a C3 profile may jump."""
+        knots = set(self.knots.tolist()) | set(self._ramp_rows[:, 1]) | set(self._ramp_rows[:, 1] + self._ramp_rows[:, 2])
+        for term in self.rotations + self.offsets:
+            for r in getattr(term, "ramps", ()):
+                knots |= {r.t0, r.t0 + r.duration}
+            ramp = getattr(term, "ramp_s", 0.0)
+            if ramp:
+                w = term.window
+                knots |= {w.start, w.start + ramp, w.end - ramp, w.end}
+        return np.array(sorted(k for k in knots if math.isfinite(k)))
+
+    @cached_property
+    def _window_table(self) -> np.ndarray:
+        """Rows ``(start, end, f_max_hz)`` of every term's active window."""
+        windows = [r.window for r in self.rotations] + [o.window for o in self.offsets] + list(self.path_windows)
+        return np.array([(w.start, w.end, w.f_max_hz) for w in windows], dtype=float).reshape(-1, 3)
+
     def f_max_hz(self, t_lo: float, t_hi: float) -> float:
         """Highest frequency content of the terms active in ``[t_lo, t_hi]`` (for quadrature)."""
-        windows = [r.window for r in self.rotations] + [o.window for o in self.offsets] + list(self.path_windows)
-        return max([w.f_max_hz for w in windows if w.overlaps(t_lo, t_hi)], default=0.0)
+        w = self._window_table
+        active = (w[:, 1] > t_lo) & (w[:, 0] < t_hi)  # Window.overlaps
+        return float(w[active, 2].max()) if np.any(active) else 0.0
 
 
 def _cone_frame(axis: np.ndarray) -> np.ndarray:

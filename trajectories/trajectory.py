@@ -16,12 +16,25 @@ How the truth is made exact and independent of any strapdown discretisation:
    ``f_b = C_nb^T (dv_n/dt + (2 omega_ie_n + omega_en_n) x v_n - g_n)`` with the same Earth
    model the navigator uses (WGS-84 normal gravity or the flat Earth).
 4. Increments ``dtheta_b = int omega_ib_b dt`` and ``dv_b = int f_b dt`` over each sample
-   interval come from Gauss-Legendre quadrature of those analytic rates: 4 nodes when
+   interval. Slow content (``2 pi f_max h <= 0.05``, ``f_max`` the highest frequency of the
+   terms active in the chunk): two-point Hermite quadrature from the analytic derivatives
+   0..3 of both rates at the grid points (exact for degree 7; error
+   ``h^9 x^(8) (4!)^2 / (8! 9!)``, relative below 1e-17), except on intervals that touch a
+   profile knot, where the rate's third derivative may jump (the bank of a turn is C3, so
+   the roll rate is C2) and those use the Gauss-Legendre rule below. Otherwise
+   Gauss-Legendre quadrature of the rates at interior nodes: 4 nodes when
    ``2 pi f_max h <= 0.15`` and otherwise 8 nodes on sub-intervals with
    ``2 pi f_max h_sub <= 1.2`` (relative quadrature error below 1e-16 for content up to
-   ``f_max``, the highest frequency of the terms active in the chunk). The only inexactness
-   is where a sample interval straddles a ramp knot (a jump in the fourth derivative of a
-   C3 profile): a relative error of order ``(h/T_ramp)^5``, ~1e-12 for 200 Hz and 1 s ramps.
+   ``f_max``). The only inexactness is where a sample interval straddles a knot strictly
+   inside it (a jump in the fourth derivative of a C3 profile): a relative error of order
+   ``(h/T_ramp)^5``, ~1e-12 for 200 Hz and 1 s ramps.
+
+Speed: steps 1-3 run in compiled point-wise kernels below (numba; the jet recurrences of
+:mod:`.jet` on one sample at a time, no temporaries): ``_path_kernel`` (path attitude,
+velocity, position with the DOP853 dense output evaluated exactly as scipy does) and
+``_rates_kernel`` (body rate, specific force and their derivatives, with WGS-84 gravity as
+a jet of latitude and height). Body rotations and sensor offsets stay numpy jets between the
+two. :meth:`Trajectory._truth_reference` is the numpy-jet reference they are tested against.
 """
 from __future__ import annotations
 
@@ -31,6 +44,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numba import njit, prange
 from scipy.integrate import solve_ivp
 
 from ins_sim import earth as E
@@ -39,11 +53,419 @@ from ins_sim.motion import MotionChunk
 from . import earth_jets as EJ
 from . import jet as J
 from .jet import Jet
+from .profiles import RAMP_MAX_ORDER, RAMP_TABLE
 from .program import G0_BANK, Program, compile_spec
 from .spec import MotionSpec, load_spec
 
 _GL4 = np.polynomial.legendre.leggauss(4)
 _GL8 = np.polynomial.legendre.leggauss(8)
+
+
+def _hermite_weights(m: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """Two-point Hermite quadrature on [0, 1] with derivatives ``0..m-1`` at both ends:
+    ``int_0^1 p = sum_k alpha_k p^(k)(0) + beta_k p^(k)(1)``, exact for degree ``2m - 1``.
+
+    Solved at import from the monomial exactness conditions in exact rational arithmetic
+    (``alpha = [1/2, 3/28, 1/84, 1/1680]``, ``beta_k = (-1)^k alpha_k`` for ``m = 4``).
+    """
+    from fractions import Fraction
+
+    n = 2 * m
+    rows = []
+    for d in range(n):  # p = x^d
+        row = []
+        for k in range(m):  # derivative k at 0, then at 1
+            row.append(Fraction(math.factorial(d)) if k == d else Fraction(0))
+        for k in range(m):
+            row.append(Fraction(math.factorial(d), math.factorial(d - k)) if k <= d else Fraction(0))
+        rows.append(row + [Fraction(1, d + 1)])
+    for col in range(n):  # Gauss-Jordan elimination
+        piv = next(r for r in range(col, n) if rows[r][col] != 0)
+        rows[col], rows[piv] = rows[piv], rows[col]
+        rows[col] = [x / rows[col][col] for x in rows[col]]
+        for r in range(n):
+            if r != col and rows[r][col] != 0:
+                f = rows[r][col]
+                rows[r] = [a - f * b for a, b in zip(rows[r], rows[col])]
+    sol = [rows[r][n] for r in range(n)]
+    return np.array([float(x) for x in sol[:m]]), np.array([float(x) for x in sol[m:]])
+
+
+_HERMITE_A, _HERMITE_B = _hermite_weights(4)
+#: Largest ``2 pi f_max h`` for which increments use two-point Hermite quadrature; its
+#: error is ``h^9 f^(8) (4!)^2 / (8! 9!)`` (Davis & Rabinowitz, *Methods of Numerical
+#: Integration*, 2.7), relative ``4e-8 (w h)^8 < 2e-18`` below this limit.
+HERMITE_MAX_WH = 0.05
+_BLOCK = 256
+#: Earth constants for the compiled kernels, passed as an argument (numba's cache would
+#: otherwise keep stale copies of another module's globals).
+_EARTH_CONSTS = np.array([E.A, E.E2, E.RATE, E.GAMMA_E, E.SOMIGLIANA_K, 2.0 / E.A * (1.0 + E.F + E.M_RATIO),
+                          4.0 * E.F / E.A, 3.0 / E.A**2])
+
+
+# --- compiled point-wise evaluator ------------------------------------------------------
+# The recurrences of :mod:`.jet` on one sample's coefficient vector ``c[0..p]``; ``*_k``
+# computes coefficient ``k`` from coefficients ``< k`` (so Taylor recursions can run
+# coefficient by coefficient), the others fill ``out[0..p]``. Outputs never alias inputs.
+# All compiled code lives in this one file and takes every constant as an argument:
+# numba's on-disk cache is keyed on the source file of the compiled function only.
+@njit(cache=True, inline="always")
+def _mul_k(a, b, k):
+    acc = a[0] * b[k]
+    for j in range(1, k + 1):
+        acc += a[j] * b[k - j]
+    return acc
+
+
+@njit(cache=True, inline="always")
+def _div_k(u_k, v, q, k):
+    """Coefficient ``k`` of ``q = u / v`` given ``u_k`` and ``q_0..q_{k-1}``."""
+    acc = u_k
+    for j in range(1, k + 1):
+        acc -= v[j] * q[k - j]
+    return acc / v[0]
+
+
+@njit(cache=True, inline="always")
+def _sqrt_k(u, s, k):
+    if k == 0:
+        return np.sqrt(u[0])
+    acc = u[k]
+    for j in range(1, k):
+        acc -= s[j] * s[k - j]
+    return acc * 0.5 / s[0]
+
+
+@njit(cache=True, inline="always")
+def _sin_cos_k(u, s, c, k):
+    if k == 0:
+        s[0] = np.sin(u[0])
+        c[0] = np.cos(u[0])
+        return
+    acc_s = 0.0
+    acc_c = 0.0
+    for j in range(1, k + 1):
+        acc_s += j * u[j] * c[k - j]
+        acc_c += j * u[j] * s[k - j]
+    s[k] = acc_s / k
+    c[k] = -acc_c / k
+
+
+@njit(cache=True, inline="always")
+def _mul(a, b, out, p):
+    for k in range(p + 1):
+        out[k] = _mul_k(a, b, k)
+
+
+@njit(cache=True, inline="always")
+def _div(u, v, out, p):
+    for k in range(p + 1):
+        out[k] = _div_k(u[k], v, out, k)
+
+
+@njit(cache=True, inline="always")
+def _sin_cos(u, s, c, p):
+    for k in range(p + 1):
+        _sin_cos_k(u, s, c, k)
+
+
+@njit(cache=True, inline="always")
+def _arctan(u, out, w, da, p):
+    """``out = arctan u`` via ``a' = u' / (1 + u^2)``; ``w``, ``da`` are scratch (length >= p)."""
+    out[0] = np.arctan(u[0])
+    for k in range(p):
+        w[k] = _mul_k(u, u, k) + (1.0 if k == 0 else 0.0)
+        da[k] = _div_k((k + 1) * u[k + 1], w, da, k)
+        out[k + 1] = da[k] / (k + 1)
+
+
+@njit(cache=True, inline="always")
+def _earth_k(lat, hgt, s, c, s2, w, sq, rn, rm, rnh, rmh, k, a_, e2_):
+    """Coefficient ``k`` of ``sin, cos lat``, ``sin^2``, ``w = 1 - e^2 sin^2``, ``sqrt w``,
+    ``R_N = a / sqrt w``, ``R_M = R_N (1 - e^2) / w`` (T&W eq 3.83-3.84), ``R_N + h``, ``R_M + h``."""
+    _sin_cos_k(lat, s, c, k)
+    s2[k] = _mul_k(s, s, k)
+    w[k] = -e2_ * s2[k] + (1.0 if k == 0 else 0.0)
+    sq[k] = _sqrt_k(w, sq, k)
+    rn[k] = _div_k(a_ if k == 0 else 0.0, sq, rn, k)
+    rm[k] = _div_k((1.0 - e2_) * rn[k], w, rm, k)
+    rnh[k] = rn[k] + hgt[k]
+    rmh[k] = rm[k] + hgt[k]
+
+
+@njit(cache=True, inline="always")
+def _ramp_add(t, t0, duration, delta, n_int, table, out, p):
+    """``out += delta * duration^n_int * S_n((t - t0)/duration)`` as a jet in ``t`` to order ``p``
+    (``S_n`` the ``n_int``-fold integral of S, :func:`.profiles.smoothstep`; ``table`` is
+    :data:`.profiles.RAMP_TABLE`)."""
+    u = (t - t0) / duration
+    if u <= 0.0:
+        return
+    inside = u < 1.0
+    tab = table[0 if inside else 1, n_int]
+    deg = (7 if inside else 0) + n_int  # polynomial degree in u
+    scale = delta * duration**n_int
+    for k in range(min(p, deg) + 1):
+        acc = tab[k, deg - k]
+        for j in range(deg - k - 1, -1, -1):
+            acc = acc * u + tab[k, j]
+        out[k] += scale * acc
+        scale /= duration
+
+
+
+@njit(cache=True, inline="always")
+def _dense_position(t, piece_a, seg_off, t_old, h, F, y_old, scale, out):
+    """DOP853 dense output at ``t`` (scipy's ``OdeSolution`` segment choice and
+    ``Dop853DenseOutput`` Horner scheme, operation for operation), divided by ``scale``."""
+    i = np.searchsorted(piece_a, t, side="right") - 1
+    i = min(max(i, 0), len(piece_a) - 1)
+    lo, hi = seg_off[i], seg_off[i + 1]
+    j = np.searchsorted(t_old[lo:hi], t, side="left") - 1
+    j = lo + min(max(j, 0), hi - lo - 1)
+    x = (t - t_old[j]) / h[j]
+    for a in range(3):
+        y = 0.0
+        n_f = F.shape[1]
+        for q in range(n_f):
+            y += F[j, n_f - 1 - q, a]
+            if q % 2 == 0:
+                y *= x
+            else:
+                y *= 1 - x
+        y += y_old[j, a]
+        out[a] = y / scale[a]
+
+
+@njit(cache=True, parallel=True)
+def _path_kernel(t, t_ref, base, ramps, table, p_att, q_v, q_pos, wgs84, mount, mount_id, g0, consts,
+                 piece_a, seg_off, t_old, h, F, y_old, scale, c_out, v_out, pos_out):
+    """Path attitude ``C_nb0 = Rz(chi) Ry(gamma) Rx(bank) C_mount`` (order ``p_att``), path
+    velocity ``V [cos g cos chi, cos g sin chi, -sin g]`` (order ``q_v``) and path position
+    (order ``q_pos``) as jets per sample; the point-wise twin of ``Trajectory._path_velocity``,
+    ``_path_position`` and the path part of ``_attitude`` (module docstring, steps 1-2).
+    Scratch jets are separate 1-D arrays (slicing a 2-D one per sample costs reference counting)."""
+    A_, E2_ = consts[0], consts[1]
+    n_s = len(t)
+    R = max(p_att + 1, q_v)  # callers pass q_v >= q_pos - 1
+    pv = max(p_att, q_v)
+    nb = (n_s + _BLOCK - 1) // _BLOCK
+    for b in prange(nb):
+        L = R + 2
+        spd, chi, gam = np.zeros(L), np.zeros(L), np.zeros(L)
+        sc, cc, sg, cg = np.zeros(L), np.zeros(L), np.zeros(L), np.zeros(L)
+        sr, cr, u, bank = np.zeros(L), np.zeros(L), np.zeros(L), np.zeros(L)
+        w1, w2, t1, t2 = np.zeros(L), np.zeros(L), np.zeros(L), np.zeros(L)
+        spsr, spcr = np.zeros(L), np.zeros(L)
+        e00, e01, e02 = np.zeros(L), np.zeros(L), np.zeros(L)
+        e10, e11, e12 = np.zeros(L), np.zeros(L), np.zeros(L)
+        e20, e21, e22 = np.zeros(L), np.zeros(L), np.zeros(L)
+        v0, v1, v2 = np.zeros(L), np.zeros(L), np.zeros(L)
+        plat, plon, phgt = np.zeros(L), np.zeros(L), np.zeros(L)
+        s, c, s2, w, sq = np.zeros(L), np.zeros(L), np.zeros(L), np.zeros(L), np.zeros(L)
+        rn, rm, rnh, rmh = np.zeros(L), np.zeros(L), np.zeros(L), np.zeros(L)
+        r0, r1, d1 = np.zeros(L), np.zeros(L), np.zeros(L)
+        p0 = np.zeros(3)
+        for i in range(b * _BLOCK, min(n_s, (b + 1) * _BLOCK)):
+            ti = t[i]
+            tau = ti - t_ref
+            for x, q in ((spd, 0), (chi, 1), (gam, 2)):
+                x[:] = 0.0
+                x[0] = base[q, 0] + tau * (base[q, 1] + tau * base[q, 2])
+                x[1] = base[q, 1] + 2.0 * base[q, 2] * tau
+                x[2] = base[q, 2]
+            for r in range(ramps.shape[0]):
+                q = int(ramps[r, 0])
+                x = spd if q == 0 else (chi if q == 1 else gam)
+                _ramp_add(ti, ramps[r, 1], ramps[r, 2], ramps[r, 3], int(ramps[r, 4]), table, x, R)
+            _sin_cos(chi, sc, cc, pv)
+            _sin_cos(gam, sg, cg, pv)
+            # path velocity
+            _mul(spd, cg, t1, q_v)
+            _mul(t1, cc, v0, q_v)
+            _mul(t1, sc, v1, q_v)
+            _mul(spd, sg, v2, q_v)
+            for k in range(q_v + 1):
+                v2[k] = -v2[k]
+                v_out[k, 0, i] = v0[k]
+                v_out[k, 1, i] = v1[k]
+                v_out[k, 2, i] = v2[k]
+            # bank = atan(V chi' / g0)
+            for k in range(p_att + 1):
+                t2[k] = (k + 1) * chi[k + 1] / g0
+            _mul(spd, t2, u, p_att)
+            _arctan(u, bank, w1, w2, p_att)
+            _sin_cos(bank, sr, cr, p_att)
+            # Rz(chi) Ry(gamma) Rx(bank)
+            _mul(sg, sr, spsr, p_att)
+            _mul(sg, cr, spcr, p_att)
+            _mul(cc, cg, e00, p_att)
+            _mul(sc, cg, e10, p_att)
+            _mul(cg, sr, e21, p_att)
+            _mul(cg, cr, e22, p_att)
+            for k in range(p_att + 1):
+                e20[k] = -sg[k]
+                e01[k] = _mul_k(cc, spsr, k) - _mul_k(sc, cr, k)
+                e02[k] = _mul_k(cc, spcr, k) + _mul_k(sc, sr, k)
+                e11[k] = _mul_k(sc, spsr, k) + _mul_k(cc, cr, k)
+                e12[k] = _mul_k(sc, spcr, k) - _mul_k(cc, sr, k)
+            for k in range(p_att + 1):
+                if mount_id:
+                    c_out[k, i, 0, 0], c_out[k, i, 0, 1], c_out[k, i, 0, 2] = e00[k], e01[k], e02[k]
+                    c_out[k, i, 1, 0], c_out[k, i, 1, 1], c_out[k, i, 1, 2] = e10[k], e11[k], e12[k]
+                    c_out[k, i, 2, 0], c_out[k, i, 2, 1], c_out[k, i, 2, 2] = e20[k], e21[k], e22[k]
+                else:
+                    for bb in range(3):
+                        m0, m1, m2 = mount[0, bb], mount[1, bb], mount[2, bb]
+                        c_out[k, i, 0, bb] = e00[k] * m0 + e01[k] * m1 + e02[k] * m2
+                        c_out[k, i, 1, bb] = e10[k] * m0 + e11[k] * m1 + e12[k] * m2
+                        c_out[k, i, 2, bb] = e20[k] * m0 + e21[k] * m1 + e22[k] * m2
+            # position: value from the dense output, derivatives by pos_{k+1} = [rate]_k / (k+1)
+            _dense_position(ti, piece_a, seg_off, t_old, h, F, y_old, scale, p0)
+            plat[0], plon[0], phgt[0] = p0[0], p0[1], p0[2]
+            for k in range(q_pos):
+                if wgs84:  # rate = [vN/(RM+h), vE/((RN+h) cos lat), -vD], coefficient k
+                    _earth_k(plat, phgt, s, c, s2, w, sq, rn, rm, rnh, rmh, k, A_, E2_)
+                    r0[k] = _div_k(v0[k], rmh, r0, k)
+                    d1[k] = _mul_k(rnh, c, k)
+                    r1[k] = _div_k(v1[k], d1, r1, k)
+                    plat[k + 1] = r0[k] / (k + 1)
+                    plon[k + 1] = r1[k] / (k + 1)
+                else:
+                    plat[k + 1] = v0[k] / (k + 1)
+                    plon[k + 1] = v1[k] / (k + 1)
+                phgt[k + 1] = -v2[k] / (k + 1)
+            for k in range(q_pos + 1):
+                pos_out[k, 0, i] = plat[k]
+                pos_out[k, 1, i] = plon[k]
+                pos_out[k, 2, i] = phgt[k]
+
+
+@njit(cache=True, parallel=True)
+def _rates_kernel(c_nb, pos, v_n, m, n, wgs84, g_flat, consts, w_out, f_out):
+    """Body rate ``omega_ib_b`` (derivatives 0..m) and specific force ``f_b`` (0..n) per sample.
+
+    Inputs are jets (Taylor coefficients): ``c_nb`` ``(>= max(m+1, n) + 1, N, 3, 3)``,
+    ``pos`` ``(>= max(m, n) + 1, 3, N)``, ``v_n`` ``(>= max(m, n+1) + 1, 3, N)``. Outputs are
+    derivatives: ``w_out`` ``(m+1, N, 3)``, ``f_out`` ``(n+1, N, 3)``. Equations:
+    ``omega_ib_b = vee(C^T dC/dt) + C^T (omega_ie_n + omega_en_n)`` and
+    ``f_b = C^T (dv_n/dt + (2 omega_ie_n + omega_en_n) x v_n - g_n)`` with ``omega_ie_n``,
+    ``omega_en_n`` as :func:`.earth_jets.frame_rates` (T&W eq 3.87) and
+    ``g_n = [0, 0, gamma(lat, h)]``, WGS-84 normal gravity as
+    :func:`ins_sim.earth.normal_gravity` (TR8350.2 eq 4-1, 4-3) on jets; on the flat Earth
+    (``wgs84`` false) the frame rates vanish and ``g = g_flat``. ``consts`` is
+    :data:`_EARTH_CONSTS`.
+    """
+    _A, _E2, _RATE, _GAMMA_E, _K, _H1, _H2, _H3 = consts
+    n_s = c_nb.shape[1]
+    r = max(m, n)
+    qv = max(m, n + 1)
+    nb = (n_s + _BLOCK - 1) // _BLOCK
+    fact = np.ones(r + 1)
+    for k in range(1, r + 1):
+        fact[k] = fact[k - 1] * k
+    for b in prange(nb):
+        L = r + 2
+        lat, hgt = np.zeros(L), np.zeros(L)
+        s, c, s2, w, sq = np.zeros(L), np.zeros(L), np.zeros(L), np.zeros(L), np.zeros(L)
+        rn, rm, rnh, rmh = np.zeros(L), np.zeros(L), np.zeros(L), np.zeros(L)
+        d2, g, hp, vs = np.zeros(L), np.zeros(L), np.zeros(L), np.zeros(L)
+        en0, en1, en2 = np.zeros(L), np.zeros(L), np.zeros(L)
+        wi0, wi1, wi2 = np.zeros(L), np.zeros(L), np.zeros(L)
+        x0, x1, x2 = np.zeros(L), np.zeros(L), np.zeros(L)
+        vv0, vv1, vv2 = np.zeros(L), np.zeros(L), np.zeros(L)
+        fn0, fn1, fn2 = np.zeros(L), np.zeros(L), np.zeros(L)
+        for i in range(b * _BLOCK, min(n_s, (b + 1) * _BLOCK)):
+            for k in range(qv + 1):
+                vv0[k], vv1[k], vv2[k] = v_n[k, 0, i], v_n[k, 1, i], v_n[k, 2, i]
+            if wgs84:
+                for k in range(r + 1):
+                    lat[k] = pos[k, 0, i]
+                    hgt[k] = pos[k, 2, i]
+                for k in range(r + 1):
+                    _earth_k(lat, hgt, s, c, s2, w, sq, rn, rm, rnh, rmh, k, _A, _E2)
+                    # transport rate en = [vE/(RN+h), -vN/(RM+h), -vE tan(lat)/(RN+h)]
+                    d2[k] = _mul_k(rnh, c, k)
+                    vs[k] = _mul_k(vv1, s, k)
+                    en0[k] = _div_k(vv1[k], rnh, en0, k)
+                    en1[k] = _div_k(vv0[k], rmh, en1, k)
+                    en2[k] = _div_k(vs[k], d2, en2, k)
+                    # gamma = gamma_e (1 + k sin^2) / sqrt(w) * (1 - H1 h + H2 sin^2 h + H3 h^2)
+                    g[k] = _div_k(_GAMMA_E * _K * s2[k] + (_GAMMA_E if k == 0 else 0.0), sq, g, k)
+                    hp[k] = _H2 * _mul_k(s2, hgt, k) + _H3 * _mul_k(hgt, hgt, k) - _H1 * hgt[k] + (1.0 if k == 0 else 0.0)
+                for k in range(r + 1):
+                    # w_in = ie + en with ie = RATE [cos lat, 0, -sin lat]; x = 2 ie + en
+                    wi0[k] = en0[k] + _RATE * c[k]
+                    wi1[k] = -en1[k]
+                    wi2[k] = -en2[k] - _RATE * s[k]
+                    x0[k] = en0[k] + 2.0 * _RATE * c[k]
+                    x1[k] = -en1[k]
+                    x2[k] = -en2[k] - 2.0 * _RATE * s[k]
+                for k in range(r, -1, -1):  # g *= hp in place: coefficient k uses g_0..g_k
+                    g[k] = _mul_k(g, hp, k)
+            else:
+                wi0[:], wi1[:], wi2[:] = 0.0, 0.0, 0.0
+                x0[:], x1[:], x2[:] = 0.0, 0.0, 0.0
+                g[:] = 0.0
+                g[0] = g_flat
+            # omega_ib_b = vee(C^T C') + C^T w_in
+            for k in range(m + 1):
+                o0 = 0.0
+                o1 = 0.0
+                o2 = 0.0
+                for j in range(k + 1):
+                    d = k - j + 1  # C' coefficient k-j is d * C_{d}
+                    for l in range(3):
+                        cj0, cj1, cj2 = c_nb[j, i, l, 0], c_nb[j, i, l, 1], c_nb[j, i, l, 2]
+                        cd0, cd1, cd2 = c_nb[d, i, l, 0] * d, c_nb[d, i, l, 1] * d, c_nb[d, i, l, 2] * d
+                        o0 += 0.5 * (cj2 * cd1 - cj1 * cd2)
+                        o1 += 0.5 * (cj0 * cd2 - cj2 * cd0)
+                        o2 += 0.5 * (cj1 * cd0 - cj0 * cd1)
+                        wl = wi0[k - j] if l == 0 else (wi1[k - j] if l == 1 else wi2[k - j])
+                        o0 += cj0 * wl
+                        o1 += cj1 * wl
+                        o2 += cj2 * wl
+                w_out[k, i, 0] = o0 * fact[k]
+                w_out[k, i, 1] = o1 * fact[k]
+                w_out[k, i, 2] = o2 * fact[k]
+            # f_n = dv/dt + (2 ie + en) x v - g
+            for k in range(n + 1):
+                fn0[k] = (k + 1) * vv0[k + 1] + _mul_k(x1, vv2, k) - _mul_k(x2, vv1, k)
+                fn1[k] = (k + 1) * vv1[k + 1] + _mul_k(x2, vv0, k) - _mul_k(x0, vv2, k)
+                fn2[k] = (k + 1) * vv2[k + 1] + _mul_k(x0, vv1, k) - _mul_k(x1, vv0, k) - g[k]
+            for k in range(n + 1):
+                f0 = 0.0
+                f1 = 0.0
+                f2 = 0.0
+                for j in range(k + 1):
+                    a0, a1, a2 = fn0[k - j], fn1[k - j], fn2[k - j]
+                    f0 += c_nb[j, i, 0, 0] * a0 + c_nb[j, i, 1, 0] * a1 + c_nb[j, i, 2, 0] * a2
+                    f1 += c_nb[j, i, 0, 1] * a0 + c_nb[j, i, 1, 1] * a1 + c_nb[j, i, 2, 1] * a2
+                    f2 += c_nb[j, i, 0, 2] * a0 + c_nb[j, i, 1, 2] * a1 + c_nb[j, i, 2, 2] * a2
+                f_out[k, i, 0] = f0 * fact[k]
+                f_out[k, i, 1] = f1 * fact[k]
+                f_out[k, i, 2] = f2 * fact[k]
+
+
+@njit(cache=True)
+def _hermite_increments(h, omega, f, alpha, beta):
+    """``int_{t_i}^{t_i+h_i} x dt = sum_k h_i^(k+1) (alpha_k x^(k)(t_i) + beta_k x^(k)(t_i+h_i))``
+    for ``x = omega_ib_b, f_b`` from their derivatives ``(4, N+1, 3)`` on the grid (module
+    docstring, step 4); smallest terms first."""
+    n = len(h)
+    dtheta = np.empty((n, 3))
+    dv = np.empty((n, 3))
+    for i in range(n):
+        for a in range(3):
+            acc_w = 0.0
+            acc_f = 0.0
+            for k in range(3, -1, -1):
+                hk = h[i] ** (k + 1)
+                acc_w += hk * (alpha[k] * omega[k, i, a] + beta[k] * omega[k, i + 1, a])
+                acc_f += hk * (alpha[k] * f[k, i, a] + beta[k] * f[k, i + 1, a])
+            dtheta[i, a] = acc_w
+            dv[i, a] = acc_f
+    return dtheta, dv
 
 
 @dataclass(frozen=True)
@@ -93,6 +515,7 @@ class Trajectory:
         self.program: Program = compile_spec(spec)
         self.earth = E.earth_from_name(spec.earth, spec.gravity_m_per_s2)
         self._pieces = self._solve_path()
+        self._dense = self._pack_dense()
 
     # construction ---------------------------------------------------------------------
     @classmethod
@@ -145,6 +568,21 @@ class Trajectory:
             pos = sol.y[:, -1] / scale
         return pieces
 
+    def _pack_dense(self) -> tuple[np.ndarray, ...]:
+        """The dense-output pieces as flat arrays for :func:`_dense_position`."""
+        seg_off, t_old, h, F, y_old = [0], [], [], [], []
+        for _, _, sol, _ in self._pieces:
+            for ip in sol.interpolants:
+                t_old.append(ip.t_old)
+                h.append(ip.h)
+                F.append(ip.F)
+                y_old.append(ip.y_old)
+            if not np.array_equal(sol.ts[:-1], np.array(t_old[seg_off[-1]:])):
+                raise AssertionError("dense output segments out of order")
+            seg_off.append(len(t_old))
+        return (np.array([p[0] for p in self._pieces]), np.array(seg_off, dtype=np.int64), np.array(t_old),
+                np.array(h), np.ascontiguousarray(np.array(F)), np.array(y_old), np.array(self._pieces[0][3], dtype=float))
+
     def _path_position_value(self, t: np.ndarray) -> np.ndarray:
         out = np.empty(t.shape + (3,))
         starts = np.array([p[0] for p in self._pieces])
@@ -174,7 +612,11 @@ class Trajectory:
         bank = J.arctan(v.truncate(order) * chi.differentiate() / G0_BANK)
         c_nb0 = _euler_dcm(bank, gamma.truncate(order), chi.truncate(order))
         c_nb0 = Jet(np.matmul(c_nb0.c, prog.C_mount))
-        c_nb = c_nb0
+        return c_nb0, self._rotate(c_nb0, t, order)
+
+    def _rotate(self, c_nb: Jet, t: np.ndarray, order: int) -> Jet:
+        """Apply the body-rotation chain to the path attitude jet (constant where inactive)."""
+        prog = self.program
         t_lo, t_hi = float(t.min()), float(t.max())
         const = None
         for rot in prog.rotations:
@@ -188,7 +630,7 @@ class Trajectory:
                 const = m if const is None else const @ m
         if const is not None:
             c_nb = Jet(np.matmul(c_nb.c, const))
-        return c_nb0, c_nb
+        return c_nb
 
     # evaluation ------------------------------------------------------------------------
     def _check_times(self, t: np.ndarray) -> None:
@@ -201,6 +643,71 @@ class Trajectory:
     def evaluate(self, t: np.ndarray, omega_order: int = 3) -> Truth:
         """Truth at times ``t`` (s) with ``omega_ib_b`` and its first ``omega_order`` derivatives."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
+        tr = self._truth(t.ravel(), omega_order, 0)[0]
+        if t.ndim == 1:
+            return tr
+        sh = t.shape
+        return Truth(t, tr.pos.reshape(sh + (3,)), tr.v_n.reshape(sh + (3,)), tr.C_nb.reshape(sh + (3, 3)),
+                     [w.reshape(sh + (3,)) for w in tr.omega], tr.f_b.reshape(sh + (3,)))
+
+    def _truth(self, t: np.ndarray, omega_order: int, f_order: int) -> tuple[Truth, np.ndarray, np.ndarray]:
+        """Truth at the 1-D times ``t`` by the compiled evaluator, plus ``omega_ib_b`` and
+        ``f_b`` with their derivatives as arrays ``(omega_order + 1, N, 3)`` and
+        ``(f_order + 1, N, 3)``. Same equations as
+        :meth:`_truth_reference` (module docstring); agrees with it to round-off."""
+        self._check_times(t)
+        prog = self.program
+        wgs84 = prog.earth == "wgs84"
+        m, n = int(omega_order), int(f_order)
+        has_offsets = bool(prog.offsets) or bool(np.any(prog.lever_arm_b != 0.0))
+        q_v = max(m, n + 1)  # velocity order: dv/dt for f_b, frame rates for omega
+        p_c = max(m + 1, n)  # attitude order: dC/dt for omega
+        p_att, q_pos = (max(p_c, q_v + 1), q_v + 1) if has_offsets else (p_c, max(m, n))
+        if max(p_att + 1, q_v) > RAMP_MAX_ORDER:  # beyond the compiled tables: numpy jets
+            if n:
+                raise ValueError(f"f_order = {n}: the reference path gives f_b values only")
+            tr = self._truth_reference(t, m)
+            return tr, np.stack(tr.omega), tr.f_b[None]
+        n_s = len(t)
+        base, ramps = prog.path_table(float(t.min()), float(t.max()))
+        c_out = np.empty((p_att + 1, n_s, 3, 3))
+        v_out = np.empty((q_v + 1, 3, n_s))
+        pos_out = np.empty((q_pos + 1, 3, n_s))
+        _path_kernel(t, float(t.min()), base, ramps, RAMP_TABLE, p_att, q_v, q_pos, wgs84,
+                     np.ascontiguousarray(prog.C_mount), bool(np.array_equal(prog.C_mount, np.eye(3))), G0_BANK,
+                     _EARTH_CONSTS, *self._dense, c_out, v_out, pos_out)
+        c_nb0 = Jet(c_out)
+        c_nb = self._rotate(c_nb0, t, p_att)
+        if has_offsets:
+            base_pos = [Jet(pos_out[:, i]) for i in range(3)]
+            pos, v_n = self._offset_point(t, c_nb0, c_nb, base_pos, q_v)
+            pos_arr = np.ascontiguousarray(np.stack([p.c for p in pos], axis=1))
+            v_arr = np.ascontiguousarray(np.stack([v.c for v in v_n], axis=1))
+        else:
+            pos_arr, v_arr = pos_out, v_out
+        w_out = np.empty((m + 1, n_s, 3))
+        f_out = np.empty((n + 1, n_s, 3))
+        g_flat = 0.0 if wgs84 else float(self.earth.gravity_m_per_s2)
+        _rates_kernel(np.ascontiguousarray(c_nb.c), pos_arr, v_arr, m, n, wgs84, g_flat, _EARTH_CONSTS, w_out, f_out)
+        tr = Truth(t, np.ascontiguousarray(pos_arr[0].T), np.ascontiguousarray(v_arr[0].T), c_nb.c[0],
+                   [w_out[k] for k in range(m + 1)], f_out[0])
+        return tr, w_out, f_out
+
+    def _offset_point(self, t: np.ndarray, c_nb0: Jet, c_nb: Jet, base: list[Jet], q: int) -> tuple[list[Jet], list[Jet]]:
+        """Position (order ``q + 1``) and velocity (order ``q``) of the displaced sensor point."""
+        kind = self.program.earth
+        d_b = Jet.constant(0.0, q + 1, t.shape + (3,))
+        for off in self.program.offsets:
+            d_b = d_b + off.displacement(t, q + 1)
+        d_n = J.matmul(c_nb0, d_b)
+        if np.any(self.program.lever_arm_b != 0.0):
+            d_n = d_n + Jet(np.matmul(c_nb.truncate(q + 1).c, self.program.lever_arm_b))
+        pos = EJ.offset_position(kind, base, [d_n[..., i] for i in range(3)])
+        return pos, EJ.velocity_from_position(kind, pos)
+
+    def _truth_reference(self, t: np.ndarray, omega_order: int = 3) -> Truth:
+        """The numpy-jet reference evaluator of the truth (module docstring, steps 1-3)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
         self._check_times(t)
         kind = self.program.earth
         q = max(omega_order, 1)  # velocity order (dv/dt for f_b)
@@ -210,14 +717,7 @@ class Trajectory:
         base = self._path_position(t, q + 1, v_path)
         c_nb0, c_nb = self._attitude(t, p_att)
         if has_offsets:
-            d_b = Jet.constant(0.0, q + 1, t.shape + (3,))
-            for off in self.program.offsets:
-                d_b = d_b + off.displacement(t, q + 1)
-            d_n = J.matmul(c_nb0, d_b)
-            if np.any(self.program.lever_arm_b != 0.0):
-                d_n = d_n + Jet(np.matmul(c_nb.truncate(q + 1).c, self.program.lever_arm_b))
-            pos = EJ.offset_position(kind, base, [d_n[..., i] for i in range(3)])
-            v_n = EJ.velocity_from_position(kind, pos)
+            pos, v_n = self._offset_point(t, c_nb0, c_nb, base, q)
         else:
             pos, v_n = base, [v.truncate(q) for v in v_path]
 
@@ -243,19 +743,58 @@ class Trajectory:
 
     def increments(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Exact ``(dtheta_b, dv_b)`` over the intervals of the grid ``t`` (see module docstring)."""
+        t = self._check_grid(t)
+        w_h = self._w_h(t)
+        if w_h <= HERMITE_MAX_WH:
+            _, w, f = self._truth(t, 3, 3)
+            return self._increments_hermite(t, w_h, w, f)
+        return self._increments_gauss(t, w_h)
+
+    def _increments_hermite(self, t: np.ndarray, w_h: float, w: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Two-point Hermite quadrature from the derivatives ``w``, ``f`` (0..3) on the grid,
+        except on intervals that touch a profile knot (closed interval): there the third
+        derivative of the rate may jump and a grid point exactly on the knot carries only one
+        side of it, so those intervals use Gauss-Legendre nodes (module docstring, step 4)."""
+        dtheta, dv = _hermite_increments(np.diff(t), w, f, _HERMITE_A, _HERMITE_B)
+        knots = self.program.profile_knots
+        knots = knots[(knots >= t[0]) & (knots <= t[-1])]
+        if len(knots):
+            j = np.searchsorted(t, knots, side="left")
+            on_grid = t[np.minimum(j, len(t) - 1)] == knots
+            sel = np.unique(np.concatenate([j - 1, j[on_grid]]))
+            sel = sel[(sel >= 0) & (sel < len(t) - 1)]
+            dtheta[sel], dv[sel] = self._increments_gauss(t, w_h, select=sel)
+        return dtheta, dv
+
+    @staticmethod
+    def _check_grid(t: np.ndarray) -> np.ndarray:
         t = np.asarray(t, dtype=float)
         if t.ndim != 1 or len(t) < 2 or np.any(np.diff(t) <= 0.0):
             raise ValueError("increments need a strictly increasing grid of at least 2 times")
+        return t
+
+    def _w_h(self, t: np.ndarray) -> float:
+        """``2 pi f_max h_max`` of the grid ``t``: what selects the quadrature."""
+        return 2.0 * math.pi * self.program.f_max_hz(float(t[0]), float(t[-1])) * float(np.diff(t).max())
+
+    def _increments_gauss(self, t: np.ndarray, w_h: float, reference: bool = False,
+                          select: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Increments by Gauss-Legendre quadrature of the rates at interior nodes (module
+        docstring, step 4) over all intervals of ``t`` or the ``select``-ed ones;
+        ``reference`` evaluates the nodes with the numpy-jet evaluator."""
         h = np.diff(t)
-        w_h = 2.0 * math.pi * self.program.f_max_hz(float(t[0]), float(t[-1])) * float(h.max())
+        left0 = t[:-1]
+        if select is not None:
+            h, left0 = h[select], left0[select]
         if w_h <= 0.15:
             (x, w), n_sub = _GL4, 1
         else:
             (x, w), n_sub = _GL8, int(math.ceil(w_h / 1.2))
         # nodes: (N, n_sub, m)
         sub = np.arange(n_sub)
-        left = t[:-1, None, None] + h[:, None, None] * (sub[None, :, None] + 0.5 * (x[None, None, :] + 1.0)) / n_sub
-        tr = self.evaluate(left.ravel(), omega_order=0)
+        left = left0[:, None, None] + h[:, None, None] * (sub[None, :, None] + 0.5 * (x[None, None, :] + 1.0)) / n_sub
+        nodes = left.ravel()
+        tr = self._truth_reference(nodes, 0) if reference else self._truth(nodes, 0, 0)[0]
         wts = (0.5 * w / n_sub)[None, None, :] * h[:, None, None]
         dtheta = np.einsum("nsm,nsmi->ni", wts, tr.omega[0].reshape(left.shape + (3,)))
         dv = np.einsum("nsm,nsmi->ni", wts, tr.f_b.reshape(left.shape + (3,)))
@@ -266,8 +805,14 @@ class Trajectory:
         return self._chunk(t0 + dt * np.arange(n_intervals + 1))
 
     def _chunk(self, t: np.ndarray) -> MotionChunk:
-        tr = self.evaluate(t, omega_order=3)
-        dtheta, dv = self.increments(t)
+        t = self._check_grid(t)
+        w_h = self._w_h(t)
+        hermite = w_h <= HERMITE_MAX_WH
+        tr, w, f = self._truth(t, 3, 3 if hermite else 0)
+        if hermite:
+            dtheta, dv = self._increments_hermite(t, w_h, w, f)
+        else:
+            dtheta, dv = self._increments_gauss(t, w_h)
         return MotionChunk(t=t, pos=tr.pos, v_n=tr.v_n, C_nb=tr.C_nb, omega_ib_b=tr.omega[0],
                            omega_dot_ib_b=tr.omega[1], omega_ddot_ib_b=tr.omega[2], omega_dddot_ib_b=tr.omega[3],
                            f_b=tr.f_b, dtheta_b=dtheta, dv_b=dv)
