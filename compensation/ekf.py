@@ -390,7 +390,6 @@ class AugmentedEkf:
     def _update(self, run: _Run, m: aiding.Measurement) -> None:
         """Gate, update, feed back (module docstring)."""
         c, kf, st = self.config, run.kf, run.state
-        dt = run.sd.dt
         dz, H_nav = aiding.predict(m, self.earth, st.pos, st.v_n, st.C_nb, self._rate_at(run, m.t), run.last_acc,
                                    m.t - st.t)
         H = np.zeros((3, self.n))
