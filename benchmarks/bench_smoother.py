@@ -1,0 +1,69 @@
+"""Batch-smoother wall time vs record length: 200 Hz navigation-grade IMU, GNSS position and
+velocity at 1 Hz, 1 s keyframes, on the field-isolator drive (40 min, with vibration on
+isolators) extended by a final straight hold to the longest requested length. Prints the
+wall time of ``BatchSmoother.run`` (record simulation excluded), IMU samples/s, seconds per
+minute of record and that ratio against the shortest record (linearity).
+
+    python benchmarks/bench_smoother.py [--minutes 10 20 40 60]
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from compensation import aiding
+from compensation.smoother import BatchSmoother, SmootherConfig
+from ins_sim import earth as E
+from ins_sim.imu_data import ImuData
+from ins_sim.sensors.config import UG, load_sensor_config
+from ins_sim.sensors.triad import SensorTriad
+from ins_sim.strapdown import NavState
+from trajectories import Trajectory, catalogue_path
+
+
+def record(traj: Trajectory, minutes: float, seed: int = 0):
+    cfg = load_sensor_config("navigation-grade", overrides={"triad.nav_rate_hz": 200.0})
+    tri = SensorTriad(cfg, np.random.default_rng(seed))
+    imu = ImuData.concatenate([tri.process(c) for c in traj.iter_motion(200.0, 60.0, 60.0 * minutes)])
+
+    def truth(t):
+        tr = traj.evaluate(np.asarray(t), 0)
+        return tr.pos, tr.v_n, tr.C_nb, tr.omega[0]
+
+    srcs = [aiding.AidingSource("gnss_position", 1.0, 0.5), aiding.AidingSource("gnss_velocity", 1.0, 0.02)]
+    meas = aiding.simulate(srcs, truth, imu.t[-1], E.WGS84, np.random.default_rng(100 + seed))
+    g, a = cfg.gyros[0], cfg.accels[0]
+    sc = SmootherConfig(arw_rad_per_sqrt_s=g.arw_rad_per_sqrt_s, vrw_m_per_s_per_sqrt_s=a.vrw_m_per_s_per_sqrt_h / 60.0,
+                        gyro_quantum_rad=g.scale_factor_rad_per_pulse, accel_quantum_m_per_s=a.quantum_m_per_s,
+                        accel_bias_rw_m_per_s2_per_sqrt_s=a.bias_instability_ug * UG * np.sqrt(2.0 / a.bias_correlation_time_s),
+                        keyframe_interval_s=1.0)
+    return imu, meas, sc
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--minutes", type=float, nargs="+", default=[10.0, 20.0, 40.0, 60.0])
+    args = ap.parse_args()
+    text = catalogue_path("field-isolator").read_text()
+    extra = max(args.minutes) * 60.0 - Trajectory.from_toml(text).duration_s
+    if extra > 0:
+        text += f'\n[[segment]]\nkind = "hold"\nduration_s = {extra + 1.0}\n'
+    traj = Trajectory.from_toml(text)
+    rows = []
+    print(f"{'minutes':>8} {'wall s':>8} {'IMU samples/s':>14} {'s per min':>10} {'vs shortest':>11} {'GN iters':>8} {'chi2/dof':>8}")
+    for minutes in args.minutes:
+        imu, meas, sc = record(traj, minutes)
+        sm = BatchSmoother(sc, E.WGS84)
+        init = NavState(imu.t[0], imu.pos[0], imu.v_n[0], imu.C_nb[0])
+        t0 = time.perf_counter()
+        res = sm.run(imu, meas, init)
+        wall = time.perf_counter() - t0
+        rows.append(wall / minutes)
+        print(f"{minutes:8.0f} {wall:8.2f} {imu.n_intervals / wall:14.0f} {wall / minutes:10.3f} {wall / minutes / rows[0]:11.2f} "
+              f"{len(sm.cost_history) - 1:8d} {res.chi2 / res.dof:8.3f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

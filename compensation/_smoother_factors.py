@@ -1,0 +1,222 @@
+"""Linearised factors of the batch smoother: preintegrated IMU + bias random walk, aiding, priors.
+
+Tangent space of a keyframe (15): ``[phi_n, dv_n, dr_n, db_g, db_a]`` with the conventions of
+:mod:`compensation.ins_error_model` (``C_nb = exp(-[phi x]) C_nb_ref``, NED velocity, NED
+metres of position, additive biases); of the constant sensor variable: ``[ds_g (3 if on),
+dK (3p)]``. Every function returns whitened Jacobian blocks ``A`` and the whitened residual
+``r`` (so that the linearised cost is ``|A delta + r|^2``).
+
+IMU factor between keyframes ``i`` and ``j`` (interval ``T``), navigation on WGS-84 NED
+with the Earth rate and the transport rate: the n frame turns by ``zeta = omega_in T``
+(``omega_in = omega_ie + omega_en``) against inertial space, so that
+``C_nb(t) = exp(-[omega_in tau x]) C_nb_i dR(tau)`` (Titterton & Weston eq 3.29 integrated
+with a constant ``omega_in``); integrating ``v' = C_nb f + g - (2 omega_ie + omega_en) x v``
+(T&W eq 3.72) with the preintegrated ``dR, dV, dP`` and moments ``V1, P1`` of
+:mod:`compensation._smoother_preint` gives the residuals::
+
+    r_R = Log(dR^T C_i^T Exp(zeta) C_j)
+    r_v = C_i^T (v_j - v_i - g T + W x (v_i + v_j) T / 2 + omega_in x C_i V1) - dV
+    r_p = C_i^T (dr(p_j - p_i) - v_i T - g T^2 / 2 + W x v_i T^2 / 2 + omega_in x C_i P1) - dP
+
+with ``W = 2 omega_ie + omega_en`` and ``g`` at the interval midpoint, ``dr`` the NED metres
+between two positions (the linear map of :mod:`compensation.ins_error_model` at the
+midpoint). The sensor dependence is ``dR(s) = dR Exp(J_R ds)``, ``dV + J_v ds``,
+``dP + J_p ds`` (Forster et al. 2017 eq (44)). The small dependence of ``omega_in``, ``W`` and
+``g`` on the state (< 2e-7 relative) is left out of the Jacobians (the residual is exact, so
+Gauss-Newton still converges to the right point).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ins_sim import earth as E
+from ins_sim.metrics import position_error_n
+from ins_sim.rotations import attitude_error_n, dcm_to_rotvec, rotvec_to_dcm, skew
+
+from . import aiding
+
+
+def ned_delta(earth: E.EarthModel, pos_j: np.ndarray, pos_i: np.ndarray) -> np.ndarray:
+    """NED metres from ``pos_i`` to ``pos_j`` (linear map at the midpoint; flat Earth: difference)."""
+    if isinstance(earth, E.FlatEarth):
+        return pos_j - pos_i
+    lat_m = 0.5 * (pos_i[..., 0] + pos_j[..., 0])
+    h_m = 0.5 * (pos_i[..., 2] + pos_j[..., 2])
+    r_m, r_n = E.principal_radii(lat_m)
+    d = pos_j - pos_i
+    return np.stack([d[..., 0] * (r_m + h_m), d[..., 1] * (r_n + h_m) * np.cos(lat_m), -d[..., 2]], axis=-1)
+
+
+def retract_position(earth: E.EarthModel, pos: np.ndarray, dr_n: np.ndarray) -> np.ndarray:
+    """Position moved by ``dr_n`` NED metres (inverse of :func:`ned_delta` to first order)."""
+    if isinstance(earth, E.FlatEarth):
+        return pos + dr_n
+    r_m, r_n = E.principal_radii(pos[..., 0])
+    h = pos[..., 2]
+    return pos + np.stack([dr_n[..., 0] / (r_m + h), dr_n[..., 1] / ((r_n + h) * np.cos(pos[..., 0])), -dr_n[..., 2]],
+                          axis=-1)
+
+
+def jr_inv(r: np.ndarray) -> np.ndarray:
+    """Inverse right Jacobian of SO(3), ``I + [r x]/2 + [r x]^2 / 12`` (error O(|r|^4); the
+    residual rotations here are below 1e-3 rad); ``r`` (..., 3)."""
+    S = skew(r)
+    return np.eye(3) + 0.5 * S + (S @ S) / 12.0
+
+
+def frame_rates(earth: E.EarthModel, pos: np.ndarray, v_n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(omega_in, W = 2 omega_ie + omega_en)`` in NED, rad/s."""
+    w_ie = earth.omega_ie_n(pos)
+    w_en = earth.omega_en_n(pos, v_n)
+    return w_ie + w_en, 2.0 * w_ie + w_en
+
+
+def imu_predict(earth, pos_i, v_i, C_i, dR, dV, dP, V1, P1, T):
+    """Navigation state at the end of a preintegrated span from the one at its start
+    (the residual equations above solved for ``j``, Coriolis with ``v_i``)."""
+    w_in, W = frame_rates(earth, pos_i, v_i)
+    g = earth.gravity_n(pos_i)
+    T_ = np.asarray(T)[..., None]
+    C_j = rotvec_to_dcm(-w_in * T_) @ C_i @ dR
+    CV = np.einsum("...ij,...j->...i", C_i, dV)
+    CV1 = np.einsum("...ij,...j->...i", C_i, V1)
+    CP = np.einsum("...ij,...j->...i", C_i, dP)
+    CP1 = np.einsum("...ij,...j->...i", C_i, P1)
+    a = g - np.cross(W, v_i)
+    v_j = v_i + CV - np.cross(w_in, CV1) + a * T_
+    D = v_i * T_ + CP - np.cross(w_in, CP1) + 0.5 * a * T_**2
+    return retract_position(earth, pos_i, D), v_j, C_j
+
+
+def imu_factors(earth, pos, v, C, T, pre, sigma_bias_rw, use_sf: bool):
+    """Whitened IMU + bias-random-walk factors of all ``M`` intervals at once.
+
+    ``pos, v, C`` (M+1, ...) keyframe states, ``T`` (M,) interval lengths, ``pre`` the kernel
+    output at the interval ends (``dR, dV, dP, V1, P1, J, S``), ``sigma_bias_rw`` (6,)
+    random-walk densities of ``[b_g, b_a]`` per sqrt(s). Returns the whitened IMU rows
+    ``(A_i (M,9,15), A_j (M,9,15), A_s (M,9,n_s), r (M,9))`` and the whitened bias
+    random-walk Jacobians ``(B_i, B_j)`` (M,6,15) (their residual is ``(b_j - b_i)/sigma``).
+    """
+    dR, dV, dP, V1, P1, J, S = pre
+    M = len(T)
+    pi, pj, vi, vj, Ci, Cj = pos[:-1], pos[1:], v[:-1], v[1:], C[:-1], C[1:]
+    mid = pi if isinstance(earth, E.FlatEarth) else 0.5 * (pi + pj)
+    w_in, W = frame_rates(earth, pi, 0.5 * (vi + vj))
+    g = earth.gravity_n(mid)
+    Tc = T[:, None]
+    CiT = np.swapaxes(Ci, 1, 2)
+    Ez = rotvec_to_dcm(w_in * Tc)
+    Mrot = np.swapaxes(dR, 1, 2) @ CiT @ Ez @ Cj
+    rR = dcm_to_rotvec(Mrot)
+    CV1 = np.einsum("nij,nj->ni", Ci, V1)
+    CP1 = np.einsum("nij,nj->ni", Ci, P1)
+    xv = vj - vi - g * Tc + np.cross(W, 0.5 * (vi + vj)) * Tc + np.cross(w_in, CV1)
+    xp = ned_delta(earth, pj, pi) - vi * Tc - 0.5 * g * Tc**2 + 0.5 * np.cross(W, vi) * Tc**2 + np.cross(w_in, CP1)
+    rv = np.einsum("nij,nj->ni", CiT, xv) - dV
+    rp = np.einsum("nij,nj->ni", CiT, xp) - dP
+    r = np.concatenate([rR, rv, rp], axis=1)
+
+    Jinv = jr_inv(rR)
+    CjT = np.swapaxes(Cj, 1, 2)
+    SW = skew(W)
+    I3 = np.broadcast_to(np.eye(3), (M, 3, 3))
+    Ai = np.zeros((M, 9, 15))
+    Aj = np.zeros((M, 9, 15))
+    Ai[:, 0:3, 0:3] = Jinv @ CjT @ np.swapaxes(Ez, 1, 2)
+    Aj[:, 0:3, 0:3] = -Jinv @ CjT
+    Ai[:, 3:6, 0:3] = -CiT @ skew(xv)
+    Ai[:, 3:6, 3:6] = CiT @ (-I3 + 0.5 * SW * Tc[:, :, None])
+    Aj[:, 3:6, 3:6] = CiT @ (I3 + 0.5 * SW * Tc[:, :, None])
+    Ai[:, 6:9, 0:3] = -CiT @ skew(xp)
+    Ai[:, 6:9, 3:6] = CiT @ (-I3 * Tc[:, :, None] + 0.5 * SW * (Tc**2)[:, :, None])
+    Ai[:, 6:9, 6:9] = -CiT
+    Aj[:, 6:9, 6:9] = CiT
+    # sensor columns [b_g, b_a, s_g, K] of the preintegration
+    Jsens = np.empty_like(J)
+    Jsens[:, 0:3] = -Jinv @ np.swapaxes(Mrot, 1, 2) @ J[:, 0:3]
+    Jsens[:, 3:9] = -J[:, 3:9]
+    Ai[:, :, 9:15] = Jsens[:, :, 0:6]
+    As = Jsens[:, :, 6:] if use_sf else Jsens[:, :, 9:]
+    # whitening by the preintegration covariance
+    L = np.linalg.cholesky(S)
+    Wh = np.linalg.inv(L)
+    Ai = Wh @ Ai
+    Aj = Wh @ Aj
+    As = Wh @ As
+    r = np.einsum("nij,nj->ni", Wh, r)
+    # bias random walk b_j - b_i
+    sb = sigma_bias_rw[None, :] * np.sqrt(Tc)
+    Bi = np.zeros((M, 6, 15))
+    Bj = np.zeros((M, 6, 15))
+    idx = np.arange(6)
+    Bi[:, idx, 9 + idx] = -1.0 / sb
+    Bj[:, idx, 9 + idx] = 1.0 / sb
+    return Ai, Aj, As, r, Bi, Bj
+
+
+def predict_batch(kind: str, earth, z, lever_b, pos, v_n, C_nb, omega_b, a_n, tau):
+    """:func:`aiding.predict` for many measurements of one ``kind`` at once: residuals
+    ``dz (n, 3)`` and ``H (n, 3, 9)`` (the same model, vectorised; checked against it in the tests)."""
+    n = len(tau)
+    H = np.zeros((n, 3, 9))
+    C_t = C_nb @ rotvec_to_dcm(omega_b * tau[:, None])
+    v_t = v_n + a_n * tau[:, None]
+    I3 = np.broadcast_to(np.eye(3), (n, 3, 3))
+    if kind == "gnss_position":
+        l_n = np.einsum("nij,nj->ni", C_t, lever_b)
+        d_n = v_n * tau[:, None] + 0.5 * a_n * tau[:, None] ** 2 + l_n
+        if isinstance(earth, E.Wgs84):
+            dz = -np.stack([position_error_n(z[k], E.ned_to_lla(d_n[k], pos[k]), earth) for k in range(n)]) \
+                if n else np.zeros((0, 3))
+        else:
+            dz = pos + d_n - z
+        H[:, :, 6:9] = I3
+        H[:, :, 0:3] = skew(l_n)
+    elif kind == "gnss_velocity":
+        lv_n = np.einsum("nij,nj->ni", C_t, np.cross(omega_b, lever_b))
+        dz = v_t + lv_n - z
+        H[:, :, 3:6] = I3
+        H[:, :, 0:3] = skew(lv_n)
+    elif kind == "attitude":
+        dz = attitude_error_n(C_t, z)
+        H[:, :, 0:3] = I3
+    elif kind == "zupt":
+        dz = v_t - z
+        H[:, :, 3:6] = I3
+    else:
+        raise ValueError(f"measurement kind {kind!r}: allowed {', '.join(aiding.KINDS)}")
+    return dz, H
+
+
+def measurement_factors(kind: str, earth, z, R, lever_b, dt_m, pos_i, v_i, C_i, pre, tau_k, omega_b, f_b,
+                        use_sf: bool):
+    """Whitened rows of ``n`` aiding measurements of one kind, each on its keyframe ``i``
+    through a partial preintegration (``pre`` at the measurement's IMU epoch, ``tau_k`` s
+    after the keyframe; ``dt_m`` s from that epoch to the measurement time; ``omega_b`` and
+    ``f_b`` the compensated body rate and specific force there). Returns
+    ``(A_x (n, 3, 15), A_s (n, 3, n_s), r (n, 3))``.
+
+    The state at the epoch, ``e_k = Phi e_i + Gamma ds``, with ``phi_k = phi_i - C_k J_R ds``,
+    ``dv_k = dv_i + [C_i dV x] phi_i + C_i J_v ds``, ``dr_k = dr_i + tau dv_i +
+    [C_i dP x] phi_i + C_i J_p ds``; the model and ``H`` are those of :func:`aiding.predict`
+    (:func:`predict_batch`), the acceleration for the extrapolation over ``dt_m`` is
+    ``C f + g - W x v``.
+    """
+    dR, dV, dP, V1, P1, J = pre
+    pos_k, v_k, C_k = imu_predict(earth, pos_i, v_i, C_i, dR, dV, dP, V1, P1, tau_k)
+    a_n = np.einsum("nij,nj->ni", C_k, f_b) + earth.gravity_n(pos_k) - np.cross(frame_rates(earth, pos_k, v_k)[1], v_k)
+    dz, H = predict_batch(kind, earth, z, lever_b, pos_k, v_k, C_k, omega_b, a_n, dt_m)
+    n = len(tau_k)
+    Phi = np.broadcast_to(np.eye(9), (n, 9, 9)).copy()
+    Phi[:, 3:6, 0:3] = skew(np.einsum("nij,nj->ni", C_i, dV))
+    Phi[:, 6:9, 0:3] = skew(np.einsum("nij,nj->ni", C_i, dP))
+    Phi[:, 6:9, 3:6] = np.eye(3) * tau_k[:, None, None]
+    Gam = np.empty((n, 9, J.shape[2]))
+    Gam[:, 0:3] = -C_k @ J[:, 0:3]
+    Gam[:, 3:6] = C_i @ J[:, 3:6]
+    Gam[:, 6:9] = C_i @ J[:, 6:9]
+    HG = H @ Gam
+    Ax = np.concatenate([H @ Phi, HG[:, :, 0:6]], axis=2)
+    As = HG[:, :, 6:] if use_sf else HG[:, :, 9:]
+    Wh = np.linalg.inv(np.linalg.cholesky(R))
+    return Wh @ Ax, Wh @ As, np.einsum("nij,nj->ni", Wh, dz)

@@ -1,0 +1,458 @@
+"""Batch smoother (gtsam): navigation states, IMU biases, gyro scale factors and the
+dynamic-error coefficients K over a whole record — the reference estimate for the EKF.
+
+Variables: one 15-dim keyframe variable ``X(i) = [C_nb, v_n, pos, b_g, b_a]`` every
+``keyframe_interval_s`` (tangent ``[phi_n, dv_n, dr_n, db_g, db_a]``, conventions of
+:mod:`compensation.ins_error_model`), and one constant sensor variable ``S = [s_g (3, if
+scale_factor), K (3p)]`` (identifiable set of the configured dynamic-error model).
+
+Factors (:mod:`compensation._smoother_factors`):
+
+- between consecutive keyframes, the preintegrated IMU factor (:mod:`compensation._smoother_preint`,
+  Forster et al. 2017, with the Earth rate, transport rate and Coriolis of WGS-84 NED) whose
+  sensor Jacobians are accumulated sample by sample with the time-varying regressors, and the
+  bias random walk ``b_j - b_i ~ N(0, q T)``;
+- aiding measurements (:mod:`compensation.aiding`: GNSS position with lever arm, GNSS velocity,
+  attitude reference, zero velocity) on the state at their IMU epoch, reached from the
+  preceding keyframe by a partial preintegration, with the model and Jacobian of
+  :func:`aiding.predict`;
+- priors on ``X(0)`` and ``S`` with the sigmas of the EKF's initial covariance
+  (:meth:`SmootherConfig.from_ekf`).
+
+Quantization. The keyframe attitude and velocity are the *integrated* ones, which carry the
+gyro and accelerometer quantization error of that instant (bounded, because the sensors carry
+their pulse remainders); the preintegration between keyframes then has no quantization
+noise, and each attitude measurement carries ``q_g^2/12`` and each velocity measurement
+``q_a^2/12`` per axis on top of its own noise (uniform quantization error, one pulse ``q``).
+The reported attitude/velocity sigmas against truth include the same terms.
+
+Solver. Gauss-Newton driven from Python: every iteration re-preintegrates the whole record
+with the current biases, scale factors and K (numba, linear in the record length), linearises
+every factor in numpy, builds a ``gtsam.GaussianFactorGraph`` of whitened
+``gtsam.JacobianFactor`` s and solves it by sequential QR elimination (``gtsam.EliminateQR``;
+Cholesky fails on these stiff graphs) in the chain ordering ``X(0) .. X(M), S`` (each
+conditional holds one keyframe and its parents ``{X(i+1), S}``: linear cost). A step that
+raises the cost is halved. The preintegration noise covariance is computed once, at the
+initial estimate (it depends on the estimate only through small changes of ``dR`` and of the
+compensated increments). Marginal covariances of ``S`` and of each keyframe come from the
+same QR factors (:mod:`compensation._smoother_marginals`; gtsam's ``marginalCovariance``
+re-eliminates with Cholesky and fails on these graphs). Variables are scaled internally
+(:data:`SCALES`) so that the whitened Jacobian columns are of similar size.
+
+Output: :class:`compensation.results.EstimationResult` with ``method="smoother"``: errors of the
+smoothed keyframes against the truth in ``imu`` and their sigmas, ``K_hat`` with covariance,
+the final cost ``chi2`` (sum of squared whitened residuals) and its degrees of freedom
+``dof = rows - variables``.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from ins_sim import earth as E
+from ins_sim.imu_data import ImuData
+from ins_sim.metrics import nav_errors, position_error_n
+from ins_sim.rotations import attitude_error_n, rotvec_to_dcm
+from ins_sim.sensors.dynamic_error import IDENTIFIABLE_NAMES
+from ins_sim.strapdown import NavState
+
+from . import aiding
+from ._smoother_marginals import chain_marginals
+from ._smoother_factors import imu_factors, imu_predict, measurement_factors, retract_position
+from ._smoother_preint import preintegrate
+from .ekf import EkfConfig
+from .regressors import measured_regressors
+from .results import EstimationResult
+
+#: Internal scale of each tangent component (variable = physical value / scale).
+SCALES = {"phi": 1e-6, "v": 1e-4, "r": 1e-2, "b_g": 1e-9, "b_a": 1e-5, "s_g": 1e-6, "K": 1e-9}
+
+_NOMINAL_AXES = ((( 1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
+                 ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0)),
+                 ((0.0, 0.0, 1.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)))
+
+
+@dataclass(frozen=True)
+class SmootherConfig:
+    """Smoother design (SI units). ``dynamic_error``: ``None`` (no K) or a model kind; its
+    identifiable set is estimated. Prior sigmas mirror :class:`compensation.ekf.EkfConfig`."""
+
+    dynamic_error: str | None = "rigid"
+    scale_factor: bool = True
+    keyframe_interval_s: float = 1.0
+    coning: bool = True
+    sigma_attitude0_rad: float = 1e-4
+    sigma_velocity0_m_per_s: float = 0.01
+    sigma_position0_m: float = 0.1
+    sigma_gyro_bias0_rad_per_s: float = 1e-7
+    sigma_accel_bias0_m_per_s2: float = 1e-3
+    sigma_scale_factor0: float = 1e-4
+    sigma_K0_s2: float = 1e-6
+    arw_rad_per_sqrt_s: float = 1e-6
+    vrw_m_per_s_per_sqrt_s: float = 1e-4
+    gyro_bias_rw_rad_per_s_per_sqrt_s: float = 1e-11
+    accel_bias_rw_m_per_s2_per_sqrt_s: float = 1e-7
+    gyro_quantum_rad: float = 0.0
+    accel_quantum_m_per_s: float = 0.0
+    max_iterations: int = 15
+    rel_tolerance: float = 1e-7
+    gyro_axes_b: tuple = _NOMINAL_AXES
+
+    def __post_init__(self) -> None:
+        if self.dynamic_error is not None and self.dynamic_error not in IDENTIFIABLE_NAMES:
+            raise ValueError(f"SmootherConfig.dynamic_error = {self.dynamic_error!r}: allowed None or "
+                             f"{', '.join(IDENTIFIABLE_NAMES)}")
+        if not (np.isfinite(self.keyframe_interval_s) and 0.0 < self.keyframe_interval_s <= 10.0):
+            raise ValueError(f"SmootherConfig.keyframe_interval_s = {self.keyframe_interval_s!r}: must be in (0, 10] s")
+        for name in ("sigma_attitude0_rad", "sigma_velocity0_m_per_s", "sigma_position0_m", "sigma_gyro_bias0_rad_per_s",
+                     "sigma_accel_bias0_m_per_s2", "sigma_scale_factor0", "sigma_K0_s2", "arw_rad_per_sqrt_s",
+                     "vrw_m_per_s_per_sqrt_s", "gyro_bias_rw_rad_per_s_per_sqrt_s", "accel_bias_rw_m_per_s2_per_sqrt_s"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0.0):
+                raise ValueError(f"SmootherConfig.{name} = {v!r}: must be finite and > 0 (the factors are whitened by it)")
+        for name in ("gyro_quantum_rad", "accel_quantum_m_per_s"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0.0):
+                raise ValueError(f"SmootherConfig.{name} = {v!r}: must be finite and >= 0")
+        if not (isinstance(self.max_iterations, int) and 1 <= self.max_iterations <= 100):
+            raise ValueError(f"SmootherConfig.max_iterations = {self.max_iterations!r}: must be an integer in [1, 100]")
+        if not 0.0 < self.rel_tolerance < 1.0:
+            raise ValueError(f"SmootherConfig.rel_tolerance = {self.rel_tolerance!r}: must be in (0, 1)")
+
+    @classmethod
+    def from_ekf(cls, ekf: EkfConfig, **overrides) -> "SmootherConfig":
+        """The same priors, noise densities, model and gyro axes as an EKF design."""
+        names = ("dynamic_error", "sigma_attitude0_rad", "sigma_velocity0_m_per_s", "sigma_position0_m",
+                 "sigma_gyro_bias0_rad_per_s", "sigma_accel_bias0_m_per_s2", "sigma_K0_s2",
+                 "arw_rad_per_sqrt_s", "vrw_m_per_s_per_sqrt_s", "gyro_bias_rw_rad_per_s_per_sqrt_s",
+                 "accel_bias_rw_m_per_s2_per_sqrt_s", "gyro_quantum_rad", "gyro_axes_b")
+        base = {n: getattr(ekf, n) for n in names}
+        # the smoother estimates the diagonal of the EKF's gyro error matrix (scale factors) only
+        base["scale_factor"] = ekf.gyro_errors != "none"
+        base["sigma_scale_factor0"] = ekf.sigma_gyro_matrix0
+        return cls(**{**base, **overrides})
+
+
+@dataclass
+class _State:
+    """The current estimate: keyframes (M+1) and the constant sensor parameters."""
+
+    pos: np.ndarray
+    v: np.ndarray
+    C: np.ndarray
+    bg: np.ndarray
+    ba: np.ndarray
+    sg: np.ndarray
+    K: np.ndarray
+
+    def copy(self) -> "_State":
+        return _State(*(x.copy() for x in (self.pos, self.v, self.C, self.bg, self.ba, self.sg, self.K)))
+
+
+@dataclass
+class _Linear:
+    """One linearisation: the gtsam graph, its cost and row count."""
+
+    graph: gtsam.GaussianFactorGraph
+    cost: float
+    rows: int
+
+
+def _X(i: int) -> int:
+    return gtsam.symbol("x", i)
+
+
+_S = gtsam.symbol("s", 0)
+
+
+class BatchSmoother:
+    """The batch smoother (module docstring). ``run`` processes one record."""
+
+    def __init__(self, config: SmootherConfig, earth: E.EarthModel):
+        self.config = config
+        self.earth = earth
+        self.kind = config.dynamic_error
+        self.p = 0 if self.kind is None else len(IDENTIFIABLE_NAMES[self.kind])
+        self.n_s = (3 if config.scale_factor else 0) + 3 * self.p
+        self.axes = np.asarray(config.gyro_axes_b, dtype=float)
+        self.x_scale = np.repeat([SCALES["phi"], SCALES["v"], SCALES["r"], SCALES["b_g"], SCALES["b_a"]], 3)
+        self.s_scale = np.concatenate([np.full(3 if config.scale_factor else 0, SCALES["s_g"]),
+                                       np.full(3 * self.p, SCALES["K"])])
+        names = [f"s_g_{a}" for a in "xyz"] if config.scale_factor else []
+        if self.p:
+            names += [f"{k}_{a}" for a in "xyz" for k in IDENTIFIABLE_NAMES[self.kind]]
+        self.sensor_names = tuple(names)
+
+    # ------------------------------------------------------------------ setup
+    def _keyframes(self, n: int, dt: float) -> np.ndarray:
+        step = max(1, int(round(self.config.keyframe_interval_s / dt)))
+        kf = np.arange(0, n + 1, step)
+        if kf[-1] != n:
+            kf = np.append(kf, n) if n - kf[-1] >= max(1, step // 2) or len(kf) == 1 else np.append(kf[:-1], n)
+        return kf
+
+    def _queries(self, kf: np.ndarray, meas: list[aiding.Measurement], t0: float, dt: float, n: int):
+        M = len(kf) - 1
+        k_m = np.array([int(np.floor((m.t - t0) / dt + 1e-9)) for m in meas], dtype=np.int64).clip(0, n)
+        i_m = (np.searchsorted(kf, k_m, side="right") - 1).clip(0, M - 1)
+        q_idx = np.concatenate([kf[1:], k_m]).astype(np.int64)
+        q_int = np.concatenate([np.arange(M), i_m]).astype(np.int64)
+        order = np.lexsort((q_idx, q_int))
+        where = np.empty(len(order), dtype=np.int64)
+        where[order] = np.arange(len(order))
+        return q_idx[order], q_int[order], where[:M], where[M:], k_m, i_m
+
+    # ------------------------------------------------------------------ one linearisation
+    def _preintegrate(self, st: _State, with_cov: bool):
+        c = self.config
+        dt = self._dt
+        K = st.K if self.p else np.zeros((3, 0))
+        return preintegrate(self._dtheta, self._dv, dt, self._R, self._kf, st.bg[:-1], st.ba[:-1], st.sg, K,
+                            self._q_idx, self._q_int, c.arw_rad_per_sqrt_s**2 * dt, c.vrw_m_per_s_per_sqrt_s**2 * dt,
+                            with_cov, c.coning)
+
+    def _linearise(self, st: _State, pre) -> _Linear:
+        c = self.config
+        dR, dV, dP, V1, P1, J, S = pre
+        e = self._imu_q
+        if self._S_cov is None:
+            self._S_cov = S[e].copy()
+        imu_pre = (dR[e], dV[e], dP[e], V1[e], P1[e], J[e], self._S_cov)
+        sig_rw = np.concatenate([np.full(3, c.gyro_bias_rw_rad_per_s_per_sqrt_s), np.full(3, c.accel_bias_rw_m_per_s2_per_sqrt_s)])
+        Ai, Aj, As, r, Bi, Bj = imu_factors(self.earth, st.pos, st.v, st.C, self._T, imu_pre, sig_rw, c.scale_factor)
+        b = np.concatenate([st.bg, st.ba], axis=1)
+        rb = (b[1:] - b[:-1]) / (sig_rw[None, :] * np.sqrt(self._T)[:, None])
+        xs, ss = self.x_scale, self.s_scale
+        graph = gtsam.GaussianFactorGraph()
+        cost = float(np.sum(r**2) + np.sum(rb**2))
+        rows = 15 * len(self._T)
+        M = len(self._T)
+        zero_s = np.zeros((6, self.n_s))
+        for i in range(M):
+            A1 = np.concatenate([Ai[i], Bi[i]]) * xs
+            A2 = np.concatenate([Aj[i], Bj[i]]) * xs
+            rr = np.concatenate([r[i], rb[i]])
+            if self.n_s:
+                A3 = np.concatenate([As[i], zero_s]) * ss
+                graph.add(gtsam.JacobianFactor(_X(i), A1, _X(i + 1), A2, _S, A3, -rr, self._unit[15]))
+            else:
+                graph.add(gtsam.JacobianFactor(_X(i), A1, _X(i + 1), A2, -rr, self._unit[15]))
+        # aiding, vectorised per kind, then one factor per keyframe
+        n_meas = len(self._meas)
+        if n_meas:
+            Ax = np.empty((n_meas, 3, 15))
+            Am = np.empty((n_meas, 3, self.n_s))
+            rm = np.empty((n_meas, 3))
+            for kind, g in self._by_kind.items():
+                q, i, k = self._meas_q[g["idx"]], self._i_m[g["idx"]], np.minimum(self._k_m[g["idx"]], self._N - 1)
+                dyn = np.einsum("njp,jp->nj", self._R[k], st.K) if self.p else 0.0
+                w_b = (self._dtheta[k] - st.bg[i] * self._dt - dyn) / (1.0 + st.sg) / self._dt
+                f_b = self._dv[k] / self._dt - st.ba[i]
+                ax, am, r_ = measurement_factors(kind, self.earth, g["z"], g["R"], g["lever"], g["dt_m"], st.pos[i],
+                                                 st.v[i], st.C[i], (dR[q], dV[q], dP[q], V1[q], P1[q], J[q]),
+                                                 g["tau"], w_b, f_b, c.scale_factor)
+                Ax[g["idx"]], Am[g["idx"]], rm[g["idx"]] = ax, am, r_
+            cost += float(np.sum(rm**2))
+            rows += 3 * n_meas
+            order, starts = self._meas_order, self._meas_starts
+            for a, b in zip(starts[:-1], starts[1:]):
+                sel = order[a:b]
+                i = int(self._i_m[sel[0]])
+                A1 = (Ax[sel] * xs).reshape(-1, 15)
+                rr = rm[sel].reshape(-1)
+                model = gtsam.noiseModel.Unit.Create(len(rr))
+                if self.n_s:
+                    graph.add(gtsam.JacobianFactor(_X(i), A1, _S, (Am[sel] * ss).reshape(-1, self.n_s), -rr, model))
+                else:
+                    graph.add(gtsam.JacobianFactor(_X(i), A1, -rr, model))
+        # priors
+        r0 = np.concatenate([attitude_error_n(st.C[0], self._init.C_nb), st.v[0] - self._init.v_n,
+                             position_error_n(st.pos[0], self._init.pos, self.earth), st.bg[0], st.ba[0]]) / self._sig_x0
+        graph.add(gtsam.JacobianFactor(_X(0), np.diag(xs / self._sig_x0), -r0, self._unit[15]))
+        cost += float(r0 @ r0)
+        rows += 15
+        if self.n_s:
+            s_now = np.concatenate([st.sg if c.scale_factor else np.zeros(0), st.K.ravel()])
+            rs = s_now / self._sig_s0
+            graph.add(gtsam.JacobianFactor(_S, np.diag(ss / self._sig_s0), -rs, self._unit[self.n_s]))
+            cost += float(rs @ rs)
+            rows += self.n_s
+        return _Linear(graph, cost, rows)
+
+    def _solve(self, lin: _Linear):
+        bn = lin.graph.eliminateSequential(self._ordering, gtsam.EliminateQR)
+        return bn, bn.optimize()
+
+    def _retract(self, st: _State, delta: gtsam.VectorValues, step: float) -> _State:
+        M1 = len(st.pos)
+        d = np.stack([delta.at(_X(i)) for i in range(M1)]) * self.x_scale * step
+        out = st.copy()
+        out.C = rotvec_to_dcm(-d[:, 0:3]) @ st.C
+        U, _, Vt = np.linalg.svd(out.C)
+        out.C = U @ Vt
+        out.v = st.v + d[:, 3:6]
+        out.pos = retract_position(self.earth, st.pos, d[:, 6:9])
+        out.bg = st.bg + d[:, 9:12]
+        out.ba = st.ba + d[:, 12:15]
+        if self.n_s:
+            ds = delta.at(_S) * self.s_scale * step
+            i = 3 if self.config.scale_factor else 0
+            if self.config.scale_factor:
+                out.sg = st.sg + ds[:3]
+            if self.p:
+                out.K = st.K + ds[i:].reshape(3, self.p)
+        return out
+
+    # ------------------------------------------------------------------ public
+    def run(self, imu: ImuData, measurements: list[aiding.Measurement], initial: NavState,
+            regressors: np.ndarray | None = None) -> EstimationResult:
+        """Smooth the record ``imu`` with ``measurements``; ``initial`` is the prior mean of the
+        first keyframe (the sensor priors are zero-mean). ``regressors`` (N, 3, p) overrides
+        the ones estimated from ``imu.dtheta`` (ablation with truth regressors)."""
+        t_start = time.perf_counter()
+        c = self.config
+        dt, N = imu.dt, imu.n_intervals
+        times = np.array([m.t for m in measurements])
+        if len(times) and (times.min() < imu.t[0] or times.max() > imu.t[-1]):
+            raise ValueError(f"measurement times [{times.min()}, {times.max()}] s outside the IMU record "
+                             f"[{imu.t[0]}, {imu.t[-1]}] s")
+        if abs(initial.t - imu.t[0]) > 1e-9:
+            raise ValueError(f"initial.t = {initial.t} s must be the first IMU time {imu.t[0]} s")
+        self._dt, self._N, self._t = dt, N, imu.t
+        self._dtheta = np.ascontiguousarray(imu.dtheta, dtype=float)
+        self._dv = np.ascontiguousarray(imu.dv, dtype=float)
+        if self.p:
+            R = measured_regressors(self.kind, self.axes, imu.dtheta, dt) if regressors is None else regressors
+            if R.shape != (N, 3, self.p):
+                raise ValueError(f"regressors have shape {R.shape}, expected {(N, 3, self.p)}")
+        else:
+            R = np.zeros((N, 3, 0))
+        self._R = np.ascontiguousarray(R, dtype=float)
+        self._kf = self._keyframes(N, dt).astype(np.int64)
+        M = len(self._kf) - 1
+        self._T = np.diff(self._kf) * dt
+        self._meas = list(measurements)
+        self._q_idx, self._q_int, self._imu_q, self._meas_q, self._k_m, self._i_m = self._queries(
+            self._kf, self._meas, imu.t[0], dt, N)
+        self._extra = {"attitude": c.gyro_quantum_rad**2 / 12.0, "gnss_velocity": c.accel_quantum_m_per_s**2 / 12.0,
+                       "zupt": c.accel_quantum_m_per_s**2 / 12.0, "gnss_position": 0.0}
+        self._by_kind = {}
+        for kind in aiding.KINDS:
+            idx = np.array([n for n, m in enumerate(self._meas) if m.kind == kind], dtype=np.int64)
+            if len(idx) == 0:
+                continue
+            ms = [self._meas[n] for n in idx]
+            self._by_kind[kind] = {
+                "idx": idx,
+                "z": np.array([m.z for m in ms], dtype=float),
+                "R": np.array([m.R for m in ms], dtype=float) + np.eye(3) * self._extra[kind],
+                "lever": np.array([m.lever_arm_b for m in ms], dtype=float),
+                "dt_m": np.array([m.t for m in ms]) - imu.t[self._k_m[idx]],
+                "tau": (self._k_m[idx] - self._kf[self._i_m[idx]]) * dt,
+            }
+        self._meas_order = np.argsort(self._i_m, kind="stable")
+        im_sorted = self._i_m[self._meas_order]
+        self._meas_starts = np.concatenate([[0], np.nonzero(np.diff(im_sorted))[0] + 1, [len(im_sorted)]]) \
+            if len(im_sorted) else np.zeros(1, dtype=np.int64)
+        self._unit = {n: gtsam.noiseModel.Unit.Create(n) for n in (15, self.n_s) if n}
+        self._sig_x0 = np.repeat([c.sigma_attitude0_rad, c.sigma_velocity0_m_per_s, c.sigma_position0_m,
+                                  c.sigma_gyro_bias0_rad_per_s, c.sigma_accel_bias0_m_per_s2], 3)
+        self._sig_s0 = np.concatenate([np.full(3 if c.scale_factor else 0, c.sigma_scale_factor0),
+                                       np.full(3 * self.p, c.sigma_K0_s2)])
+        self._init = initial
+        self._S_cov = None
+        ordering = gtsam.Ordering()
+        for i in range(M + 1):
+            ordering.push_back(_X(i))
+        if self.n_s:
+            ordering.push_back(_S)
+        self._ordering = ordering
+
+        st = self._initial_state(initial, M)
+        pre = self._preintegrate(st, with_cov=True)
+        lin = self._linearise(st, pre)
+        history = [lin.cost]
+        for _ in range(c.max_iterations):
+            bt, delta = self._solve(lin)
+            step = 1.0
+            while True:
+                cand = self._retract(st, delta, step)
+                pre_c = self._preintegrate(cand, with_cov=False)
+                lin_c = self._linearise(cand, pre_c)
+                if lin_c.cost <= lin.cost or step < 1e-3:
+                    break
+                step *= 0.5
+            converged = lin.cost - lin_c.cost <= c.rel_tolerance * max(lin.cost, 1.0)
+            st, pre, lin = cand, pre_c, lin_c
+            history.append(lin.cost)
+            if converged:
+                break
+        bt, _ = self._solve(lin)
+        #: Diagnostics of the last run: cost per iteration, final linear graph and its QR Bayes net.
+        self.cost_history = history
+        self.last_graph, self.last_bayes_net, self.keyframe_indices = lin.graph, bt, self._kf.copy()
+        return self._result(imu, st, lin, bt, time.perf_counter() - t_start)
+
+    def _initial_state(self, initial: NavState, M: int) -> _State:
+        """Dead reckoning through the preintegrated intervals with zero sensor corrections."""
+        z3 = np.zeros((M + 1, 3))
+        st = _State(np.tile(np.asarray(initial.pos, float), (M + 1, 1)), np.tile(np.asarray(initial.v_n, float), (M + 1, 1)),
+                    np.tile(np.asarray(initial.C_nb, float), (M + 1, 1, 1)), z3.copy(), z3.copy(), np.zeros(3),
+                    np.zeros((3, self.p)))
+        dR, dV, dP, V1, P1, _, _ = self._preintegrate(st, with_cov=False)
+        e = self._imu_q
+        for i in range(M):
+            q = e[i]
+            st.pos[i + 1], st.v[i + 1], st.C[i + 1] = imu_predict(self.earth, st.pos[i], st.v[i], st.C[i], dR[q], dV[q],
+                                                                   dP[q], V1[q], P1[q], self._T[i])
+        return st
+
+    def _result(self, imu: ImuData, st: _State, lin: _Linear, bt, wall: float) -> EstimationResult:
+        c = self.config
+        M1 = len(st.pos)
+        kf = self._kf
+        errs = nav_errors(imu.t[kf], st.pos, st.v, st.C, imu.pos[kf], imu.v_n[kf], imu.C_nb[kf], self.earth)
+        quant = np.concatenate([np.full(3, c.gyro_quantum_rad**2 / 12.0), np.full(3, c.accel_quantum_m_per_s**2 / 12.0),
+                                np.zeros(3)])
+        dims = {_X(i): 15 for i in range(M1)}
+        dims[_S] = self.n_s
+        P_x, P_s = chain_marginals(bt, [_X(i) for i in range(M1)], _S if self.n_s else None, dims)
+        P_x = P_x * np.outer(self.x_scale, self.x_scale)
+        P_s = P_s * np.outer(self.s_scale, self.s_scale)
+        P_nav = P_x[:, :9, :9] + np.diag(quant)
+        P_last = P_x[-1]
+        nees = np.einsum("ni,nij,nj->n", errs.phi_n, np.linalg.inv(P_nav[:, 0:3, 0:3]), errs.phi_n)
+        i = 3 if c.scale_factor else 0
+        K_cov = P_s[i:, i:]
+        K_true = np.asarray(imu.K_true, dtype=float)
+        if K_true.shape != (3, self.p):
+            K_true = np.full((3, self.p), np.nan)
+        sig_last = np.sqrt(np.diag(P_last))
+        names = [f"phi_{a}" for a in "NED"] + [f"dv_{a}" for a in "NED"] + [f"dr_{a}" for a in "NED"]
+        names += [f"b_g_{a}" for a in "xyz"] + [f"b_a_{a}" for a in "xyz"]
+        n_vars = 15 * M1 + self.n_s
+        return EstimationResult(
+            method="smoother",
+            state_names=tuple(names) + self.sensor_names,
+            nav_errors=errs,
+            nav_sigma=np.sqrt(np.diagonal(P_nav, axis1=1, axis2=2)),
+            K_hat=st.K.copy(),
+            K_true=K_true,
+            K_cov=K_cov,
+            K_history_t=np.array([imu.t[-1]]),
+            K_history=st.K.copy()[None],
+            K_history_sigma=np.sqrt(np.diag(K_cov)).reshape(1, 3, self.p) if self.p else np.zeros((1, 3, 0)),
+            sensor_hat={"gyro_bias_rad_s": st.bg[-1].copy(), "accel_bias_m_s2": st.ba[-1].copy(),
+                        "gyro_scale_factor": st.sg.copy()},
+            sensor_sigma={"gyro_bias_rad_s": sig_last[9:12], "accel_bias_m_s2": sig_last[12:15],
+                          "gyro_scale_factor": np.sqrt(np.diag(P_s))[:3] if c.scale_factor else np.zeros(3)},
+            nis={},
+            nees_attitude=nees,
+            rejected=[],
+            chi2=lin.cost,
+            dof=float(lin.rows - n_vars),
+            wall_s=wall,
+        )

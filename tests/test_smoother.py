@@ -1,0 +1,365 @@
+"""Batch smoother: preintegration Jacobians, residuals at the truth, measurement models,
+marginals, and the statistics of K over seeds (slow; INS_SIM_FULL=1 runs the full size)."""
+from __future__ import annotations
+
+import os
+
+import gtsam
+import numpy as np
+import pytest
+
+from compensation import aiding
+from compensation._smoother_factors import imu_factors, predict_batch
+from compensation._smoother_marginals import chain_marginals
+from compensation._smoother_preint import preintegrate
+from compensation.regressors import truth_regressors
+from compensation.smoother import BatchSmoother, SmootherConfig
+from ins_sim import earth as E
+from ins_sim.imu_data import ImuData
+from ins_sim.rotations import dcm_to_rotvec, euler_to_dcm, rotvec_to_dcm
+from ins_sim.sensors.config import ARCSEC, UG, load_sensor_config
+from ins_sim.sensors.triad import SensorTriad
+from ins_sim.strapdown import NavState
+from trajectories import Trajectory
+
+FULL = os.environ.get("INS_SIM_FULL") == "1"
+
+
+# ----------------------------------------------------------------------------- helpers
+def _synthetic(n=400, dt=0.005, p=3, seed=0):
+    """Vibration-like increments (20 Hz, interval comparable to 1 keyframe), random regressors."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * dt
+    dtheta = np.stack([0.02 * np.sin(2 * np.pi * 20 * t + a) * dt * 30 + 1e-4 * dt for a in (0.0, 1.0, 2.0)], axis=1)
+    dv = np.stack([9.8 * dt * np.sin(2 * np.pi * 20 * t + a) + 0.3 * dt for a in (0.5, 1.5, 2.5)], axis=1)
+    dv[:, 2] -= 9.8 * dt
+    R = rng.normal(0.0, 500.0, (n, 3, p)) * np.sin(2 * np.pi * 20 * t)[:, None, None]
+    return dtheta, dv, dt, R
+
+
+def _run_pre(dtheta, dv, dt, R, kf, bg, ba, sg, K, higher):
+    M = len(kf) - 1
+    q_idx = np.concatenate([kf[1:], [kf[0] + 77, kf[1] + 33]]).astype(np.int64)
+    q_int = np.concatenate([np.arange(M), [0, 1]]).astype(np.int64)
+    o = np.lexsort((q_idx, q_int))
+    return preintegrate(dtheta, dv, dt, R, kf, bg, ba, sg, K, q_idx[o], q_int[o], 1e-12, 1e-8, True, higher), o
+
+
+def _nav_grade(rate_hz, amplified=False, sf_ppm=None):
+    ov = {"triad.nav_rate_hz": rate_hz}
+    if sf_ppm is not None:  # gyro scale-factor errors drawn per seed (Monte Carlo over the prior)
+        for ax, v in zip("xyz", sf_ppm):
+            ov[f"gyro.{ax}.scale_factor_error_ppm"] = float(v)
+    for ax, f in zip("xyz", (50.0, 62.0, 90.0)):
+        if amplified:  # K ~ 1/omega_n^2: x58, x50, x33 (the config's floor is 50 Hz)
+            ov[f"gyro.{ax}.natural_frequency_hz"] = f
+        # neither estimator models axis misalignments or accelerometer scale factors
+        ov[f"gyro.{ax}.axis_misalignment_arcsec"] = [0.0, 0.0, 0.0]
+        ov[f"accel.{ax}.axis_misalignment_arcsec"] = [0.0, 0.0, 0.0]
+        ov[f"accel.{ax}.scale_factor_error_ppm"] = 0.0
+    return load_sensor_config("navigation-grade", overrides=ov)
+
+
+def _smoother_config(cfg, **kw):
+    g, a = cfg.gyros[0], cfg.accels[0]
+    return SmootherConfig(
+        arw_rad_per_sqrt_s=g.arw_rad_per_sqrt_s, vrw_m_per_s_per_sqrt_s=a.vrw_m_per_s_per_sqrt_h / 60.0,
+        gyro_quantum_rad=g.scale_factor_rad_per_pulse, accel_quantum_m_per_s=a.quantum_m_per_s,
+        accel_bias_rw_m_per_s2_per_sqrt_s=a.bias_instability_ug * UG * np.sqrt(2.0 / a.bias_correlation_time_s), **kw)
+
+
+def _record(name, cfg, seed, t_end, sources):
+    traj = Trajectory.from_catalogue(name)
+    tri = SensorTriad(cfg, np.random.default_rng(seed))
+    chunks = list(traj.iter_motion(cfg.nav_rate_hz, 10.0, t_end))
+    imu = ImuData.concatenate([tri.process(c) for c in chunks])
+
+    def cat(f):
+        return np.concatenate([getattr(chunks[0], f)] + [getattr(c, f)[1:] for c in chunks[1:]])
+
+    R_truth = truth_regressors("rigid", tri.gyro_axes_b, cat("omega_dot_ib_b"), cat("omega_ddot_ib_b"),
+                               cat("omega_dddot_ib_b"), imu.dt)
+
+    def truth(t):
+        tr = traj.evaluate(np.asarray(t), 0)
+        return tr.pos, tr.v_n, tr.C_nb, tr.omega[0]
+
+    meas = aiding.simulate(sources, truth, imu.t[-1], E.WGS84, np.random.default_rng(10_000 + seed))
+    return imu, meas, R_truth
+
+
+# ----------------------------------------------------------------------------- preintegration
+@pytest.mark.parametrize("higher", [False, True])
+def test_preintegration_jacobians_match_finite_differences(higher):
+    """d(dR, dV, dP)/d(b_g, b_a, s_g, K) accumulated sample by sample equals central differences
+    of re-preintegration, with keyframe intervals (0.75 s, 1.25 s) spanning many vibration
+    periods and time-varying regressors. Exact without the coning/sculling terms; with them
+    the coning/sculling terms too. Relative to each block's size, below 1e-7 (the central
+    differences' own truncation error with these steps is ~1e-8)."""
+    dtheta, dv, dt, R = _synthetic()
+    kf = np.array([0, 150, 400], dtype=np.int64)
+    bg = np.array([[1e-6, -2e-6, 3e-6], [2e-6, 1e-6, -1e-6]])
+    ba = np.array([[1e-3, -2e-3, 5e-4], [-1e-3, 2e-3, 1e-3]])
+    sg = np.array([1e-4, -2e-4, 3e-4])
+    K = np.array([[-1e-5, 2e-7, 1e-7], [-2e-5, 1e-7, -3e-7], [-1.5e-5, 5e-8, 2e-7]])
+    (dR, dV, dP, _, _, J, _), _ = _run_pre(dtheta, dv, dt, R, kf, bg, ba, sg, K, higher)
+    steps = {"bg": 1e-5, "ba": 1e-3, "sg": 1e-5, "K": 1e-8}
+    worst = 0.0
+    for col in range(9 + 9):
+        def perturbed(h):
+            bg2, ba2, sg2, K2 = bg.copy(), ba.copy(), sg.copy(), K.copy()
+            if col < 3:
+                bg2[:, col] += h * steps["bg"]
+            elif col < 6:
+                ba2[:, col - 3] += h * steps["ba"]
+            elif col < 9:
+                sg2[col - 6] += h * steps["sg"]
+            else:
+                K2.ravel()[col - 9] += h * steps["K"]
+            return _run_pre(dtheta, dv, dt, R, kf, bg2, ba2, sg2, K2, higher)[0]
+        step = steps["bg" if col < 3 else "ba" if col < 6 else "sg" if col < 9 else "K"]
+        p, m = perturbed(1.0), perturbed(-1.0)
+        for q in range(len(dR)):
+            d_phi = (dcm_to_rotvec(dR[q].T @ p[0][q]) - dcm_to_rotvec(dR[q].T @ m[0][q])) / (2 * step)
+            fd = np.concatenate([d_phi, (p[1][q] - m[1][q]) / (2 * step), (p[2][q] - m[2][q]) / (2 * step)])
+            an = J[q][:, col]
+            for b in (slice(0, 3), slice(3, 6), slice(6, 9)):
+                size = np.abs(an[b]).max()
+                if size == 0.0:  # e.g. rotation w.r.t. the accelerometer bias: exactly zero
+                    assert np.abs(fd[b]).max() == 0.0
+                else:
+                    worst = max(worst, float(np.abs(fd[b] - an[b]).max() / size))
+    assert worst < 1e-7, worst
+
+
+def _truth_residuals(traj, t0, duration, rate, keyframe_s, arw, vrw):
+    """Whitened IMU residuals with the exact increments and the true keyframe states."""
+    n = int(round(duration * rate))
+    ch = traj.motion(t0, n, 1.0 / rate)
+    step = int(round(keyframe_s * rate))
+    kf = np.arange(0, n + 1, step).astype(np.int64)
+    M = len(kf) - 1
+    dt = 1.0 / rate
+    pre = preintegrate(ch.dtheta_b, ch.dv_b, dt, np.zeros((n, 3, 0)), kf, np.zeros((M, 3)), np.zeros((M, 3)),
+                       np.zeros(3), np.zeros((3, 0)), kf[1:].copy(), np.arange(M, dtype=np.int64), arw**2 * dt,
+                       vrw**2 * dt, True, True)
+    _, _, _, r, _, _ = imu_factors(E.WGS84, ch.pos[kf], ch.v_n[kf], ch.C_nb[kf], np.diff(kf) * dt, pre, np.ones(6), True)
+    return r
+
+
+ARW_NAV, VRW_NAV = 0.003 * np.pi / 180 / 60, 0.006 / 60  # navigation-grade preset, SI
+
+
+@pytest.mark.parametrize("keyframe_s", [1.0, 0.1])
+def test_imu_residuals_at_truth_are_far_below_the_noise(keyframe_s):
+    """At the truth (exact increments, true states on WGS-84 with Earth rate, transport rate and
+    Coriolis), during the three-axis vibration of lab-calibration at 1 kHz (coning, sculling):
+    the rotation residual is a bounded, periodic discretisation remainder below 5e-8 rad per
+    interval whatever its length (1% of the gyro quantization q/sqrt(12) = 3.4e-6 rad), the
+    velocity residual below 1e-5 m/s per second of interval (a ~5e-6 m/s^2 = 0.5 ug sculling
+    remainder), and every whitened residual below 0.15 sigma of the navigation-grade noise."""
+    r = _truth_residuals(Trajectory.from_catalogue("lab-calibration"), 185.0, 6.0, 1000.0, keyframe_s, ARW_NAV, VRW_NAV)
+    raw_rot = np.abs(r[:, 0:3]) * ARW_NAV * np.sqrt(keyframe_s)
+    raw_vel = np.abs(r[:, 3:6]) * VRW_NAV * np.sqrt(keyframe_s)
+    assert raw_rot.max() < 5e-8, raw_rot.max(axis=0)
+    assert raw_vel.max() < 1e-5 * keyframe_s, raw_vel.max(axis=0)
+    assert np.max(np.abs(r)) < 0.15, np.abs(r).max(axis=0)
+
+
+@pytest.mark.xfail(strict=True, reason="known limit: the one-previous-sample sculling term leaves ~1.7e-3 m/s^2 "
+                   "(1e-4 relative) of the 10 m/s^2 rectified sculling of a 1 g / 1 deg 20 Hz motion at 200 Hz")
+def test_imu_residuals_at_truth_sculling_200hz():
+    r = _truth_residuals(Trajectory.from_catalogue("sculling-lever-arm"), 5.0, 20.0, 200.0, 1.0, ARW_NAV, VRW_NAV)
+    assert np.max(np.abs(r)) < 0.1, np.abs(r).max(axis=0)
+
+
+# ----------------------------------------------------------------------------- measurement models
+def test_batched_measurement_models_equal_aiding_predict():
+    rng = np.random.default_rng(3)
+    n = 5
+    pos = np.column_stack([np.radians(45 + rng.normal(0, 1, n)), np.radians(7 + rng.normal(0, 1, n)), rng.normal(100, 10, n)])
+    v = rng.normal(0, 10, (n, 3))
+    C = euler_to_dcm(rng.normal(0, 0.5, (n, 3)))
+    w = rng.normal(0, 0.5, (n, 3))
+    a = rng.normal(0, 2, (n, 3))
+    tau = rng.uniform(0, 0.005, n)
+    lever = rng.normal(0, 1, (n, 3))
+    for kind in aiding.KINDS:
+        if kind == "gnss_position":
+            z = np.array([E.ned_to_lla(rng.normal(0, 2, 3), pos[k]) for k in range(n)])
+        elif kind == "attitude":
+            z = rotvec_to_dcm(rng.normal(0, 1e-3, (n, 3))) @ C
+        else:
+            z = rng.normal(0, 1, (n, 3))
+        dz, H = predict_batch(kind, E.WGS84, z, lever, pos, v, C, w, a, tau)
+        for k in range(n):
+            m = aiding.Measurement(kind, 1.0, z[k], np.eye(3), lever[k])
+            dz_ref, H_ref = aiding.predict(m, E.WGS84, pos[k], v[k], C[k], w[k], a[k], tau[k])
+            np.testing.assert_allclose(dz[k], dz_ref, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(H[k], H_ref, rtol=1e-12, atol=1e-15)
+
+
+# ----------------------------------------------------------------------------- solver pieces
+@pytest.fixture(scope="module")
+def short_gnss_run():
+    cfg = _nav_grade(200.0, amplified=True)
+    srcs = [aiding.AidingSource("gnss_position", 1.0, 0.3), aiding.AidingSource("gnss_velocity", 1.0, 0.01)]
+    imu, meas, R_truth = _record("sculling-lever-arm", cfg, 0, 12.0, srcs)
+    sm = BatchSmoother(_smoother_config(cfg, sigma_K0_s2=1e-4), E.WGS84)
+    init = NavState(imu.t[0], imu.pos[0], imu.v_n[0], imu.C_nb[0])
+    res = sm.run(imu, meas, init, regressors=R_truth)
+    return sm, res
+
+
+def test_chain_marginals_equal_dense_inverse(short_gnss_run):
+    """The square-root marginal recursion equals the dense covariance ``R^-1 R^-T`` from a dense
+    QR of the whole whitened Jacobian (entries compared as correlations, to 1e-6)."""
+    sm, _ = short_gnss_run
+    A, _ = sm.last_graph.jacobian()
+    Rd = np.linalg.qr(A, mode="r")
+    Ri = np.linalg.inv(Rd)
+    cov = Ri @ Ri.T
+    keys = [gtsam.symbol("x", i) for i in range(len(sm.keyframe_indices))]
+    s_key = gtsam.symbol("s", 0)
+    dims = {k: 15 for k in keys}
+    dims[s_key] = sm.n_s
+    P_x, P_s = chain_marginals(sm.last_bayes_net, keys, s_key, dims)
+    # column order of jacobian(): gtsam orders the variables by key (s before x)
+    def close(P, ref):
+        d = np.sqrt(np.diag(ref))
+        assert np.max(np.abs(P - ref) / np.outer(d, d)) < 1e-6
+
+    close(P_s, cov[:sm.n_s, :sm.n_s])
+    for i in (0, len(keys) // 2, len(keys) - 1):
+        close(P_x[i], cov[sm.n_s + 15 * i: sm.n_s + 15 * (i + 1), sm.n_s + 15 * i: sm.n_s + 15 * (i + 1)])
+
+
+def test_result_structure_and_convergence(short_gnss_run):
+    sm, res = short_gnss_run
+    assert res.method == "smoother"
+    assert res.K_hat.shape == (3, 3) and res.K_cov.shape == (9, 9)
+    assert res.nav_sigma.shape == (len(sm.keyframe_indices), 9)
+    assert np.all(np.diff(sm.cost_history) <= 0.0)
+    assert res.dof > 0 and np.isfinite(res.chi2)
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="keyframe_interval_s"):
+        SmootherConfig(keyframe_interval_s=0.0)
+    with pytest.raises(ValueError, match="arw_rad_per_sqrt_s"):
+        SmootherConfig(arw_rad_per_sqrt_s=0.0)
+    with pytest.raises(ValueError, match="dynamic_error"):
+        SmootherConfig(dynamic_error="elastic")
+
+
+# ----------------------------------------------------------------------------- statistics over seeds
+GNSS_SEEDS = list(range(12)) if FULL else [0, 1, 2]
+GNSS_T = 120.0 if FULL else 60.0
+
+
+SF_PRIOR = 5e-6  # gyro scale-factor prior, and the spread it is drawn with per seed
+ATT0, VEL0, POS0 = 2e-5, 0.01, 0.3  # initial-state prior sigmas, and the error drawn per seed
+
+
+def _gnss_runs(keyframe_s=1.0, dynamic_error="rigid"):
+    """Monte Carlo over the priors: every quantity with a prior (initial state, turn-on biases,
+    gyro scale factors) is drawn per seed from that prior, so that the spread of K across seeds
+    can be compared with the reported sigma (a fixed confounder with a wide prior would make
+    sigma larger than the spread). K itself is fixed by physics (prior 1e-4 s^2, far wider)."""
+    srcs = [aiding.AidingSource("gnss_position", 1.0, 0.3), aiding.AidingSource("gnss_velocity", 1.0, 0.01)]
+    out = []
+    for seed in GNSS_SEEDS:
+        draw = np.random.default_rng(20_000 + seed)
+        cfg = _nav_grade(200.0, amplified=True, sf_ppm=draw.normal(0.0, SF_PRIOR * 1e6, 3))
+        imu, meas, R_truth = _record("sculling-lever-arm", cfg, seed, GNSS_T, srcs)
+        a = cfg.accels[0]
+        sc = _smoother_config(cfg, sigma_K0_s2=1e-4, keyframe_interval_s=keyframe_s, dynamic_error=dynamic_error,
+                              sigma_scale_factor0=SF_PRIOR, sigma_attitude0_rad=ATT0, sigma_velocity0_m_per_s=VEL0,
+                              sigma_position0_m=POS0,
+                              sigma_gyro_bias0_rad_per_s=cfg.gyros[0].bias_repeatability_deg_per_h * np.pi / 180 / 3600,
+                              sigma_accel_bias0_m_per_s2=np.hypot(a.bias_repeatability_ug, a.bias_instability_ug) * UG)
+        C0 = rotvec_to_dcm(-draw.normal(0.0, ATT0, 3)) @ imu.C_nb[0]
+        pos0 = E.ned_to_lla(draw.normal(0.0, POS0, 3), imu.pos[0])
+        init = NavState(imu.t[0], pos0, imu.v_n[0] + draw.normal(0.0, VEL0, 3), C0)
+        sm = BatchSmoother(sc, E.WGS84)
+        out.append(sm.run(imu, meas, init, regressors=R_truth if dynamic_error else None))
+    return out
+
+
+@pytest.fixture(scope="module")
+def gnss_runs():
+    return _gnss_runs()
+
+
+def _observable(res, prior):
+    return res.K_sigma < 0.3 * prior
+
+
+@pytest.mark.slow
+def test_gnss_amplified_K_within_2_sigma_and_spread_matches_sigma(gnss_runs):
+    """sculling-lever-arm, K amplified, GNSS 1 Hz; truth regressors (the measured ones are
+    judged separately: see the report in the module of regressors). K within 2 sigma for
+    >= 90% of coefficient-seed pairs; with >= 10 seeds, the spread of the data-determined
+    coefficients across seeds agrees with the reported sigma within 30%."""
+    z = np.array([(r.K_hat - r.K_true) / r.K_sigma for r in gnss_runs])
+    assert np.mean(np.abs(z) < 2.0) >= 0.9, z
+    obs = np.all([_observable(r, 1e-4) for r in gnss_runs], axis=0)
+    assert obs[0, 0]  # K1 of the vibrating gyro is determined by the data
+    if len(gnss_runs) >= 10:
+        K = np.array([r.K_hat for r in gnss_runs])
+        sig = np.mean([r.K_sigma for r in gnss_runs], axis=0)
+        ratio = K.std(axis=0, ddof=1)[obs] / sig[obs]
+        assert np.all(np.abs(ratio - 1.0) < 0.3), ratio
+
+
+@pytest.mark.slow
+def test_chi2_matches_dof_and_grows_without_K(gnss_runs):
+    """Pooled over seeds, chi2/dof within 3 sigma of its chi-square spread and of a few percent
+    of 1 with the right model; leaving K out raises it by more than 50%."""
+    chi2 = sum(r.chi2 for r in gnss_runs)
+    dof = sum(r.dof for r in gnss_runs)
+    assert abs(chi2 / dof - 1.0) < max(3.0 * np.sqrt(2.0 / dof), 0.03) + 0.05, chi2 / dof
+    no_k = _gnss_runs(dynamic_error=None)
+    chi2_nk = sum(r.chi2 for r in no_k)
+    assert chi2_nk / dof > 1.5 * chi2 / dof, (chi2_nk / dof, chi2 / dof)
+
+
+@pytest.mark.slow
+def test_keyframe_spacing_does_not_bias_K(gnss_runs):
+    """1 s and 0.1 s keyframes give K estimates that agree within their sigma."""
+    fine = _gnss_runs(keyframe_s=0.1)
+    for a, b in zip(gnss_runs, fine):
+        obs = _observable(a, 1e-4)
+        assert np.all(np.abs(a.K_hat - b.K_hat)[obs] < a.K_sigma[obs]), (a.K_hat, b.K_hat)
+
+
+LAB_SEEDS = list(range(10)) if FULL else [0]
+LAB_T = 240.0 if FULL else 60.0
+
+
+@pytest.mark.slow
+def test_lab_calibration_K_within_2_sigma():
+    """lab-calibration at 1 kHz, attitude reference 100 Hz (0.1"), zero velocity 10 Hz; truth
+    regressors. Reduced: the first segment (x vibration), K1 of gyro x; full: 240 s, 10 seeds."""
+    cfg = _nav_grade(1000.0)
+    srcs = [aiding.AidingSource("attitude", 100.0, 0.1 * ARCSEC), aiding.AidingSource("zupt", 10.0, 1e-3)]
+    z = []
+    for seed in LAB_SEEDS:
+        imu, meas, R_truth = _record("lab-calibration", cfg, seed, LAB_T, srcs)
+        sm = BatchSmoother(_smoother_config(cfg), E.WGS84)
+        res = sm.run(imu, meas, NavState(imu.t[0], imu.pos[0], imu.v_n[0], imu.C_nb[0]), regressors=R_truth)
+        zz = (res.K_hat - res.K_true) / res.K_sigma
+        z.append(zz if FULL else zz[0, :1])
+    z = np.array(z)
+    assert np.mean(np.abs(z) < 2.0) >= 0.9, z
+
+
+def test_config_from_ekf_maps_the_shared_design():
+    from compensation.ekf import EkfConfig
+    from compensation.smoother import SmootherConfig
+
+    ekf = EkfConfig(gyro_errors="full", sigma_gyro_matrix0=3e-5, sigma_K0_s2=2e-6, gyro_quantum_rad=1e-5)
+    sm = SmootherConfig.from_ekf(ekf, keyframe_interval_s=0.5)
+    assert sm.scale_factor and sm.sigma_scale_factor0 == 3e-5 and sm.sigma_K0_s2 == 2e-6
+    assert sm.gyro_quantum_rad == 1e-5 and sm.keyframe_interval_s == 0.5
+    assert not SmootherConfig.from_ekf(EkfConfig(gyro_errors="none")).scale_factor
