@@ -1,27 +1,115 @@
-"""Application layer: navigate catalogue trajectories and tabulate the navigation errors.
+"""Benchmarks: run scenarios end to end and tabulate raw vs compensated free-inertial errors;
+and the error-free-IMU navigation check of the strapdown (``run_ideal``).
 
-This is the only place (with :mod:`ins_sim.cli`) that knows both ``trajectories`` and the
-base of ``ins_sim``.
+With :mod:`ins_sim.cli` and :mod:`ins_sim.experiment` the only place that knows
+``trajectories``, ``compensation`` and the base of ``ins_sim`` together.
 """
 from __future__ import annotations
 
+import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
 
-from tqdm import tqdm
+from .experiment.scenario import Scenario, load_scenario
 
-from trajectories import Trajectory
+#: Worker processes are spawned, not forked: forking a process whose OpenMP/TBB runtime
+#: (numba, gtsam) is already running is unsafe and aborts ("fork() called from a process
+#: already using GNU OpenMP").
+_SPAWN = multiprocessing.get_context("spawn")
 
-from .earth import earth_from_name
-from .navigation import navigate_chunks
-
-#: ``(trajectory, IMU rate Hz, seconds navigated or None for all)`` of the quick benchmark.
-QUICK = (("benign-manoeuvres", 200.0, None), ("sculling-lever-arm", 200.0, 20.0), ("coning", 200.0, 40.0))
+#: Scenarios of ``ins-sim bench --quick`` (each shortened by its ``[quick]`` table).
+QUICK = ("lab-calibration", "sculling-lever-arm-amplified", "field-isolator-amplified")
 
 
+def run_bench(scenarios: list[Scenario], out_dir: str | Path | None = None, jobs: int = 1,
+              on_done: Callable[[dict], None] | None = None) -> list[dict]:
+    """Run each scenario once (its own seed). With ``out_dir`` every run is written to
+    ``out_dir/<scenario>/`` (summary.json, timeseries.npz, plots) and a report to
+    ``out_dir/report.md``. A failed run gives ``{"scenario", "status": "failed", "message"}``
+    and does not stop the others. Returns the summaries in the order given."""
+    from .experiment.montecarlo import one_run
+    from .experiment.runner import run_scenario
+
+    results: dict[int, dict] = {}
+
+    def done(i: int, r: dict) -> None:
+        results[i] = r
+        if on_done:
+            on_done(r)
+
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        specs = [({**sc.to_dict(), "_source": sc.source}, sc.seed, str(out / sc.name), True) for sc in scenarios]
+        if jobs > 1:
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=_SPAWN) as pool:
+                futs = {pool.submit(one_run, *a): i for i, a in enumerate(specs)}
+                for f in as_completed(futs):
+                    done(futs[f], _load(out / scenarios[futs[f]].name, f.result(), scenarios[futs[f]].name))
+        else:
+            for i, a in enumerate(specs):
+                done(i, _load(out / scenarios[i].name, one_run(*a), scenarios[i].name))
+        from .experiment.report import write_report
+
+        write_report(out)
+    else:
+        if jobs > 1:
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=_SPAWN) as pool:
+                futs = {pool.submit(_summary_only, sc.to_dict(), sc.source): i for i, sc in enumerate(scenarios)}
+                for f in as_completed(futs):
+                    done(futs[f], f.result())
+        else:
+            for i, sc in enumerate(scenarios):
+                done(i, _safe(run_scenario, sc))
+    return [results[i] for i in range(len(scenarios))]
+
+
+def _safe(fn, sc: Scenario) -> dict:
+    try:
+        return fn(sc).summary
+    except Exception as exc:  # reported in the table; the other scenarios go on
+        return {"scenario": sc.name, "seed": sc.seed, "status": "failed", "message": f"{type(exc).__name__}: {exc}"}
+
+
+def _summary_only(spec: dict, source: str) -> dict:
+    from dataclasses import replace
+
+    from .experiment.montecarlo import _strip
+    from .experiment.runner import run_scenario
+    from .experiment.scenario import scenario_from_dict
+
+    try:
+        sc = replace(scenario_from_dict(_strip(spec), source), name=spec["name"],
+                     amplification=spec.get("amplification", 1.0))
+    except Exception as exc:
+        return {"scenario": spec["name"], "seed": spec["seed"], "status": "failed", "message": str(exc)}
+    return _safe(run_scenario, sc)
+
+
+def _load(run_dir: Path, rec: dict, name: str) -> dict:
+    import json
+
+    if rec["status"] == "failed":
+        return {"scenario": name, "seed": rec["seed"], "status": "failed", "message": rec["message"]}
+    return json.loads((run_dir / "summary.json").read_text())
+
+
+def resolve(names: list[str] | None, quick: bool) -> list[Scenario]:
+    """Scenario objects for ``names`` (default: QUICK when ``quick``, else the whole catalogue
+    with the amplified variants)."""
+    from .experiment.scenario import names as all_names
+
+    chosen = names or (list(QUICK) if quick else all_names())
+    return [load_scenario(n, quick=quick) for n in chosen]
+
+
+# ------------------------------------------------------------------ error-free IMU check
 @dataclass(frozen=True)
 class NavRun:
-    """One navigation run and its error summary."""
+    """One error-free navigation run and its error summary."""
 
     trajectory: str
     rate_hz: float
@@ -32,7 +120,14 @@ class NavRun:
 
 def run_ideal(name: str, rate_hz: float, t_end: float | None, coning: str = "two-sample",
               progress: bool = False) -> NavRun:
-    """Error-free IMU on a catalogue trajectory → strapdown → errors against truth."""
+    """Error-free IMU on a catalogue trajectory -> strapdown -> errors against truth."""
+    from tqdm import tqdm
+
+    from trajectories import Trajectory
+
+    from .earth import earth_from_name
+    from .navigation import navigate_chunks
+
     traj = Trajectory.from_catalogue(name)
     earth = earth_from_name(traj.spec.earth, traj.spec.gravity_m_per_s2)
     t_end = traj.duration_s if t_end is None else min(t_end, traj.duration_s)
@@ -42,16 +137,3 @@ def run_ideal(name: str, rate_hz: float, t_end: float | None, coning: str = "two
         chunks = tqdm(chunks, total=int(-(-t_end // 10.0)), desc=name, unit="chunk", leave=False)
     err = navigate_chunks(chunks, earth, coning)
     return NavRun(name, rate_hz, coning, err.summary(), time.perf_counter() - t0)
-
-
-def format_table(runs: list[NavRun]) -> str:
-    """A plain-text table of the runs' final and maximum errors."""
-    head = f"{'trajectory':22s} {'rate Hz':>8s} {'coning':>12s} {'T s':>7s} {'pos max m':>11s} {'pos final m':>11s} " \
-           f"{'vel max m/s':>11s} {'att max rad':>11s} {'wall s':>7s}"
-    lines = [head, "-" * len(head)]
-    for r in runs:
-        s = r.summary
-        lines.append(f"{r.trajectory:22s} {r.rate_hz:8.0f} {r.coning:>12s} {s['duration_s']:7.1f} "
-                     f"{s['position_m_max']:11.3e} {s['position_m_final']:11.3e} {s['velocity_m_per_s_max']:11.3e} "
-                     f"{s['attitude_rad_max']:11.3e} {r.wall_s:7.2f}")
-    return "\n".join(lines)

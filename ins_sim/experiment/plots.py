@@ -1,0 +1,141 @@
+"""PNG plots of one run, from the arrays of its ``timeseries.npz`` (keys as in
+:func:`ins_sim.experiment.runner._timeseries`, ``/`` separated)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from scipy.stats import chi2  # noqa: E402
+
+_STYLE = {"raw": ("k", "-"), "true_K": ("g", "--"), "true_dyn": ("0.6", ":"), "ekf_K": ("b", "-"),
+          "ekf_full": ("b", ":"), "smoother_K": ("r", "-"), "smoother_full": ("r", ":")}
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def free_inertial_plot(a: dict, title: str, path: Path) -> Path:
+    """Position, velocity and attitude error norms over the free-inertial window, per variant."""
+    fig, ax = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    names = sorted({k.split("/")[1] for k in a if k.startswith("free/")})
+    for n in names:
+        t = a[f"free/{n}/t"]
+        c, ls = _STYLE.get(n, (None, "-"))
+        for axis, key, scale in ((ax[0], "dpos_n", 1.0), (ax[1], "dv_n", 1.0), (ax[2], "phi_n", 206264.806)):
+            axis.plot(t - t[0], np.linalg.norm(a[f"free/{n}/{key}"], axis=1) * scale, color=c, ls=ls, label=n)
+    for axis, lab in zip(ax, ("position error m", "velocity error m/s", "attitude error arcsec")):
+        axis.set_ylabel(lab)
+        axis.grid(alpha=0.3)
+    ax[0].legend(fontsize=7, ncol=3)
+    ax[0].set_title(f"{title}: free-inertial error growth")
+    ax[2].set_xlabel("time since start of the free-inertial window, s")
+    return _save(fig, path)
+
+
+def k_convergence_plot(a: dict, names: list[str], title: str, path: Path) -> Path | None:
+    """EKF K history with ±3σ bands per gyro; smoother K̂ ± σ as a point with an error bar."""
+    if "ekf/K_history" not in a or a["ekf/K_history"].size == 0:
+        return None
+    K = a["ekf/K_history"]
+    S = a["ekf/K_history_sigma"]
+    t = a["ekf/K_history_t"]
+    Kt = a["K_true"]
+    p = K.shape[2]
+    fig, ax = plt.subplots(p, 3, figsize=(10, 2.2 * p), sharex=True, squeeze=False)
+    for i in range(p):
+        for j in range(3):
+            x = ax[i, j]
+            x.fill_between(t, K[:, j, i] - 3 * S[:, j, i], K[:, j, i] + 3 * S[:, j, i], color="b", alpha=0.2)
+            x.plot(t, K[:, j, i], "b", lw=1, label="EKF ±3σ")
+            x.axhline(Kt[j, i], color="g", ls="--", label="truth")
+            if "smoother/K_hat" in a and a["smoother/K_hat"].size:
+                x.errorbar([t[-1]], [a["smoother/K_hat"][j, i]], yerr=[a["smoother/K_sigma"][j, i]], fmt="ro",
+                           label="smoother ±σ")
+            x.set_title(f"gyro {'xyz'[j]} {names[i] if i < len(names) else i}", fontsize=8)
+            x.tick_params(labelsize=7)
+    ax[0, 0].legend(fontsize=6)
+    fig.suptitle(f"{title}: K convergence (s²)", fontsize=9)
+    return _save(fig, path)
+
+
+def dynamic_error_plot(a: dict, title: str, path: Path) -> Path | None:
+    """True dynamic error per interval (sensor mode) vs the analytic model on measured regressors."""
+    if "dyn/t" not in a:
+        return None
+    fig, ax = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
+    t = a["dyn/t"]
+    for j in range(3):
+        ax[j].plot(t, a["dyn/truth"][:, j], "k", lw=1.2, label="truth (sensor mode)")
+        ax[j].plot(t, a["dyn/model_true_K"][:, j], "g--", lw=1, label="model, K true, measured r")
+        for name, c in (("ekf", "b"), ("smoother", "r")):
+            if f"dyn/model_{name}" in a:
+                ax[j].plot(t, a[f"dyn/model_{name}"][:, j], c, lw=0.8, ls=":", label=f"model, K̂ {name}")
+        ax[j].set_ylabel(f"gyro {'xyz'[j]} rad")
+        ax[j].grid(alpha=0.3)
+    ax[0].legend(fontsize=7)
+    ax[0].set_title(f"{title}: gyro dynamic error per interval")
+    ax[2].set_xlabel("t s")
+    return _save(fig, path)
+
+
+def allan_plot(a: dict, title: str, path: Path) -> Path | None:
+    """Overlapping Allan deviation (allantools) of each gyro's rate error."""
+    import allantools
+
+    err = a["allan/rate_error"]
+    rate = float(a["allan/rate_hz"])
+    if len(err) < 100:
+        return None
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for j in range(3):
+        taus, adev, _, _ = allantools.oadev(err[:, j] * (180.0 / np.pi) * 3600.0, rate=rate, data_type="freq",
+                                            taus="octave")
+        ax.loglog(taus, adev, label=f"gyro {'xyz'[j]}")
+    ax.set_xlabel("τ s")
+    ax.set_ylabel("Allan deviation °/h")
+    ax.grid(which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(f"{title}: gyro rate error")
+    return _save(fig, path)
+
+
+def nees_nis_plot(a: dict, title: str, path: Path) -> Path | None:
+    """Attitude NEES over time with the χ²(3) 95% band, and the NIS of each aiding kind."""
+    if "ekf/nees_attitude" not in a:
+        return None
+    fig, ax = plt.subplots(2, 1, figsize=(7, 5))
+    lo, hi = chi2.ppf([0.025, 0.975], 3)
+    ax[0].semilogy(a["ekf/nees_t"], np.maximum(a["ekf/nees_attitude"], 1e-6), "b.", ms=2)
+    ax[0].axhspan(lo, hi, color="g", alpha=0.15, label="χ²(3) 95%")
+    ax[0].set_ylabel("attitude NEES")
+    ax[0].legend(fontsize=7)
+    for k in sorted(x for x in a if x.startswith("ekf/nis/")):
+        v = a[k]
+        if v.size:
+            ax[1].semilogy(np.maximum(v, 1e-6), ".", ms=2, label=k.split("/")[-1])
+    ax[1].axhspan(lo, hi, color="g", alpha=0.15)
+    ax[1].set_ylabel("NIS (accepted)")
+    ax[1].set_xlabel("measurement #")
+    ax[1].legend(fontsize=7)
+    ax[0].set_title(f"{title}: EKF consistency")
+    return _save(fig, path)
+
+
+def run_plots(a: dict, summary: dict, out: Path) -> list[Path]:
+    """Every plot of one run into ``out``; returns the files written."""
+    title = f"{summary['scenario']} (seed {summary['seed']})"
+    names = summary["metrics"].get("K_names", [])
+    made = [free_inertial_plot(a, title, out / "free_inertial.png"),
+            k_convergence_plot(a, names, title, out / "k_convergence.png"),
+            dynamic_error_plot(a, title, out / "dynamic_error.png"),
+            allan_plot(a, title, out / "allan.png"),
+            nees_nis_plot(a, title, out / "nees_nis.png")]
+    return [p for p in made if p is not None]

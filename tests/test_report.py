@@ -1,0 +1,59 @@
+"""Per-run outputs and the Markdown report: files, PNGs, links and the table."""
+import json
+import re
+
+import numpy as np
+
+from ins_sim import bench
+from ins_sim.experiment.report import write_report
+from ins_sim.experiment.scenario import load_scenario
+
+TINY = """
+name = "tiny-report"
+description = "3 s of sculling: 2 s GNSS-aided, 1 s free"
+trajectory = "sculling-lever-arm"
+seed = 4
+estimators = ["ekf", "smoother"]
+[sensors]
+preset = "navigation-grade"
+nav_rate_hz = 200.0
+[calibration]
+duration_s = 2.0
+[[calibration.aiding]]
+kind = "gnss_position"
+rate_hz = 5.0
+sigma_m = 0.05
+[[calibration.aiding]]
+kind = "gnss_velocity"
+rate_hz = 5.0
+sigma_m_per_s = 0.01
+[free_inertial]
+duration_s = 1.0
+"""
+
+
+def test_bench_writes_runs_and_a_report_with_embedded_plots(tmp_path):
+    p = tmp_path / "tiny-report.toml"
+    p.write_text(TINY)
+    out = tmp_path / "res"
+    res = bench.run_bench([load_scenario(p)], out_dir=out)
+    run = out / "tiny-report"
+    s = json.loads((run / "summary.json").read_text())
+    assert res[0] == s and s["seed"] == 4 and s["config"]["trajectory"] == "sculling-lever-arm"
+    assert s["versions"]["numpy"] == np.__version__
+    for est in ("ekf", "smoother"):
+        assert s["metrics"]["estimators"][est]["status"] in ("ok", "failed", "unavailable")
+    with np.load(run / "timeseries.npz") as z:
+        assert z["free__raw__dpos_n"].shape[1] == 3
+        np.testing.assert_allclose(np.linalg.norm(z["free__raw__dpos_n"][-1]),
+                                   s["metrics"]["free_inertial"]["errors"]["raw"]["position_m_final"], rtol=1e-12)
+    assert {"free_inertial.png", "allan.png", "dynamic_error.png"} <= set(s["plots"])
+    for name in s["plots"]:
+        assert (run / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    md = (out / "report.md").read_text()
+    assert md.count("## tiny-report") == 1 and "| scenario |" in md
+    links = re.findall(r"!\[[^]]*\]\(([^)]+)\)", md)
+    assert len(links) == len(s["plots"]) and all((out / link).is_file() for link in links)
+    again = write_report(out, tmp_path / "elsewhere.md")  # links stay valid from another folder
+    for link in re.findall(r"!\[[^]]*\]\(([^)]+)\)", again.read_text()):
+        assert (tmp_path / link).is_file()
