@@ -306,6 +306,29 @@ class BatchSmoother:
                 out.K = st.K + ds[i:].reshape(3, self.p)
         return out
 
+    def _gauss_newton(self, st: _State) -> tuple[_State, "_Linear", list[float]]:
+        """Gauss-Newton with step halving from ``st`` to convergence (``rel_tolerance``)."""
+        c = self.config
+        pre = self._preintegrate(st, with_cov=True)
+        lin = self._linearise(st, pre)
+        history = [lin.cost]
+        for _ in range(c.max_iterations):
+            bt, delta = self._solve(lin)
+            step = 1.0
+            while True:
+                cand = self._retract(st, delta, step)
+                pre_c = self._preintegrate(cand, with_cov=False)
+                lin_c = self._linearise(cand, pre_c)
+                if lin_c.cost <= lin.cost or step < 1e-3:
+                    break
+                step *= 0.5
+            converged = lin.cost - lin_c.cost <= c.rel_tolerance * max(lin.cost, 1.0)
+            st, pre, lin = cand, pre_c, lin_c
+            history.append(lin.cost)
+            if converged:
+                break
+        return st, lin, history
+
     # ------------------------------------------------------------------ public
     def run(self, imu: ImuData, measurements: list[aiding.Measurement], initial: NavState,
             regressors: np.ndarray | None = None) -> EstimationResult:
@@ -372,24 +395,21 @@ class BatchSmoother:
         self._ordering = ordering
 
         st = self._initial_state(initial, M)
-        pre = self._preintegrate(st, with_cov=True)
-        lin = self._linearise(st, pre)
-        history = [lin.cost]
-        for _ in range(c.max_iterations):
-            bt, delta = self._solve(lin)
-            step = 1.0
-            while True:
-                cand = self._retract(st, delta, step)
-                pre_c = self._preintegrate(cand, with_cov=False)
-                lin_c = self._linearise(cand, pre_c)
-                if lin_c.cost <= lin.cost or step < 1e-3:
-                    break
-                step *= 0.5
-            converged = lin.cost - lin_c.cost <= c.rel_tolerance * max(lin.cost, 1.0)
-            st, pre, lin = cand, pre_c, lin_c
-            history.append(lin.cost)
-            if converged:
-                break
+        st, lin, history = self._gauss_newton(st)
+        if self.p and regressors is None:
+            # The gyro output carries the dynamic error itself (omega (1 + (f/f_n)^2) for a
+            # tone), so regressors from raw output overstate omega_dot and bias K by as much.
+            # One fixed-point step, as in compensation.ekf: recompute them from the output
+            # compensated with the K of this first solution, for the gyros whose K1 it
+            # determined to 10%, and solve again from there.
+            bt, _ = self._solve(lin)
+            sig = self._result(imu, st, lin, bt, 0.0).K_sigma
+            K_use = np.where(sig[:, :1] < 0.1 * np.abs(st.K[:, :1]), st.K, 0.0)
+            if np.any(K_use):
+                compensated = imu.dtheta - np.einsum("njp,jp->nj", self._R, K_use)
+                self._R = np.ascontiguousarray(measured_regressors(self.kind, self.axes, compensated, dt))
+                st, lin, more = self._gauss_newton(st)
+                history += more
         bt, _ = self._solve(lin)
         #: Diagnostics of the last run: cost per iteration, final linear graph and its QR Bayes net.
         self.cost_history = history

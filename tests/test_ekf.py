@@ -15,6 +15,8 @@ from ins_sim.sensors.triad import SensorTriad
 from ins_sim.strapdown import NavState
 from trajectories import Trajectory
 
+from lab_data import lab_record
+
 FULL = os.environ.get("INS_SIM_FULL") == "1"
 RATE = 1000.0
 
@@ -35,24 +37,6 @@ def test_differentiator_gain_is_flat_in_band_and_suppressed_above():
     assert np.allclose(w1[core, 0], gain * exact[core], rtol=0, atol=1e-9 * a * w**2)
 
 
-def _lab(seed: int, t_end: float, overrides: dict | None = None):
-    ov = {"triad.nav_rate_hz": RATE}
-    ov.update(overrides or {})
-    cfg = load_sensor_config("navigation-grade", overrides=ov)
-    traj = Trajectory.from_catalogue("lab-calibration")
-    chunks = list(traj.iter_motion(RATE, chunk_s=5.0, t_end=t_end))
-    imu = ImuData.concatenate([SensorTriad(cfg, np.random.default_rng(seed)).process(c) for c in chunks])
-
-    def truth(t):
-        tr = traj.evaluate(np.asarray(t), 0)
-        return tr.pos, tr.v_n, tr.C_nb, tr.omega[0]
-
-    sources = [aiding.AidingSource("attitude", 100.0, 0.1 * ARCSEC), aiding.AidingSource("zupt", 10.0, 1e-3)]
-    ms = aiding.simulate(sources, truth, t_end, E.WGS84, np.random.default_rng(1000 + seed))
-    cat = lambda f: np.concatenate([getattr(chunks[0], f)] + [getattr(c, f)[1:] for c in chunks[1:]])  # noqa: E731
-    return imu, ms, cat, cfg
-
-
 def _ekf(cfg) -> AugmentedEkf:
     g = cfg.gyros[0]
     return AugmentedEkf(EkfConfig(dynamic_error="rigid", gyro_errors="full",
@@ -64,7 +48,7 @@ def _ekf(cfg) -> AugmentedEkf:
 def test_raw_output_overstates_the_regressor_by_the_transmissibility():
     """The gyro output carries the dynamic error itself: for a tone its rate is
     omega (1 - K1 W^2), so regressors from raw output are too large by -K1 W^2 = (f/f_n)^2."""
-    imu, _, cat, cfg = _lab(0, 6.0, {"gyro.arw_deg_per_sqrt_h": 0.0, "gyro.scale_factor_arcsec_per_pulse": 0.01})
+    imu, _, cat, cfg = lab_record(0, 6.0, {"gyro.arw_deg_per_sqrt_h": 0.0, "gyro.scale_factor_arcsec_per_pulse": 0.01})
     axes = np.array(imu.metadata["sensor_truth"]["gyro_axes_b"])
     Rm = measured_regressors("rigid", axes, imu.dtheta, imu.dt)
     Rt = truth_regressors("rigid", axes, cat("omega_dot_ib_b"), cat("omega_ddot_ib_b"), cat("omega_dddot_ib_b"), imu.dt)
@@ -84,7 +68,7 @@ def test_lab_calibration_recovers_K1_of_the_excited_gyro(seed):
     its misalignments, ARW and 2.42" pulses; 0.1" attitude reference at 100 Hz): K1 of gyro x
     within 2% of truth and within 3 sigma, from measured regressors; the truth-regressor
     ablation is no better than the statistical sigma allows."""
-    imu, ms, cat, cfg = _lab(seed, 20.0)
+    imu, ms, cat, cfg = lab_record(seed, 20.0)
     init = NavState(0.0, imu.pos[0], imu.v_n[0], imu.C_nb[0])
     res = _ekf(cfg).run(imu, ms, init)
     k_true, k_hat, k_sig = res.K_true[0, 0], res.K_hat[0, 0], res.K_sigma[0, 0]
@@ -124,7 +108,7 @@ def test_compensator_inverts_the_sensor_model():
 
 
 def test_bad_inputs_and_divergence_are_reported():
-    imu, ms, _, cfg = _lab(1, 3.0)
+    imu, ms, _, cfg = lab_record(1, 3.0)
     init = NavState(0.0, imu.pos[0], imu.v_n[0], imu.C_nb[0])
     ekf = _ekf(cfg)
     with pytest.raises(ValueError, match="out of time order"):

@@ -13,6 +13,7 @@ from compensation._smoother_factors import imu_factors, predict_batch
 from compensation._smoother_marginals import chain_marginals
 from compensation._smoother_preint import preintegrate
 from compensation.regressors import truth_regressors
+from lab_data import lab_record
 from compensation.smoother import BatchSmoother, SmootherConfig
 from ins_sim import earth as E
 from ins_sim.imu_data import ImuData
@@ -363,3 +364,24 @@ def test_config_from_ekf_maps_the_shared_design():
     assert sm.scale_factor and sm.sigma_scale_factor0 == 3e-5 and sm.sigma_K0_s2 == 2e-6
     assert sm.gyro_quantum_rad == 1e-5 and sm.keyframe_interval_s == 0.5
     assert not SmootherConfig.from_ekf(EkfConfig(gyro_errors="none")).scale_factor
+
+
+def test_lab_calibration_K1_from_measured_regressors():
+    """The smoother's own regressors (from the output compensated for its dynamic error, one
+    fixed-point step) recover K1 of the vibrated gyro within 2% and 3 sigma on the first 20 s
+    of lab-calibration; from raw output the (f/f_n)^2 inflation biased it by ~7%."""
+    from compensation.ekf import EkfConfig
+    from compensation.smoother import BatchSmoother, SmootherConfig
+    from ins_sim import earth as E
+    from ins_sim.sensors.config import ARCSEC, DEG_PER_SQRT_H
+    from ins_sim.strapdown import NavState
+
+    imu, ms, _, cfg = lab_record(0, 20.0)
+    g = cfg.gyros[0]
+    sm = BatchSmoother(SmootherConfig.from_ekf(EkfConfig(
+        arw_rad_per_sqrt_s=g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H, gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC,
+        sigma_gyro_bias0_rad_per_s=3 * 0.005 * np.pi / 180 / 3600)), E.WGS84)
+    res = sm.run(imu, ms, NavState(0.0, imu.pos[0], imu.v_n[0], imu.C_nb[0]))
+    k_true, k_hat, k_sig = res.K_true[0, 0], res.K_hat[0, 0], res.K_sigma[0, 0]
+    assert abs(k_hat - k_true) < 0.02 * abs(k_true), (k_hat, k_true)
+    assert abs(k_hat - k_true) < 3 * k_sig, (k_hat, k_true, k_sig)
