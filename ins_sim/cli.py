@@ -189,8 +189,6 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
             cal = imu.slice(k0, min(imu.n_intervals, k1 + R.MARGIN_INTERVALS))  # as the runner (look-ahead)
             res = R.ESTIMATORS[name](sc, cal, meas, R.true_state(imu, k0), traj.earth)
             out[name] = {"status": "ok", **R.estimator_metrics(res), "regime": R.regime(res), "wall_s": res.wall_s}
-        except R.EstimatorUnavailable as exc:
-            out[name], failed = {"status": "unavailable", "message": str(exc)}, True
         except Exception as exc:
             out[name], failed = {"status": "failed", "message": f"{type(exc).__name__}: {exc}"}, True
     if args.json:

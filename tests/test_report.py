@@ -42,7 +42,7 @@ def test_bench_writes_runs_and_a_report_with_embedded_plots(tmp_path):
     assert res[0] == s and s["seed"] == 4 and s["config"]["trajectory"] == "sculling-lever-arm"
     assert s["versions"]["numpy"] == np.__version__
     for est in ("ekf", "smoother"):
-        assert s["metrics"]["estimators"][est]["status"] in ("ok", "failed", "unavailable")
+        assert s["metrics"]["estimators"][est]["status"] in ("ok", "failed")
     with np.load(run / "timeseries.npz") as z:
         assert z["free__raw__dpos_n"].shape[1] == 3
         np.testing.assert_allclose(np.linalg.norm(z["free__raw__dpos_n"][-1]),

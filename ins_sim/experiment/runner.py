@@ -14,9 +14,8 @@ Stages (wall time of each recorded in ``summary["wall_s"]``):
 3. one stage per estimator (``ESTIMATORS``: ``"ekf"``, ``"smoother"``), each
    ``fn(scenario, imu_calibration, measurements, initial_state, earth) -> EstimationResult``
    on the calibration window (plus ``MARGIN_INTERVALS`` of IMU data without aiding, for the
-   regressors' look-ahead) from the true initial state. A stage that raises
-   :class:`EstimatorUnavailable` is reported as "unavailable", any other exception as "failed"
-   with its message; the other stages go on.
+   regressors' look-ahead) from the true initial state. A stage that raises is reported as
+   "failed" with its message; the other stages go on.
 4. ``free_inertial`` -- the free-inertial window navigated from the true state at its start
    with: ``raw`` increments; ``true_K`` = ``dtheta - R K_true``; ``<est>_K`` =
    ``dtheta - R K_hat`` (K only: isolates the dynamic-error compensation, the comparison of
@@ -61,10 +60,6 @@ from .scenario import Scenario, ScenarioError
 MARGIN_INTERVALS = 64
 #: regime thresholds on the median over the three gyros of sigma(K1) / |K1_true|
 REGIME_STRONG, REGIME_WEAK = 0.1, 1.0
-
-
-class EstimatorUnavailable(RuntimeError):
-    """The requested estimator is not part of this installation yet."""
 
 
 # ---------------------------------------------------------------------------- simulate
@@ -221,13 +216,8 @@ def run_smoother(sc: Scenario, imu: ImuData, measurements: list, initial: NavSta
     """The gtsam batch smoother (``compensation.smoother``, issue 5):
     ``BatchSmoother(SmootherConfig(...), earth).run(imu, measurements, initial)`` with
     :func:`tuning` and ``[smoother]``."""
-    try:
-        from compensation import smoother as sm
-    except ImportError:
-        raise EstimatorUnavailable("the gtsam smoother (compensation/smoother.py, issue 5) is not available yet") from None
-    if not (hasattr(sm, "BatchSmoother") and hasattr(sm, "SmootherConfig")):
-        raise EstimatorUnavailable("compensation.smoother has no BatchSmoother/SmootherConfig; the runner's smoother "
-                                   "stage expects BatchSmoother(SmootherConfig(...), earth).run(imu, measurements, initial)")
+    from compensation import smoother as sm
+
     cfg = _config(sm.SmootherConfig, tuning(sc, imu), sc.smoother_options)
     return sm.BatchSmoother(cfg, earth).run(imu, measurements, initial)
 
@@ -423,8 +413,6 @@ def run_scenario(sc: Scenario, progress: bool = False, imu: ImuData | None = Non
             res = ESTIMATORS[name](sc, cal, meas, true_state(imu, k0), earth)
             estimates[name] = res
             est_summary[name] = {"status": "ok", **estimator_metrics(res), **{"regime": regime(res)}}
-        except EstimatorUnavailable as exc:
-            est_summary[name] = {"status": "unavailable", "message": str(exc)}
         except Exception as exc:  # recorded, the run goes on with the other stages
             est_summary[name] = {"status": "failed", "message": f"{type(exc).__name__}: {exc}"}
         wall[name] = time.perf_counter() - t0
