@@ -155,3 +155,26 @@ def predict(m: Measurement, earth: E.EarthModel, pos: np.ndarray, v_n: np.ndarra
         dz = v_t - m.z
         H[:, DV] = np.eye(3)
     return dz, H
+
+
+def rate_jacobian(m: Measurement, C_nb: np.ndarray, omega_nb_b: np.ndarray, tau: float) -> np.ndarray:
+    """``J = d dz / d omega_nb_b`` (3x3) of :func:`predict`: how an error of the body rate used
+    in the prediction moves the residual. To first order in ``tau`` (below one IMU interval):
+
+    - ``gnss_velocity``: ``C_t (omega x l)``: ``J = -C_t [l x]``;
+    - ``gnss_position``: ``C_t l`` with ``C_t = C_nb exp([omega tau x])``: ``J = -C_t [l x] tau``;
+    - ``attitude``: ``C_t exp([d_omega tau x]) = exp([C_t d_omega tau x]) C_t``, an error
+      ``phi = -C_t d_omega tau`` in the phi convention: ``J = -C_t tau``;
+    - ``zupt``: 0.
+
+    The rate errors that matter are the sensor errors in the gyro output (the dynamic error
+    ``K1 omega''`` under vibration): see :mod:`compensation.body_rate`.
+    """
+    C_t = C_nb @ rotvec_to_dcm3(omega_nb_b * tau)
+    if m.kind == "gnss_velocity":
+        return -C_t @ skew3(m.lever_arm_b)
+    if m.kind == "gnss_position":
+        return -tau * C_t @ skew3(m.lever_arm_b)
+    if m.kind == "attitude":
+        return -tau * C_t
+    return np.zeros((3, 3))

@@ -30,10 +30,12 @@ conditioned (K ~ 1e-7 s^2 next to positions ~ 1 m).
 
 The compensator (:func:`compensate`): ``dtheta_c = (I + M)^-1 (dtheta_m - b_g dt - R K)``,
 ``dv_c = dv_m - b_a dt``. Regressors ``R`` (:mod:`compensation.regressors`) are recomputed
-for every propagation step from increments already compensated with the current ``K``: the
-gyro output contains the dynamic error itself, ``omega (1 + (f/f_n)^2)`` for a tone, so
-regressors from raw output overstate ``omega_dot`` by the weighted ``(f/f_n)^2`` (4.7% on
-the lab-calibration tones) and bias K by as much.
+for every propagation step from increments already compensated with the current ``K`` (once
+it is known to 10%): the gyro output contains the dynamic error itself, ``omega (1 + (f/f_n)^2)``
+for a tone, so regressors from raw output overstate ``omega_dot`` by the weighted ``(f/f_n)^2``
+(4.7% on the lab-calibration tones, 28% with K x100 at 20 Hz) and bias K by as much; for the
+rigid model the compensation is the exact inverse filter
+(:func:`~compensation.regressors.rigid_compensation_kernel`).
 
 Propagation over a step of ``M`` IMU samples (``propagation_samples``): navigation block
 ``Phi = I + F T + (F T)^2 / 2`` with ``F`` (:func:`~compensation.ins_error_model.nav_error_matrix`)
@@ -66,10 +68,11 @@ from ins_sim.metrics import NavErrors, nav_errors
 from ins_sim.rotations import rotvec_to_dcm3
 from ins_sim.strapdown import CONING_SAMPLES, NavState, Strapdown
 
-from . import aiding
+from . import aiding, body_rate
 from ._ekf_jit import sensor_columns
 from .ins_error_model import N_NAV, nav_error_matrix
-from .regressors import FIR_HALF_LENGTH, gyro_regressors, rate_derivatives
+from .regressors import (FIR_HALF_LENGTH, RIGID_KERNEL_HALF, apply_kernel, gyro_regressors, rate_derivatives,
+                         rigid_compensation_kernel)
 from .results import EstimationResult
 
 log = logging.getLogger(__name__)
@@ -196,7 +199,9 @@ class _Run:
     last_acc: np.ndarray = field(default_factory=lambda: np.zeros(3))
     consecutive: int = 0
     imu: ImuData | None = None
-    w1_raw: np.ndarray | None = None
+    R_given: np.ndarray | None = None
+    kernel: np.ndarray | None = None
+    kernel_key: bytes | None = None
     R_raw: np.ndarray | None = None
     angle: np.ndarray = field(default_factory=lambda: np.zeros(3))
     lo: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -304,10 +309,9 @@ class AugmentedEkf:
         run = _Run(kf, Strapdown(initial, dt, self.earth, c.coning), np.zeros(3), np.zeros(3), np.zeros((3, 3)),
                    np.zeros((3, self.p)), _Nav(initial.t, initial.pos, initial.v_n, initial.C_nb))
         run.imu = imu
+        run.R_given = regressors
         if self.p and regressors is None:
-            w1, w2, w3 = rate_derivatives(imu.dtheta, dt)
-            run.w1_raw = w1
-            run.R_raw = gyro_regressors(c.dynamic_error, self.axes, w1, w2, w3, dt)
+            run.R_raw = gyro_regressors(c.dynamic_error, self.axes, *rate_derivatives(imu.dtheta, dt), dt)
         self._record(run)
         # the regressor estimate looks ahead FIR_HALF_LENGTH samples: the filter ends that early
         usable = N - (FIR_HALF_LENGTH + 1 if self.p and regressors is None else 0)
@@ -325,24 +329,38 @@ class AugmentedEkf:
         return self._result(imu, run, time.perf_counter() - t_start)
 
     def _regressors(self, run: _Run, imu: ImuData, start: int, stop: int) -> np.ndarray:
-        """Regressors of intervals ``start..stop-1`` from increments compensated for the current K̂
-        (one fixed-point step: the dynamic error in the raw output is removed with regressors
-        from the raw output; the error left is second order, ~(f/f_n)^4)."""
+        """Regressors of intervals ``start..stop-1`` from increments compensated for the current K̂:
+        rigid, the exact fixed point (:func:`~compensation.regressors.rigid_compensation_kernel`);
+        flexible (not linear in the increments), one fixed-point step: the dynamic error in the
+        raw output is removed with regressors from the raw output, leaving ~(f/f_n)^4."""
         # only once K is known to 10%: with |K| Omega^2 near 1 a wrong K would wreck the regressor
         sig = np.sqrt(np.diag(run.kf.P)[self.sl_K]).reshape(3, self.p) * STATE_SCALES["K"]
         K = np.where(sig[:, :1] < 0.1 * np.abs(run.K[:, :1]), run.K, 0.0)
         if not np.any(K):
             return run.R_raw[start:stop]
         kind, dt = self.config.dynamic_error, imu.dt
+        if kind == "rigid":
+            # the exact fixed point: increments with the estimated dynamic error removed by the
+            # inverse filter of the rigid model, then their regressors
+            key = K.tobytes()
+            if run.kernel_key != key:
+                try:
+                    run.kernel = rigid_compensation_kernel(K, self.axes, dt)
+                except ValueError as exc:  # a K1 of the unphysical sign: no inverse; raw regressors
+                    log.warning("EKF: %s; regressors from the raw output", exc)
+                    run.kernel = None
+                run.kernel_key = key
+            if run.kernel is None:
+                return run.R_raw[start:stop]
+            G = RIGID_KERNEL_HALF
+            pad = FIR_HALF_LENGTH + 2
+            lo, hi = max(0, start - pad), min(imu.n_intervals, stop + pad)
+            lo_g, hi_g = max(0, lo - G), min(imu.n_intervals, hi + G)
+            x = np.pad(imu.dtheta[lo_g:hi_g], ((G - (lo - lo_g), G - (hi_g - hi)), (0, 0)), mode="edge")
+            comp = apply_kernel(x, run.kernel)
+            return gyro_regressors(kind, self.axes, *rate_derivatives(comp, dt), dt)[start - lo:stop - lo]
         pad = 2 * FIR_HALF_LENGTH + 2
         lo, hi = max(0, start - pad), min(imu.n_intervals, stop + pad)
-        if kind == "rigid":
-            # linear in w1: subtract the w1 of the estimated dynamic error (FIR of its increments)
-            dyn = np.einsum("njp,jp->nj", run.R_raw[lo:hi], K)
-            dw1 = rate_derivatives(dyn, dt)[0][start - lo:stop - lo + 1]
-            w1 = run.w1_raw[start:stop + 1] - dw1
-            R = np.stack([np.diff(w1 @ self.axes[j].T, axis=0) for j in range(3)], axis=1)
-            return R
         compensated = imu.dtheta[lo:hi] - np.einsum("njp,jp->nj", run.R_raw[lo:hi], K)
         return gyro_regressors(kind, self.axes, *rate_derivatives(compensated, dt), dt)[start - lo:stop - lo]
 
@@ -390,11 +408,14 @@ class AugmentedEkf:
     def _update(self, run: _Run, m: aiding.Measurement) -> None:
         """Gate, update, feed back (module docstring)."""
         c, kf, st = self.config, run.kf, run.state
-        dz, H_nav = aiding.predict(m, self.earth, st.pos, st.v_n, st.C_nb, self._rate_at(run, m.t), run.last_acc,
-                                   m.t - st.t)
+        omega_b, D, var_omega = self._rate_at(run, m.t)
+        tau = m.t - st.t
+        dz, H_nav = aiding.predict(m, self.earth, st.pos, st.v_n, st.C_nb, omega_b, run.last_acc, tau)
+        J = aiding.rate_jacobian(m, st.C_nb, omega_b, tau)
         H = np.zeros((3, self.n))
         H[:, :N_NAV] = H_nav
-        Rm = m.R
+        H[:, N_NAV:] = J @ D * self.scales[N_NAV:]
+        Rm = m.R + var_omega * (J @ J.T)
         if m.kind == "attitude" and c.gyro_quantum_rad > 0.0:
             q = c.gyro_quantum_rad
             p_emit = np.minimum((run.hi_u - run.lo_u) / q, 1.0)  # chance a pulse boundary was crossed
@@ -436,15 +457,28 @@ class AugmentedEkf:
             lst.pop()
         self._record(run)
 
-    def _rate_at(self, run: _Run, t: float) -> np.ndarray:
-        """Body rate at time ``t`` by quadratic interpolation of the mean rates of the three
-        intervals around it (error ~ omega_dddot dt^2/8, against omega_dot dt/2 for the last
-        increment alone: it matters for the lever-arm velocity under vibration)."""
-        imu, dt = run.imu, run.sd.dt
-        j = int(np.clip(np.floor((t - imu.t[0]) / dt), 1, imu.n_intervals - 2))
-        x = (t - (imu.t[0] + (j + 0.5) * dt)) / dt  # offset from the middle of interval j, in samples
-        r = imu.dtheta[j - 1:j + 2] / dt
-        return r[1] + 0.5 * x * (r[2] - r[0]) + 0.5 * x * x * (r[2] - 2.0 * r[1] + r[0])
+    def _rate_at(self, run: _Run, t: float) -> tuple[np.ndarray, np.ndarray, float]:
+        """Compensated body rate at ``t`` (:mod:`compensation.body_rate`: band-limited interpolation
+        of the compensated increments around ``t``), its sensitivity ``D``
+        to the sensor states (columns of ``b_g, b_a, M, K``; ``b_a`` zero) and the variance of
+        each axis from quantization and angle random walk. The lever-arm velocity needs it:
+        under vibration the rate changes by ``omega_dot dt`` within an interval and carries
+        the dynamic error ``K1 omega''``."""
+        imu, dt, c = run.imu, run.sd.dt, self.config
+        first, x = body_rate.locate(t, imu.t[0], dt, imu.n_intervals)
+        a = body_rate.weights(x)
+        sl = slice(first, first + len(a))
+        if not self.p:
+            R = None
+        elif run.R_given is not None:
+            R = run.R_given[sl]
+        else:
+            R = self._regressors(run, imu, sl.start, sl.stop)
+        dth, _ = compensate(imu.dtheta[sl], imu.dv[sl], dt, run.b_g, run.b_a, run.M, run.K,
+                            R if R is not None else np.zeros((len(a), 3, 0)))
+        D = body_rate.sensitivity(dth, R, a, dt, self.m_pairs, self.axes[:, 0])
+        D = np.concatenate([D[:, :3], np.zeros((3, 3)), D[:, 3:]], axis=1)
+        return body_rate.rate(dth, a, dt), D, body_rate.noise_variance(a, dt, c.gyro_quantum_rad, c.arw_rad_per_sqrt_s)
 
     def _record(self, run: _Run) -> None:
         st, P = run.state, run.kf.P

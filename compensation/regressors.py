@@ -115,3 +115,60 @@ def truth_regressors(kind: str, gyro_axes_b: np.ndarray, omega_dot_b: np.ndarray
     """Regressors from exact derivatives at the grid points (ablation only)."""
     return gyro_regressors(kind, gyro_axes_b, omega_dot_b, omega_ddot_b, omega_dddot_b, dt)
 
+
+
+# ---------------------------------------------------------------------------- rigid fixed point
+#: taps either side of the rigid compensation kernel; its impulse response decays within a few
+#: ``sqrt(|K1|) / dt`` samples (2 at K1 x100, 400 Hz), far inside this
+RIGID_KERNEL_HALF = 64
+_KERNEL_FFT = 1024
+
+
+def rigid_dynamic_error_operator(K: np.ndarray, gyro_axes_b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(A, h)``: the rigid model's estimated dynamic error as a linear filter of the increments.
+
+    With the regressors of :func:`measured_regressors` the error of gyro ``j`` over interval
+    ``k`` is ``K_j . P_j (w1_(k+1) - w1_k)`` (``P_j`` its input/output/spin axes) and ``w1`` is
+    the FIR ``c`` of the increments, so ``dyn_k = A sum_m h_m dtheta_(k+m)``, ``m = -L..L``, with
+    ``A`` (3x3, row ``j`` = ``K_j^T P_j``) and ``h_m = (c_(m-1) - c_m) / dt^2``.
+    """
+    A = np.stack([np.asarray(K[j], dtype=float) @ np.asarray(gyro_axes_b[j], dtype=float) for j in range(3)])
+    c = np.concatenate([[0.0], _FIR, [0.0]])  # c_(-L-1) .. c_L, zero outside the FIR
+    h = (c[:-1] - c[1:]) / dt**2  # m = -L .. L
+    return A, h
+
+
+def rigid_compensation_kernel(K: np.ndarray, gyro_axes_b: np.ndarray, dt: float) -> np.ndarray:
+    """Convolution kernel ``g (2 G + 1, 3, 3)`` (``G = RIGID_KERNEL_HALF``) that removes the
+    rigid dynamic error ``K`` from measured increments: ``dtheta_c[k] = sum_m g_m dtheta_m[k - m]``.
+
+    The model gyro adds ``A omega'' dt`` to each increment (``A`` of
+    :func:`rigid_dynamic_error_operator`); for a tone at ``W`` rad/sample that is ``-A (W/dt)^2``
+    times the increment, so ``dtheta_m = (I - (W/dt)^2 A) dtheta_true`` and the exact inverse is
+    ``(I - (W/dt)^2 A)^-1`` at every frequency up to Nyquist. For ``K1 < 0`` (the flexure lags,
+    PHYSICS.md §2.1) ``1 + |K1| (2 pi f)^2 >= 1``: a two-sided low-pass with corner ``f_n``,
+    well conditioned. (Iterating ``R = r(dtheta - R K)`` instead diverges once
+    ``|K| (2 pi f)^2 > 1`` inside the differentiator's band: K x100 at 400 Hz; and the one-step
+    correction leaves ``(K (2 pi f)^2)^2``: 8% at 20 Hz with K x100.) Raises ValueError where
+    ``I - (W/dt)^2 A`` is singular (a K of the wrong sign)."""
+    A = rigid_dynamic_error_operator(K, gyro_axes_b, dt)[0]
+    worst = float(np.max(np.linalg.eigvals(A).real)) * (np.pi / dt) ** 2
+    if worst >= 0.5:
+        raise ValueError(f"rigid_compensation_kernel: K = {np.asarray(K).tolist()} makes I - (W/dt)^2 A near singular "
+                         f"below Nyquist ((pi/dt)^2 max Re eig(A) = {worst:.3g}, allowed < 0.5: K1 must be < 0)")
+    n = _KERNEL_FFT
+    W = 2.0 * np.pi * np.fft.fftfreq(n)
+    M = np.eye(3)[None] - (W / dt)[:, None, None] ** 2 * A[None]
+    g = np.fft.ifft(np.linalg.inv(M), axis=0).real
+    G = RIGID_KERNEL_HALF
+    return np.concatenate([g[n - G:], g[:G + 1]])  # m = -G .. G
+
+
+def apply_kernel(dtheta: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """``y[k] = sum_m g_m x[k - m]`` for the ``N - 2G`` interior samples ``k = G .. N-G-1``."""
+    G = (len(g) - 1) // 2
+    n = len(dtheta)
+    out = np.zeros((n - 2 * G, 3))
+    for i, m in enumerate(range(-G, G + 1)):
+        out += dtheta[G - m:n - G - m] @ g[i].T
+    return out

@@ -3,7 +3,8 @@ simulated noise has the configured covariance, and bad inputs are refused."""
 import numpy as np
 import pytest
 
-from compensation.aiding import AidingSource, Measurement, predict, simulate
+from compensation import body_rate
+from compensation.aiding import AidingSource, Measurement, predict, rate_jacobian, simulate
 from ins_sim import earth as E
 from ins_sim.rotations import euler_to_dcm, rotvec_to_dcm
 
@@ -40,6 +41,58 @@ def test_residual_zero_at_truth_and_jacobian_matches_perturbation(kind):
             dz.append(predict(m, E.WGS84, p, v + (v0 - V), c, W, 0.0 * A, 0.0)[0])
         lin = (dz[0] - dz[1]) / 2
         assert np.allclose(lin, H @ e, rtol=1e-5, atol=1e-10), (kind, lin, H @ e)
+
+
+@pytest.mark.parametrize("kind", ["gnss_position", "gnss_velocity", "attitude", "zupt"])
+def test_rate_jacobian_matches_perturbation(kind):
+    """d dz / d omega against central differences of predict, 2 ms after the IMU epoch; the
+    Jacobian is first order in tau, so it may differ by ~|omega| tau (1e-3) relative."""
+    src = AidingSource(kind, 1.0, 1e-9, lever_arm_b=tuple(L))
+    m = simulate([src], _truth, 0.5, E.WGS84, np.random.default_rng(0))[0]
+    tau, J = 2e-3, rate_jacobian(m, C, W, 2e-3)
+    for d in np.random.default_rng(5).normal(0.0, 1e-3, (4, 3)):
+        lin = (predict(m, E.WGS84, POS, V, C, W + d, A, tau)[0] - predict(m, E.WGS84, POS, V, C, W - d, A, tau)[0]) / 2
+        assert np.linalg.norm(lin - J @ d) <= 3.0 * np.linalg.norm(W) * tau * np.linalg.norm(lin) + 1e-12, (kind, lin, J @ d)
+    if kind == "gnss_velocity":
+        assert np.abs(J).max() > 0.5  # the lever arm (1.2, -0.3, -0.8) m
+    if kind == "zupt":
+        assert not J.any()
+
+
+def test_rate_interpolation_reproduces_in_band_tones_and_its_noise_matches_monte_carlo():
+    """The interpolated rate from interval means (exact increments of tones up to 0.3 of the
+    sample rate, random phases, off-grid times) matches the closed-form rate to 1e-4 of the
+    amplitude; its sensitivity to a bias is the identity; its noise variance matches a Monte
+    Carlo of quantized and random-walk increments under vibration (a slowly turning gyro's
+    remainder is a sawtooth, correlated from epoch to epoch: the moment match does not claim
+    that case)."""
+    dt, t0 = 0.005, 0.0
+    rng = np.random.default_rng(2)
+    f = np.array([7.0, 23.0, 41.0, 60.0])  # Hz, at 200 Hz: up to 0.3 fs
+    amp, ph = rng.uniform(0.5, 1.5, (3, 4)), rng.uniform(0, 2 * np.pi, (3, 4))
+    tk = t0 + dt * np.arange(201)
+    W = 2 * np.pi * f
+    theta = (amp / W * (np.sin(W * tk[:, None, None] + ph) - np.sin(ph))).sum(axis=2)  # integral of amp cos(W t + ph)
+    dth = np.diff(theta, axis=0)
+    for t in rng.uniform(0.2, 0.8, 20):
+        first, x = body_rate.locate(t, t0, dt, len(dth))
+        a = body_rate.weights(x)
+        win = dth[first:first + len(a)]
+        want = (amp * np.cos(W * t + ph)).sum(axis=1)
+        assert np.abs(body_rate.rate(win, a, dt) - want).max() < 1e-4 * amp.sum(axis=1).max()
+        D = body_rate.sensitivity(win, None, a, dt, np.zeros((0, 2), dtype=np.int64), np.eye(3))
+        assert np.allclose(D, np.eye(3), rtol=0, atol=1e-6)
+    assert body_rate.response_error(0.3, np.linspace(0, body_rate.PASS, 100)).max() < 1e-4
+    q, arw, x = 1.2e-5, 3e-6, 0.3
+    a = body_rate.weights(x)
+    n, k = 100_000, len(a) + 1
+    # angles at the window's epochs under vibration (tens of quanta per interval): independent remainders
+    true = rng.uniform(0.0, 50.0 * q, (n, 1)) + np.cumsum(rng.normal(0.0, 30.0 * q, (n, k)), axis=1)
+    angles = true + rng.normal(0.0, arw * np.sqrt(dt), (n, k)).cumsum(axis=1)
+    counted = np.floor(angles / q) * q
+    err = (np.diff(counted, axis=1) - np.diff(true, axis=1)) / dt @ a
+    want = body_rate.noise_variance(a, dt, q, arw)
+    assert abs(err.var() / want - 1.0) < 0.02, (err.var(), want)
 
 
 def test_time_offset_extrapolation():

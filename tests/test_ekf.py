@@ -169,3 +169,59 @@ def test_gnss_aided_field_isolator_is_consistent():
         assert n >= 119 and lo < nis.mean() < hi, (kind, nis.mean(), lo, hi)
     z = (res.K_hat - res.K_true) / res.K_sigma
     assert np.all(np.abs(z) < 3.0), z
+
+
+def test_rigid_compensation_kernel_recovers_the_true_increments():
+    """The exact fixed point of the rigid model: increments of tones (7, 20, 33 Hz at 400 Hz)
+    plus the dynamic error ``A omega'' dt`` of K x100 (the output 28% too large at 20 Hz) go
+    through the kernel and come out as the true increments (closed form) to 1e-4 of the error
+    removed; the kernel's operator form matches the regressors times K."""
+    from compensation.ekf import NOMINAL_GYRO_AXES
+    from compensation.regressors import (FIR_HALF_LENGTH, RIGID_KERNEL_HALF, apply_kernel,
+                                         rigid_compensation_kernel, rigid_dynamic_error_operator)
+
+    axes, dt, N = np.array(NOMINAL_GYRO_AXES), 1 / 400.0, 2000
+    t = dt * np.arange(N + 1)
+    W, amp = 2 * np.pi * np.array([20.0, 7.0, 33.0]), np.array([0.02, 0.05, 0.01])
+    theta = np.sin(np.outer(t, W)) * amp
+    theta_ddot = -np.sin(np.outer(t, W)) * amp * W**2  # integral of omega'' is omega_dot
+    K = np.array([[-1.75e-5, 2e-7, -3e-7], [-1.3e-5, 1e-7, 0.0], [-9e-6, 0.0, 1e-7]])
+    A, h = rigid_dynamic_error_operator(K, axes, dt)
+    d_true = np.diff(theta, axis=0)
+    d_meas = d_true + np.diff(theta_ddot, axis=0) @ A.T
+    L, G = FIR_HALF_LENGTH, RIGID_KERNEL_HALF
+    dyn = np.einsum("njp,jp->nj", measured_regressors("rigid", axes, d_meas, dt), K)
+    dyn_op = np.stack([h @ d_meas[k - L:k + L + 1] for k in range(L + 1, N - L - 1)]) @ A.T
+    assert np.abs(dyn[L + 1:N - L - 1] - dyn_op).max() < 1e-12 * np.abs(dyn).max()
+    d_comp = apply_kernel(d_meas, rigid_compensation_kernel(K, axes, dt))
+    err = np.abs(d_comp - d_true[G:N - G]).max()
+    assert err < 1e-4 * np.abs(d_meas - d_true).max(), err
+    with pytest.raises(ValueError, match="singular"):
+        rigid_compensation_kernel(-K * 1e3, axes, dt)
+
+
+def test_gnss_aided_amplified_sculling_recovers_K1_of_the_excited_gyro():
+    """sculling-lever-arm-amplified (K x100: the output 28% too large at 20 Hz; GNSS position +
+    velocity at 10 Hz, 60 s at 400 Hz), the scenario's own EKF: K1 of the x gyro (the one the
+    sculling excites) within 2% and 3 sigma, mean NIS of each kind in its 99% band, nothing
+    gated. With the one-step regressor correction K1 came out 9.5% high (10 sigma)."""
+    from scipy.stats import chi2
+
+    from ins_sim.experiment import runner as rn
+    from ins_sim.experiment.scenario import load_scenario
+
+    sc = load_scenario("sculling-lever-arm-amplified")
+    traj = rn.trajectory_of(sc)
+    imu, _ = rn.simulate(sc, False, traj)
+    ms = rn.simulate_aiding(sc, traj, traj.earth)
+    k1 = rn.index_of(imu, sc.calibration_end_s)
+    cal = imu.slice(0, k1 + rn.MARGIN_INTERVALS)
+    res = rn.run_ekf(sc, cal, ms, rn.true_state(imu, 0), traj.earth)
+    k, k_true, sig = res.K_hat[0, 0], res.K_true[0, 0], res.K_sigma[0, 0]
+    assert abs(k - k_true) < 0.02 * abs(k_true) and abs(k - k_true) < 3 * sig, (k, k_true, sig)
+    assert sig < 0.02 * abs(k_true)
+    assert not res.rejected
+    for kind, nis in res.nis.items():
+        if len(nis):
+            lo, hi = chi2.ppf([0.005, 0.995], 3 * len(nis)) / len(nis)
+            assert lo < nis.mean() < hi, (kind, nis.mean(), lo, hi)

@@ -1,0 +1,115 @@
+"""The body rate at an arbitrary time from interval increments, for aiding models that need it.
+
+An aiding measurement between IMU epochs needs the body rate at its own time: the antenna
+velocity of a lever arm is ``C_nb (omega_nb_b x l_b)``, and the navigation state is carried
+from the last epoch to the measurement time with it (:func:`compensation.aiding.predict`).
+Under vibration the rate changes by ``omega_dot dt`` within an interval (isolator vibration
+of 20-60 Hz at a 200 Hz output turns the phase by up to 1.9 rad per sample), so neither the
+last interval's mean rate nor a local quadratic through three of them will do.
+
+Band-limited fractional-delay interpolation from the interval means ``w_m = dtheta_m / dt``:
+with ``m`` counted from the interval holding the time and ``x`` the time's offset from that
+interval's middle (samples, ``-0.5 <= x < 0.5``),
+
+``omega(x) = sum_(m=-L..L) a_m(x) w_m``.
+
+A tone ``e^(i W t)`` (``W`` rad/sample) has interval means ``e^(i W m) sinc(W / 2 pi)``, so the
+taps solve the least-squares design ``sum_m a_m e^(i W m) sinc(W / 2 pi) = e^(i W x)`` over
+``0 <= W <= 2 pi PASS`` (``PASS`` of the sample rate), with a small ridge that keeps the noise
+gain bounded (Oppenheim & Schafer, filter design by least squares; the boxcar of the interval
+mean is the ``sinc``). In-band error (:func:`response_error`): below 1e-4 of the amplitude.
+
+Sensor errors reach the interpolated rate through the same taps: with the compensated
+increments ``dtheta_m - b_g dt - R_m K`` (:func:`compensation.ekf.compensate`) a residual
+sensor error ``s`` (``d_omega dt = b_g dt + M dtheta + R K``, :mod:`compensation._ekf_jit`)
+shifts it by ``D s`` (:func:`sensitivity`). The dynamic error is what makes this matter:
+``K1 omega''`` is 0.012 rad/s for 20-60 Hz isolator vibration (28 rad/s^2 rms) with K x10,
+0.02 m/s through a 1.8 m lever arm, as large as the GNSS velocity noise.
+
+Noise of the interpolated rate (:func:`noise_variance`): pulse quantization leaves a remainder
+``e`` (uniform over one quantum ``q``; independent from epoch to epoch under vibration: a
+moment match, see :mod:`compensation.ekf`) at each epoch, ``w_m = (theta_m + e_(m+1) - e_m)/dt``,
+so ``var = q^2/12 sum_k c_k^2 / dt^2`` with ``c`` the differences of the zero-padded taps;
+angle random walk ``N`` (rad/sqrt(s)) adds ``N^2 sum a_m^2 / dt``.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+#: taps either side of the interval holding the time (2 HALF + 1 in all)
+HALF = 8
+#: upper edge of the design band, as a fraction of the sample rate
+PASS = 0.32
+_RIDGE = 1e-8
+
+
+@lru_cache(maxsize=4096)
+def _taps(x_micro: int) -> np.ndarray:
+    x = x_micro * 1e-6
+    m = np.arange(-HALF, HALF + 1)
+    W = np.linspace(0.0, 2.0 * np.pi * PASS, 256)
+    A = np.exp(1j * np.outer(W, m)) * np.sinc(W / (2.0 * np.pi))[:, None]
+    b = np.exp(1j * W * x)
+    Ar = np.concatenate([A.real, A.imag])
+    br = np.concatenate([b.real, b.imag])
+    a = np.linalg.solve(Ar.T @ Ar + _RIDGE * np.eye(len(m)), Ar.T @ br)
+    a.setflags(write=False)
+    return a
+
+
+def weights(x: float) -> np.ndarray:
+    """Taps ``a (2 HALF + 1,)`` for the offset ``x`` (samples from the middle of the interval
+    holding the time; cached per micro-sample of offset)."""
+    return _taps(int(round(float(x) * 1e6)))
+
+
+def response_error(x: float, f_over_fs: np.ndarray) -> np.ndarray:
+    """``|sum_m a_m e^(i W m) sinc(W/2pi) - e^(i W x)|`` for tones at ``f_over_fs`` (the design check)."""
+    W = 2.0 * np.pi * np.asarray(f_over_fs, dtype=float)
+    m = np.arange(-HALF, HALF + 1)
+    H = (np.exp(1j * np.outer(W, m)) * np.sinc(W / (2.0 * np.pi))[:, None]) @ weights(x)
+    return np.abs(H - np.exp(1j * W * x))
+
+
+def locate(t: float, t0: float, dt: float, n_intervals: int) -> tuple[int, float]:
+    """``(first, x)``: the first interval of the window (``j - HALF``, with the middle interval
+    ``j`` kept where the whole window exists) and the offset ``x`` of ``t`` from the middle of
+    ``j``, in samples (outside ``[-0.5, 0.5)`` only near the record's ends)."""
+    if n_intervals < 2 * HALF + 1:
+        raise ValueError(f"n_intervals = {n_intervals}: the rate interpolation needs at least {2 * HALF + 1}")
+    j = int(np.clip(np.floor((t - t0) / dt), HALF, n_intervals - 1 - HALF))
+    return j - HALF, (t - (t0 + (j + 0.5) * dt)) / dt
+
+
+def rate(dtheta_window: np.ndarray, a: np.ndarray, dt: float) -> np.ndarray:
+    """``omega (3,)`` from the window's increments ``(2 HALF + 1, 3)`` and taps ``a``."""
+    return a @ dtheta_window / dt
+
+
+def sensitivity(dtheta_window: np.ndarray, R_window: np.ndarray | None, a: np.ndarray, dt: float,
+                m_pairs: np.ndarray, gyro_input_axes_b: np.ndarray) -> np.ndarray:
+    """``D (3, 3 + n_m + 3p)``: change of the interpolated rate per unit residual sensor error
+    ``s = [b_g (3), M entries (n_m), K (3p)]`` (the EKF's sensor states without the
+    accelerometer bias): ``b_g -> I``, ``M_ik -> e_i omega_k``, ``K_jq -> u_j (a . R[:, j, q]) / dt``
+    with ``u_j`` gyro ``j``'s input axis. ``R_window`` ``(2 HALF + 1, 3, p)`` or None (no K)."""
+    p = 0 if R_window is None else R_window.shape[2]
+    n_m = len(m_pairs)
+    D = np.zeros((3, 3 + n_m + 3 * p))
+    D[:, :3] = np.eye(3)
+    w = rate(dtheta_window, a, dt)
+    for q, (i, k) in enumerate(m_pairs):
+        D[i, 3 + q] = w[k]
+    if p:
+        r = np.einsum("m,mjq->jq", a, R_window) / dt  # (3, p): interpolated rate regressors
+        for g in range(3):
+            D[:, 3 + n_m + g * p:3 + n_m + (g + 1) * p] = np.outer(gyro_input_axes_b[g], r[g])
+    return D
+
+
+def noise_variance(a: np.ndarray, dt: float, quantum_rad: float, arw_rad_per_sqrt_s: float) -> float:
+    """Variance (rad/s)^2 of each axis of the interpolated rate from pulse quantization and
+    angle random walk (module docstring)."""
+    c = np.diff(np.concatenate([[0.0], a, [0.0]]))
+    return float(quantum_rad**2 / 12.0 * (c @ c) / dt**2 + arw_rad_per_sqrt_s**2 * (a @ a) / dt)
