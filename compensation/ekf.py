@@ -30,12 +30,16 @@ conditioned (K ~ 1e-7 s^2 next to positions ~ 1 m).
 
 The compensator (:func:`compensate`): ``dtheta_c = (I + M)^-1 (dtheta_m - b_g dt - R K)``,
 ``dv_c = dv_m - b_a dt``. Regressors ``R`` (:mod:`compensation.regressors`) are recomputed
-for every propagation step from increments already compensated with the current ``K`` (once
-it is known to 10%): the gyro output contains the dynamic error itself, ``omega (1 + (f/f_n)^2)``
-for a tone, so regressors from raw output overstate ``omega_dot`` by the weighted ``(f/f_n)^2``
-(4.7% on the lab-calibration tones, 28% with K x100 at 20 Hz) and bias K by as much; for the
-rigid model the compensation is the exact inverse filter
-(:func:`~compensation.regressors.rigid_compensation_kernel`).
+for every propagation step from increments already compensated with the current ``K``: the
+gyro output contains the dynamic error itself, ``omega (1 + (f/f_n)^2)`` for a tone, so
+regressors from raw output overstate ``omega_dot`` by the weighted ``(f/f_n)^2`` (4.7% on the
+lab-calibration tones, 28% with K x100 at 20 Hz) and bias K by as much. Rigid model: the exact
+fixed point through the inverse filter (:func:`~compensation.regressors.rigid_compensation_kernel`)
+for every K̂, and the transition and measurement Jacobians use the sensitivity form ``R_eff``
+of :func:`~compensation.regressors.compensated_regressors` (the compensated output moves with
+K by ``R / (1 + |K| (2 pi f)^2)`` for a tone, not by ``R``). Switching from raw to compensated
+regressors once K was known to 10%, as an earlier version did, changed the meaning of the K
+state mid-run by 22% at K x100 and the jump was absorbed by the cross-axis coefficients.
 
 Propagation over a step of ``M`` IMU samples (``propagation_samples``): navigation block
 ``Phi = I + F T + (F T)^2 / 2`` with ``F`` (:func:`~compensation.ins_error_model.nav_error_matrix`)
@@ -54,6 +58,7 @@ quantile ``gate_probability`` (3 dof), rejections logged (``logging`` and the re
 """
 from __future__ import annotations
 
+import copy
 import logging
 import time
 from dataclasses import dataclass, field
@@ -71,8 +76,7 @@ from ins_sim.strapdown import CONING_SAMPLES, NavState, Strapdown
 from . import aiding, body_rate
 from ._ekf_jit import sensor_columns
 from .ins_error_model import N_NAV, nav_error_matrix
-from .regressors import (FIR_HALF_LENGTH, RIGID_KERNEL_HALF, apply_kernel, gyro_regressors, rate_derivatives,
-                         rigid_compensation_kernel)
+from .regressors import FIR_HALF_LENGTH, FIR_PASS, compensated_regressors, gyro_regressors, rate_derivatives
 from .results import EstimationResult
 
 log = logging.getLogger(__name__)
@@ -114,6 +118,7 @@ class EkfConfig:
     sigma_accel_bias0_m_per_s2: float = 1e-3
     sigma_gyro_matrix0: float = 1e-4
     sigma_K0_s2: float = 1e-6
+    sigma_K0_cross_s2: float | None = None
     arw_rad_per_sqrt_s: float = 1e-6
     vrw_m_per_s_per_sqrt_s: float = 1e-4
     gyro_bias_rw_rad_per_s_per_sqrt_s: float = 1e-11
@@ -121,6 +126,8 @@ class EkfConfig:
     gyro_quantum_rad: float = 0.0
     gate_probability: float = 0.999999
     max_consecutive_rejections: int = 50
+    max_relinearizations: int = 4
+    relinearization_threshold: float = 1e-2
     gyro_axes_b: tuple = NOMINAL_GYRO_AXES
 
     def __post_init__(self) -> None:
@@ -143,6 +150,12 @@ class EkfConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0.0):
                 raise ValueError(f"EkfConfig.{name} = {v!r}: must be finite and >= 0")
+        if self.sigma_K0_cross_s2 is not None and not (np.isfinite(self.sigma_K0_cross_s2) and self.sigma_K0_cross_s2 > 0.0):
+            raise ValueError(f"EkfConfig.sigma_K0_cross_s2 = {self.sigma_K0_cross_s2!r}: must be finite and > 0, or None")
+        if not (isinstance(self.max_relinearizations, int) and 0 <= self.max_relinearizations <= 20):
+            raise ValueError(f"EkfConfig.max_relinearizations = {self.max_relinearizations!r}: must be an integer in [0, 20]")
+        if not (np.isfinite(self.relinearization_threshold) and self.relinearization_threshold > 0.0):
+            raise ValueError(f"EkfConfig.relinearization_threshold = {self.relinearization_threshold!r}: must be finite and > 0")
         if not 0.5 < self.gate_probability < 1.0:
             raise ValueError(f"EkfConfig.gate_probability = {self.gate_probability!r}: must be in (0.5, 1)")
 
@@ -162,6 +175,19 @@ def n_coefficients(kind: str | None) -> int:
     from ins_sim.sensors.dynamic_error import IDENTIFIABLE_NAMES
 
     return 0 if kind is None else len(IDENTIFIABLE_NAMES[kind])
+
+
+def k_prior_sigma(kind: str | None, sigma_K1: float, sigma_cross: float | None) -> np.ndarray:
+    """Prior 1-sigma of each identifiable coefficient of one gyro: ``sigma_K1`` for all, except
+    the rigid model's K2, K3 (the dither-axis misalignment terms, ``K2 ~ theta K1`` with
+    ``theta`` ~20": PHYSICS.md §3), which get ``sigma_cross`` when given. A prior 10x K1 on
+    them let a K x100 filter's first updates put them where the compensation filter has no
+    inverse, with attitude swings of degrees."""
+    p = n_coefficients(kind)
+    sig = np.full(p, float(sigma_K1))
+    if kind == "rigid" and sigma_cross is not None:
+        sig[1:] = sigma_cross
+    return sig
 
 
 def compensate(dtheta: np.ndarray, dv: np.ndarray, dt: float, b_g: np.ndarray, b_a: np.ndarray,
@@ -200,8 +226,6 @@ class _Run:
     consecutive: int = 0
     imu: ImuData | None = None
     R_given: np.ndarray | None = None
-    kernel: np.ndarray | None = None
-    kernel_key: bytes | None = None
     R_raw: np.ndarray | None = None
     angle: np.ndarray = field(default_factory=lambda: np.zeros(3))
     lo: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -219,6 +243,11 @@ class _Run:
     K_sigma: list = field(default_factory=list)
     nis: dict = field(default_factory=lambda: {kind: [] for kind in aiding.KINDS})
     rejected: list = field(default_factory=list)
+
+
+#: ``_Run`` fields an update interval changes: lists (truncated on restore) and small values (copied)
+_RUN_LISTS = ("idx", "pos", "v", "C", "P_att", "sigma", "K_t", "K_hist", "K_sigma", "rejected")
+_RUN_SMALL = ("b_g", "b_a", "M", "K", "state", "k", "last_acc", "consecutive", "angle", "lo", "hi", "lo_u", "hi_u")
 
 
 class AugmentedEkf:
@@ -259,7 +288,8 @@ class AugmentedEkf:
         sig = np.concatenate([
             np.full(3, c.sigma_attitude0_rad), np.full(3, c.sigma_velocity0_m_per_s), np.full(3, c.sigma_position0_m),
             np.full(3, c.sigma_gyro_bias0_rad_per_s), np.full(3, c.sigma_accel_bias0_m_per_s2),
-            np.full(len(self.m_pairs), c.sigma_gyro_matrix0), np.full(3 * self.p, c.sigma_K0_s2),
+            np.full(len(self.m_pairs), c.sigma_gyro_matrix0), np.tile(k_prior_sigma(c.dynamic_error, c.sigma_K0_s2,
+                                                                                   c.sigma_K0_cross_s2), 3),
         ]) / self.scales
         return np.diag(sig**2)
 
@@ -323,48 +353,80 @@ class AugmentedEkf:
                 log.warning("EKF: %s measurement at t = %.4f s is after the last epoch the regressor look-ahead "
                             "allows (t = %.4f s); not used", m.kind, m.t, imu.t[0] + k_end * dt)
                 continue
-            self._propagate(run, imu, regressors, int(epoch))
-            self._update(run, m)
-        self._propagate(run, imu, regressors, k_end)
+            snap = self._snapshot(run) if self.p and c.max_relinearizations else None
+            self._propagate(run, imu, int(epoch))
+            x_K = self._update(run, m)
+            for _ in range(c.max_relinearizations if snap is not None else 0):
+                if x_K is None or not self._nonlinear(x_K, dt):
+                    break
+                # iterated update (Gauss-Newton): the same interval again, linearised at the new K
+                K_lin = run.K.copy()
+                self._restore(run, snap)
+                run.kf.x[self.sl_K, 0] = (run.K - K_lin).ravel() / STATE_SCALES["K"]
+                run.K = K_lin
+                self._propagate(run, imu, int(epoch))
+                x_K = self._update(run, m)
+        self._propagate(run, imu, k_end)
         return self._result(imu, run, time.perf_counter() - t_start)
 
-    def _regressors(self, run: _Run, imu: ImuData, start: int, stop: int) -> np.ndarray:
-        """Regressors of intervals ``start..stop-1`` from increments compensated for the current K̂:
-        rigid, the exact fixed point (:func:`~compensation.regressors.rigid_compensation_kernel`);
-        flexible (not linear in the increments), one fixed-point step: the dynamic error in the
-        raw output is removed with regressors from the raw output, leaving ~(f/f_n)^4."""
-        # only once K is known to 10%: with |K| Omega^2 near 1 a wrong K would wreck the regressor
-        sig = np.sqrt(np.diag(run.kf.P)[self.sl_K]).reshape(3, self.p) * STATE_SCALES["K"]
-        K = np.where(sig[:, :1] < 0.1 * np.abs(run.K[:, :1]), run.K, 0.0)
-        if not np.any(K):
-            return run.R_raw[start:stop]
-        kind, dt = self.config.dynamic_error, imu.dt
+    def _nonlinear(self, x_K: np.ndarray, dt: float) -> bool:
+        """Whether a K correction changes the compensated regressors enough to relinearise:
+        ``|dK1| (2 pi f)^2``, the relative change of the compensation kernel at the top of the
+        regressors' band ``f = FIR_PASS / dt``, above ``relinearization_threshold``."""
+        w = 2.0 * np.pi * FIR_PASS / dt
+        return bool(np.max(np.abs(x_K[:, 0])) * w * w > self.config.relinearization_threshold)
+
+    def _snapshot(self, run: _Run) -> dict:
+        """What an update interval changes in ``run`` (for the iterated update)."""
+        lists = {k: len(getattr(run, k)) for k in _RUN_LISTS}
+        return {"x": run.kf.x.copy(), "P": run.kf.P.copy(), "sd": copy.deepcopy(run.sd, {id(run.sd.earth): run.sd.earth}),
+                "small": {k: copy.copy(getattr(run, k)) for k in _RUN_SMALL}, "lists": lists,
+                "nis": {k: len(v) for k, v in run.nis.items()}}
+
+    def _restore(self, run: _Run, snap: dict) -> None:
+        run.kf.x, run.kf.P = snap["x"].copy(), snap["P"].copy()
+        run.sd = copy.deepcopy(snap["sd"], {id(snap["sd"].earth): snap["sd"].earth})
+        for k, v in snap["small"].items():
+            setattr(run, k, copy.copy(v))
+        for k, n in snap["lists"].items():
+            del getattr(run, k)[n:]
+        for k, n in snap["nis"].items():
+            del run.nis[k][n:]
+
+    def _regressors(self, run: _Run, imu: ImuData, start: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(R, R_eff)`` of intervals ``start..stop-1`` (:func:`~compensation.regressors.compensated_regressors`):
+        regressors of the increments compensated for the current K̂, which give the compensated
+        output ``dtheta - R K̂``, and their sensitivity to the residual K, which the transition
+        and the measurement Jacobians use. Rigid: the exact fixed point for every K̂, with each
+        gyro's K1 taken as ``min(K1, 0)`` (the inverse filter needs K1 <= 0; the regressors
+        then stay continuous in K̂ while an undetermined gyro's estimate wanders about 0);
+        flexible: one fixed-point step, once K1 is known to 10% (the step is not well
+        conditioned for a K far from the truth)."""
+        if run.R_given is not None:
+            R = run.R_given[start:stop]
+            return R, R
+        kind, dt, K = self.config.dynamic_error, imu.dt, run.K.copy()
         if kind == "rigid":
-            # the exact fixed point: increments with the estimated dynamic error removed by the
-            # inverse filter of the rigid model, then their regressors
-            key = K.tobytes()
-            if run.kernel_key != key:
-                try:
-                    run.kernel = rigid_compensation_kernel(K, self.axes, dt)
-                except ValueError as exc:  # a K1 of the unphysical sign: no inverse; raw regressors
-                    log.warning("EKF: %s; regressors from the raw output", exc)
-                    run.kernel = None
-                run.kernel_key = key
-            if run.kernel is None:
-                return run.R_raw[start:stop]
-            G = RIGID_KERNEL_HALF
-            pad = FIR_HALF_LENGTH + 2
-            lo, hi = max(0, start - pad), min(imu.n_intervals, stop + pad)
-            lo_g, hi_g = max(0, lo - G), min(imu.n_intervals, hi + G)
-            x = np.pad(imu.dtheta[lo_g:hi_g], ((G - (lo - lo_g), G - (hi_g - hi)), (0, 0)), mode="edge")
-            comp = apply_kernel(x, run.kernel)
-            return gyro_regressors(kind, self.axes, *rate_derivatives(comp, dt), dt)[start - lo:stop - lo]
+            # the compensation filter exists for K1 <= 0 only (the flexure lags): an undetermined
+            # gyro's K1 estimate that wanders above 0 is taken as 0 for its regressors
+            K[:, 0] = np.minimum(K[:, 0], 0.0)
+        else:
+            sig = np.sqrt(np.diag(run.kf.P)[self.sl_K]).reshape(3, self.p) * STATE_SCALES["K"]
+            K = np.where(sig[:, :1] < 0.1 * np.abs(K[:, :1]), K, 0.0)
+        if not np.any(K):
+            R = run.R_raw[start:stop]
+            return R, R
         pad = 2 * FIR_HALF_LENGTH + 2
         lo, hi = max(0, start - pad), min(imu.n_intervals, stop + pad)
-        compensated = imu.dtheta[lo:hi] - np.einsum("njp,jp->nj", run.R_raw[lo:hi], K)
-        return gyro_regressors(kind, self.axes, *rate_derivatives(compensated, dt), dt)[start - lo:stop - lo]
+        try:
+            R, R_eff = compensated_regressors(kind, self.axes, imu.dtheta[lo:hi], dt, K)
+        except ValueError as exc:  # a rigid K1 of the unphysical sign has no inverse: raw regressors
+            log.warning("EKF: %s; regressors from the raw output", exc)
+            R = run.R_raw[start:stop]
+            return R, R
+        return R[start - lo:stop - lo], R_eff[start - lo:stop - lo]
 
-    def _propagate(self, run: _Run, imu: ImuData, regressors: np.ndarray | None, target: int) -> None:
+    def _propagate(self, run: _Run, imu: ImuData, target: int) -> None:
         """Strapdown and covariance propagation from ``run.k`` to the IMU epoch ``target``."""
         c, dt, group = self.config, imu.dt, CONING_SAMPLES[self.config.coning]
         cols = np.arange(N_NAV, N_NAV + self.n_sensor_cols)
@@ -372,17 +434,15 @@ class AugmentedEkf:
             m_end = min(run.k + c.propagation_samples, target)
             sl = slice(run.k, m_end)
             if not self.p:
-                R = np.zeros((m_end - run.k, 3, 0))
-            elif regressors is not None:
-                R = regressors[sl]
+                R = R_eff = np.zeros((m_end - run.k, 3, 0))
             else:
-                R = self._regressors(run, imu, run.k, m_end)
+                R, R_eff = self._regressors(run, imu, run.k, m_end)
             dth, dvc = compensate(imu.dtheta[sl], imu.dv[sl], dt, run.b_g, run.b_a, run.M, run.K, R)
             before = run.state
             sol = run.sd.run(dth, dvc)
             Cs = np.repeat(np.concatenate([before.C_nb[None], sol.C_nb[:-1]]), group, axis=0)
             f_n = np.einsum("nij,nj->ni", Cs, dvc / dt)
-            A_phi, A_dv, A_dr = sensor_columns(Cs, f_n, dth, R, dt, self.m_pairs, self.p > 0)
+            A_phi, A_dv, A_dr = sensor_columns(Cs, f_n, dth, R_eff, dt, self.m_pairs, self.p > 0)
             T = (m_end - run.k) * dt
             mid = len(sol) // 2
             F = nav_error_matrix(self.earth, sol.pos[mid], sol.v_n[mid], sol.C_nb[mid],
@@ -405,8 +465,8 @@ class AugmentedEkf:
             run.k = m_end
             self._record(run)
 
-    def _update(self, run: _Run, m: aiding.Measurement) -> None:
-        """Gate, update, feed back (module docstring)."""
+    def _update(self, run: _Run, m: aiding.Measurement) -> np.ndarray | None:
+        """Gate, update, feed back (module docstring); the K correction applied (None if gated)."""
         c, kf, st = self.config, run.kf, run.state
         omega_b, D, var_omega = self._rate_at(run, m.t)
         tau = m.t - st.t
@@ -433,7 +493,7 @@ class AugmentedEkf:
                     f"EKF stopped at t = {m.t:.3f} s: {run.consecutive} consecutive measurements rejected by the "
                     f"innovation gate (last NIS {q:.3g} > {self._gate:.3g}); the navigation solution has drifted "
                     f"beyond what the covariance allows")
-            return
+            return None
         run.consecutive = 0
         run.nis[m.kind].append(q)
         kf.update(dz.reshape(3, 1), R=Rm, H=H)
@@ -456,6 +516,7 @@ class AugmentedEkf:
         for lst in (run.idx, run.pos, run.v, run.C, run.P_att, run.sigma):
             lst.pop()
         self._record(run)
+        return x[self.sl_K].reshape(3, self.p) if self.p else None
 
     def _rate_at(self, run: _Run, t: float) -> tuple[np.ndarray, np.ndarray, float]:
         """Compensated body rate at ``t`` (:mod:`compensation.body_rate`: band-limited interpolation
@@ -468,15 +529,10 @@ class AugmentedEkf:
         first, x = body_rate.locate(t, imu.t[0], dt, imu.n_intervals)
         a = body_rate.weights(x)
         sl = slice(first, first + len(a))
-        if not self.p:
-            R = None
-        elif run.R_given is not None:
-            R = run.R_given[sl]
-        else:
-            R = self._regressors(run, imu, sl.start, sl.stop)
+        R, R_eff = self._regressors(run, imu, sl.start, sl.stop) if self.p else (None, None)
         dth, _ = compensate(imu.dtheta[sl], imu.dv[sl], dt, run.b_g, run.b_a, run.M, run.K,
                             R if R is not None else np.zeros((len(a), 3, 0)))
-        D = body_rate.sensitivity(dth, R, a, dt, self.m_pairs, self.axes[:, 0])
+        D = body_rate.sensitivity(dth, R_eff, a, dt, self.m_pairs, self.axes[:, 0])
         D = np.concatenate([D[:, :3], np.zeros((3, 3)), D[:, 3:]], axis=1)
         return body_rate.rate(dth, a, dt), D, body_rate.noise_variance(a, dt, c.gyro_quantum_rad, c.arw_rad_per_sqrt_s)
 

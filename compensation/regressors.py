@@ -22,6 +22,8 @@ from the exact derivatives, for ablation studies only.
 """
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from ins_sim.sensors import dynamic_error as de
@@ -172,3 +174,45 @@ def apply_kernel(dtheta: np.ndarray, g: np.ndarray) -> np.ndarray:
     for i, m in enumerate(range(-G, G + 1)):
         out += dtheta[G - m:n - G - m] @ g[i].T
     return out
+
+
+@lru_cache(maxsize=64)
+def _cached_kernel(K_bytes: bytes, axes_bytes: bytes, dt: float) -> np.ndarray:
+    """:func:`rigid_compensation_kernel` memoised on its arguments (a filter reuses one K for
+    every propagation step between two updates)."""
+    g = rigid_compensation_kernel(np.frombuffer(K_bytes).reshape(3, -1), np.frombuffer(axes_bytes).reshape(3, 3, 3), dt)
+    g.setflags(write=False)
+    return g
+
+
+def compensated_regressors(kind: str, gyro_axes_b: np.ndarray, dtheta: np.ndarray, dt: float,
+                           K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(R, R_eff)``, both ``(N, 3, p)``: the regressors of the output compensated for its own
+    dynamic error ``K``, and their sensitivity form.
+
+    ``R`` is the fixed point ``R = r(dtheta - R K)``, so that ``dtheta - R K`` are the
+    compensated increments. Rigid: exact, through :func:`rigid_compensation_kernel` ``G_K``
+    (record ends padded with their edge increments); flexible (not linear in the increments):
+    one step from the raw output, leaving ``~(K (2 pi f)^2)^2``.
+
+    ``R_eff`` is how the compensated increments move with ``K``: ``d(dtheta_c)/dK_jq =
+    -G_K * (e_j R[:, j, q])`` (differentiating ``(I + L_K) dtheta_c = dtheta``), so a residual
+    coefficient error ``x`` leaves ``R_eff x`` in the output; kept in gyro ``j``'s own channel
+    (the diagonal of ``G_K``; the cross-channel part is of the order of K2, K3 / K1). For a tone ``R_eff = R / (1 +
+    |K| (2 pi f)^2)``: 0.78 R at 20 Hz with K x100, where using ``R`` would overstate the
+    information on K by (1.28)^2. Flexible: ``R_eff = R`` (first order). Raises ValueError for
+    a rigid ``K`` of the unphysical sign (see the kernel)."""
+    if kind == "rigid":
+        G = RIGID_KERNEL_HALF
+        g = _cached_kernel(np.asarray(K, dtype=float).tobytes(), np.asarray(gyro_axes_b, dtype=float).tobytes(), dt)
+        x = np.pad(np.asarray(dtheta, dtype=float), ((G, G), (0, 0)), mode="edge")
+        R = measured_regressors(kind, gyro_axes_b, apply_kernel(x, g), dt)
+        R_pad = np.pad(R, ((G, G), (0, 0), (0, 0)), mode="edge")
+        n = len(R)
+        R_eff = np.zeros_like(R)
+        for i, m in enumerate(range(-G, G + 1)):  # gyro j's own channel: the diagonal of G_K
+            R_eff += R_pad[G - m:G - m + n] * np.diagonal(g[i])[None, :, None]
+        return R, R_eff
+    R0 = measured_regressors(kind, gyro_axes_b, dtheta, dt)
+    R = measured_regressors(kind, gyro_axes_b, dtheta - np.einsum("njp,jp->nj", R0, K), dt)
+    return R, R

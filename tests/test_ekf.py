@@ -155,7 +155,7 @@ def test_gnss_aided_field_isolator_is_consistent():
     ms = aiding.simulate(sources, truth, t_end, E.WGS84, np.random.default_rng(7))
     g = cfg.gyros[0]
     ekf = AugmentedEkf(EkfConfig(
-        dynamic_error="rigid", propagation_samples=40, sigma_K0_s2=1e-5, sigma_attitude0_rad=1e-3,
+        dynamic_error="rigid", propagation_samples=40, sigma_K0_s2=1e-5, sigma_K0_cross_s2=1e-8, sigma_attitude0_rad=1e-3,
         sigma_velocity0_m_per_s=0.1, sigma_position0_m=1.0, arw_rad_per_sqrt_s=g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H,
         vrw_m_per_s_per_sqrt_s=cfg.accels[0].vrw_m_per_s_per_sqrt_h / 60.0, accel_bias_rw_m_per_s2_per_sqrt_s=1e-6,
         gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC, sigma_gyro_bias0_rad_per_s=3 * 0.005 * np.pi / 180 / 3600),

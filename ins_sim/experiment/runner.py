@@ -21,9 +21,9 @@ Stages (wall time of each recorded in ``summary["wall_s"]``):
    ``dtheta - R K_hat`` (K only: isolates the dynamic-error compensation, the comparison of
    issue 4); ``<est>_full`` = :func:`compensation.ekf.compensate` with the estimator's gyro
    and accelerometer biases, gyro scale factors and K_hat; ``true_dyn`` = ``dtheta - dyn``
-   (the true dynamic error removed: the floor). ``R`` are the regressors estimated from the
-   measured increments of the free window (:func:`output_regressors`), the same for
-   ``true_K`` and ``<est>_K`` so only K differs.
+   (the true dynamic error removed: the floor). ``R`` are the regressors of the free
+   window's measured increments compensated for the K applied (:func:`output_regressors`:
+   the same function of K for ``true_K`` and ``<est>_K``, so only K differs).
 
 Randomness: ``SeedSequence(scenario.seed).spawn(2)`` -> sensors, aiding. The same scenario
 and seed give bit-identical ``summary["metrics"]``.
@@ -167,13 +167,16 @@ def simulate_aiding(sc: Scenario, traj, earth: EarthModel) -> list:
 # ---------------------------------------------------------------------------- estimators
 def tuning(sc: Scenario, imu: ImuData) -> dict:
     """Estimator design from the sensor specification: noise densities, quantum, priors
-    (3 x the configured 1-sigma spreads; K: 10 x the largest true coefficient). Shared by
-    the EKF and the smoother so both see the same priors; each takes the keys it knows."""
+    (3 x the configured 1-sigma spreads). K, prior mean 0: K1 sigma 3 x the largest nominal
+    ``1/omega_n^2`` of the triad's flexures (PHYSICS.md §2.1; times the scenario's
+    amplification), the rigid cross terms K2, K3 (``~ theta K1``, dither-axis misalignment
+    ``theta`` ~20") 1e-3 of that. Shared by the EKF and the smoother so both see the same
+    priors; each takes the keys it knows."""
     cfg = sc.sensor_config()
     g = max(cfg.gyros, key=lambda x: x.arw_deg_per_sqrt_h)
     a = max(cfg.accels, key=lambda x: x.vrw_m_per_s_per_sqrt_h)
     kind = imu.metadata.get("dynamic_error_model", "none")
-    k_true = np.abs(np.asarray(imu.K_true, dtype=float))
+    sigma_k1 = 3.0 * sc.amplification * max(1.0 / (2.0 * math.pi * x.natural_frequency_hz) ** 2 for x in cfg.gyros)
     sf = 3.0 * max(max(abs(x.scale_factor_error_ppm) for x in cfg.gyros), 1.0) * 1e-6
     return dict(
         dynamic_error=None if kind == "none" else kind,
@@ -185,7 +188,8 @@ def tuning(sc: Scenario, imu: ImuData) -> dict:
         sigma_accel_bias0_m_per_s2=3.0 * max(max(x.bias_repeatability_ug for x in cfg.accels), 1.0) * UG,
         sigma_gyro_matrix0=sf,
         sigma_scale_factor0=sf,
-        sigma_K0_s2=10.0 * float(k_true.max()) if k_true.size and k_true.max() > 0 else 1e-6,
+        sigma_K0_s2=sigma_k1,
+        sigma_K0_cross_s2=1e-3 * sigma_k1,
     )
 
 
@@ -239,18 +243,23 @@ def navigate(imu: ImuData, dtheta: np.ndarray, dv: np.ndarray, earth: EarthModel
     return nav_errors(imu.t[idx], pos, v, C, imu.pos[idx], imu.v_n[idx], imu.C_nb[idx], earth)
 
 
-def output_regressors(kind: str, dtheta: np.ndarray, dt: float) -> np.ndarray:
-    """Regressors from the measured increments as they are (nominal gyro axes), the same for
-    every K applied, so that the free-inertial variants differ only in K.
-
-    Not iterated to the fixed point ``R = r(dtheta - R K)`` (which removes the output's own
-    dynamic error, ``a (f/f_n)^2`` of the motion): the iteration's gain is ``|K| (2 pi f)^2``
-    up to the differentiator's passband (0.22 of the rate), so it diverges for amplified K at
-    high rates (accel-ramps x100 at 1 kHz: 1.75e-5 s^2 x (2 pi 220 Hz)^2 = 33)."""
+def output_regressors(kind: str, dtheta: np.ndarray, dt: float, K: np.ndarray) -> np.ndarray:
+    """Regressors of the measured increments compensated for their own dynamic error ``K``
+    (:func:`compensation.regressors.compensated_regressors`, nominal gyro axes), so that
+    ``dtheta - R K`` is what a compensator with coefficients ``K`` outputs: the same function
+    of K for the true and the estimated coefficients, so the free-inertial variants differ only
+    in K. Regressors from the raw output instead would carry the output's own dynamic error,
+    ``a (f/f_n)^2`` of the motion (28% at 20 Hz with K x100), and compensating with the *true*
+    K through them injected more error than it removed in several amplified scenarios. A rigid
+    K of the unphysical sign (an estimate) has no inverse: raw-output regressors then."""
     from compensation.ekf import NOMINAL_GYRO_AXES
-    from compensation.regressors import measured_regressors
+    from compensation.regressors import compensated_regressors, measured_regressors
 
-    return measured_regressors(kind, np.asarray(NOMINAL_GYRO_AXES), dtheta, dt)
+    axes = np.asarray(NOMINAL_GYRO_AXES)
+    try:
+        return compensated_regressors(kind, axes, dtheta, dt, K)
+    except ValueError:
+        return measured_regressors(kind, axes, dtheta, dt)
 
 
 def _gyro_matrix(sensor_hat: dict) -> np.ndarray:
@@ -272,17 +281,22 @@ def free_inertial_variants(rec: ImuData, k1: int, k2: int, estimates: dict) -> d
     kind = imu.metadata.get("dynamic_error_model", "none")
     has_k = kind != "none" and imu.K_true.size > 0
     out = {"raw": (imu.dtheta, imu.dv)}
-    R = output_regressors(kind, wide.dtheta, wide.dt)[k1 - a: k2 - a] if has_k else None
-    if R is not None:
-        out["true_K"] = (imu.dtheta - np.einsum("njp,jp->nj", R, imu.K_true), imu.dv)
+
+    def regressors(K):
+        return output_regressors(kind, wide.dtheta, wide.dt, K)[k1 - a: k2 - a]
+
+    if has_k:
+        out["true_K"] = (imu.dtheta - np.einsum("njp,jp->nj", regressors(imu.K_true), imu.K_true), imu.dv)
     out["true_dyn"] = (imu.dtheta - imu.dyn_error, imu.dv)
     for name, res in estimates.items():
-        if R is not None and res.K_hat.size:
+        use_k = has_k and res.K_hat.size > 0
+        R = regressors(res.K_hat) if use_k else None
+        if use_k:
             out[f"{name}_K"] = (imu.dtheta - np.einsum("njp,jp->nj", R, res.K_hat), imu.dv)
         s = res.sensor_hat
         out[f"{name}_full"] = compensate(imu.dtheta, imu.dv, imu.dt, np.asarray(s["gyro_bias_rad_s"]),
                                          np.asarray(s["accel_bias_m_s2"]), _gyro_matrix(s),
-                                         res.K_hat if R is not None and res.K_hat.size else np.zeros((3, 0)), R)
+                                         res.K_hat if use_k else np.zeros((3, 0)), R)
     return out
 
 
@@ -471,8 +485,8 @@ def _timeseries(imu: ImuData, cal: ImuData, errs: dict, estimates: dict, rate_er
         seg = cal.slice(mid, mid + n)
         a["dyn/t"] = seg.t[:-1] + 0.5 * seg.dt
         a["dyn/truth"] = seg.dyn_error
-        R = output_regressors(kind, wide.dtheta, wide.dt)[mid - lo: mid - lo + n]
         for name, K in [("true_K", imu.K_true)] + [(k, r.K_hat) for k, r in estimates.items() if r.K_hat.size]:
+            R = output_regressors(kind, wide.dtheta, wide.dt, K)[mid - lo: mid - lo + n]
             a[f"dyn/model_{name}"] = np.einsum("njp,jp->nj", R, K)
     # gyro error rate for the Allan deviation (whole record)
     a["allan/rate_error"] = rate_error
