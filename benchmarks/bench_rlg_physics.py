@@ -3,14 +3,17 @@
 Feeds each gyro synthetic motion (a sum of sinusoids per axis with analytic rate, acceleration
 and exact increments), streams it in chunks, strips the dither to 200 Hz and prints gyro-samples/s
 and the extrapolated wall time for one hour of a triad (3 x 36 M = 108 M gyro-samples).
-Gyros run in a thread pool (the numba kernels release the GIL).
+Gyros run in a thread pool (the numba kernels release the GIL), load-balanced by
+:func:`ins_sim.sensors.stream_pool.run_streams`: each gyro's chunk is split into ``--pieces`` time
+blocks (the split does not depend on ``--threads``, so the output is the same for any thread count).
 
     python benchmarks/bench_rlg_physics.py [--seconds 60] [--threads 2] [--lock-in 0.05]
-        [--stripper fir] [--chunk 20000] [--bending]
+        [--stripper fir] [--chunk 20000] [--pieces 2] [--bending]
 """
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -18,6 +21,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from ins_sim.sensors.rlg_physics import RlgPhysics, RlgPhysicsParams
+from ins_sim.sensors.stream_pool import block_edges, run_streams
 from ins_sim.sensors.stripping import make_stripper
 
 HOUR_GYRO_SAMPLES = 3 * 3600 * 10_000
@@ -47,6 +51,7 @@ def main():
     ap.add_argument("--chunk", type=int, default=20_000, help="counter intervals per chunk")
     ap.add_argument("--lock-in", type=float, default=0.0, help="lock-in rate deg/s (0: off)")
     ap.add_argument("--stripper", default="fir")
+    ap.add_argument("--pieces", type=int, default=2, help="time blocks per gyro and chunk (load balance)")
     ap.add_argument("--bending", action="store_true")
     args = ap.parse_args()
 
@@ -69,11 +74,14 @@ def main():
         w = RlgPhysics(p, np.random.default_rng(0))
         make_stripper(args.stripper, p).process(w.process(om, od, dth))
 
-    def one(k, om, od, dth):
-        return strippers[k].process(gyros[k].process(om, od, dth))
+    def job(k, om, od, dth):
+        def run(i0, i1):
+            return strippers[k].process(gyros[k].process(om[i0:i1 + 1], od[i0:i1 + 1], dth[i0:i1]))
+        return run
 
     t_motion = 0.0
     t_sensor = 0.0
+    cpu_sensor = 0.0
     n_out = 0
     with ThreadPoolExecutor(max_workers=max(1, args.threads)) as pool:
         i = 0
@@ -82,24 +90,28 @@ def main():
             t0 = time.perf_counter()
             om, od, dth = synthetic_motion(i, n, h, amps, freqs)
             t1 = time.perf_counter()
-            if args.threads > 1:
-                outs = list(pool.map(lambda k: one(k, om, od, dth), range(3)))
-            else:
-                outs = [one(k, om, od, dth) for k in range(3)]
+            c1 = time.process_time()
+            edges = block_edges(n, args.pieces, strippers[0].decimation)
+            outs = run_streams(pool, args.threads, [job(k, om, od, dth) for k in range(3)], edges)
             t2 = time.perf_counter()
+            cpu_sensor += time.process_time() - c1
             t_motion += t1 - t0
             t_sensor += t2 - t1
-            n_out += len(outs[0].dtheta_rad)
+            n_out += sum(len(q.dtheta_rad) for q in outs[0])
             i += n
     samples = 3 * n_total
     rate = samples / t_sensor
     print(f"physics RLG triad: lock-in {args.lock_in} deg/s, stripper {args.stripper}, bending {args.bending}, "
-          f"threads {args.threads}, chunk {args.chunk}")
+          f"threads {args.threads}, chunk {args.chunk}, pieces {args.pieces}")
     print(f"  {samples:,} gyro-samples ({args.seconds:g} s x 3 gyros at 10 kHz), {n_out} outputs per gyro")
     print(f"  sensor + stripping: {t_sensor:.2f} s -> {rate / 1e6:.2f} M gyro-samples/s; "
           f"1 h triad (108 M) extrapolated: {HOUR_GYRO_SAMPLES / rate:.1f} s (target <= 20 s)")
+    print(f"  sensor CPU time (all threads): {cpu_sensor:.2f} s = {cpu_sensor / t_sensor:.2f} cores busy on average; "
+          f"at {args.threads} fully used cores: {HOUR_GYRO_SAMPLES / samples * cpu_sensor / max(1, args.threads):.1f} s "
+          f"per 1 h triad")
     print(f"  synthetic motion (not part of the sensor): {t_motion:.2f} s")
-    print(f"  peak RSS: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
+    print(f"  peak RSS: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB; "
+          f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} (wall figures need a quiet machine)")
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ from scipy.signal import hilbert
 
 from ins_sim.sensors.rlg_physics import (DEG_PER_H, DEG_PER_SQRT_H, RlgPhysics,
                                          RlgPhysicsParams, count_pulses)
+from ins_sim.sensors.stream_pool import block_edges, run_streams
 from ins_sim.sensors.stripping import make_stripper
 
 FULL = os.environ.get("INS_SIM_FULL") == "1"
@@ -239,24 +240,40 @@ def _capture_counter_inputs(p, om, od, dth, seed):
     return captured
 
 
-def test_lock_in_windowed_integration_matches_brute_force_adler():
-    p = quiet(natural_frequency_hz=440.0, lock_in_deg_per_s=0.05, dither_noise_fraction=0.02)
+@pytest.mark.parametrize("lock_deg", [0.05, 0.5])
+def test_lock_in_windowed_integration_matches_brute_force_adler(lock_deg):
+    """0.05 deg/s: navigation grade (kicks ~0.02 rad, no re-anchoring of the RK4 stages'
+    Taylor offset); 0.5 deg/s: kicks ~0.2 rad, re-anchored several times per turn-around."""
+    p = quiet(natural_frequency_hz=440.0, lock_in_deg_per_s=lock_deg, dither_noise_fraction=0.02)
     n = 1500   # 66 dither turn-arounds
     om, od, dth = static_motion(n)
     cap = _capture_counter_inputs(p, om, od, dth, seed=7)
     sf = p.scale_factor_rad_per_pulse
-    b = 2 * np.pi * 0.05 * np.pi / 180 / sf
+    b = 2 * np.pi * lock_deg * np.pi / 180 / sf
     ref = np.cumsum(_adler_brute_force(cap["inc"], cap["g"], b, p.dt_s, cap["r0"], 20.0))
     _, lock = count_pulses(cap["inc"], cap["g"], b, p.dt_s, np.array([cap["r0"], 0.0]))
     fast = np.cumsum(lock)
     # compare where the beat rate is high (the wiggle b/|a| that the fast path drops is tiny)
     a = 2 * np.pi * np.abs(cap["g"][1:])
     sel = a > 0.5 * a.max()
-    kick = 0.05 * np.pi / 180 * np.sqrt(sf / (2 * p.dither_amplitude_rad * p.omega_n_rad_s**2)) / sf
+    kick = lock_deg * np.pi / 180 * np.sqrt(sf / (2 * p.dither_amplitude_rad * p.omega_n_rad_s**2)) / sf
     assert np.std(ref[sel]) > 2 * kick   # the lock-in does act: a random walk of kicks
     # bound: the dropped wiggle b/|a| plus 1 % of a kick per turn-around accumulated at random
     wiggle = np.max(b / a[sel]) / (2 * np.pi)
     assert np.max(np.abs(fast[sel] - ref[sel])) < wiggle + 0.01 * kick * np.sqrt(66)
+
+
+def test_inverse_rate_integral_matches_the_closed_form():
+    """Outside-window pull int_0^h dt / a(t), a linear of one sign: series branch (|y| < 0.25)
+    and log1p branch against h log(a1/a0) / (a1 - a0) in long double; s -> 0 gives h / a."""
+    from ins_sim.sensors.rlg_physics import _inv_rate_interval
+    h = 1e-4
+    for a0, a1 in ((1.0e6, 1.3e6), (-2.0e5, -1.4e5), (3.0e5, 2.0e6), (-9.0e5, -1.0e5)):
+        la0, la1 = np.longdouble(a0), np.longdouble(a1)
+        exact = float(np.longdouble(h) * np.log(la1 / la0) / (la1 - la0))
+        assert abs(_inv_rate_interval(a0, a1, h) / exact - 1.0) < 1e-13, (a0, a1)
+    assert _inv_rate_interval(-4e5, -4e5, h) == h / -4e5
+    assert abs(_inv_rate_interval(5e5, 5e5 * (1 + 1e-9), h) / (h / (5e5 * (1 + 0.5e-9))) - 1.0) < 1e-15
 
 
 def test_lock_in_without_dither_follows_adler_closed_form():
@@ -508,3 +525,104 @@ def test_fused_kernel_matches_numpy_reference():
     np.testing.assert_allclose(c.bending_s_rad, bs, rtol=0, atol=1e-12 * np.max(np.abs(bs)))
     np.testing.assert_allclose(c.sagnac_rad, sag, rtol=0, atol=1e-11 * amp)
     assert np.array_equal(c.pulses, pulses)
+
+
+# --------------------------------------------------------------------------------------------
+# load-balanced threading of the gyro streams (stream_pool)
+
+
+def test_block_edges_cover_the_chunk_on_aligned_boundaries():
+    assert block_edges(20_000, 2, 50) == [0, 10_000, 20_000]
+    assert block_edges(1050, 4, 50) == [0, 250, 500, 800, 1050]
+    assert block_edges(30, 4, 50) == [0, 30]   # no aligned interior boundary: one block
+    assert block_edges(7, 1) == [0, 7]
+    for bad in ({"pieces": 0}, {"align": 0}, {"n": 0}):
+        kw = {"n": 100, "pieces": 2, "align": 1, **bad}
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            block_edges(**kw)
+
+
+def _triad_run(threads, chunks, edges_of):
+    """Three lock-in gyros + FIR strippers streamed through run_streams; per-gyro outputs."""
+    from concurrent.futures import ThreadPoolExecutor
+    fds = (380.0, 440.0, 520.0)
+    params = [quiet(natural_frequency_hz=f, dither_noise_fraction=0.02, arw_deg_per_sqrt_h=0.003,
+                    lock_in_deg_per_s=0.05, misalignment_o_rad=1e-4) for f in fds]
+    gyros = [RlgPhysics(p, g) for p, g in zip(params, np.random.default_rng(77).spawn(3))]
+    strips = [make_stripper("fir", p) for p in params]
+    out = [[] for _ in fds]
+    calls = [[] for _ in fds]
+
+    def job(k, om, od, dth):
+        def run(i0, i1):
+            calls[k].append((i0, i1))
+            c = gyros[k].process(om[i0:i1 + 1], od[i0:i1 + 1], dth[i0:i1])
+            return c.pulses, strips[k].process(c).dtheta_rad
+        return run
+
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        i = 0
+        for n in chunks:
+            _, om, od, dth = sine_motion(n, 0.4, 17.0, t0=i * 1e-4)
+            res = run_streams(pool, threads, [job(k, om, od, dth) for k in range(3)], edges_of(n))
+            for k in range(3):
+                out[k].extend(res[k])
+            i += n
+    return ([np.concatenate([q[0] for q in o]) for o in out],
+            [np.concatenate([q[1] for q in o]) for o in out], calls)
+
+
+def test_run_streams_bit_identical_for_any_thread_count_and_in_time_order():
+    chunks = (4000, 3000)
+    pulses1, strip1, calls1 = _triad_run(1, chunks, lambda n: block_edges(n, 3, 50))
+    for threads in (2, 3):
+        pulses, strip, calls = _triad_run(threads, chunks, lambda n: block_edges(n, 3, 50))
+        for k in range(3):
+            assert np.array_equal(pulses[k], pulses1[k]) and np.array_equal(strip[k], strip1[k])
+            assert calls[k] == calls1[k]   # each gyro's blocks in time order
+    assert calls1[0] == [(0, 1350), (1350, 2650), (2650, 4000), (0, 1000), (1000, 2000), (2000, 3000)]
+    # the pulse counts are chunking-invariant: the same as one whole chunk per gyro
+    pulses_whole, _, _ = _triad_run(1, chunks, lambda n: [0, n])
+    for k in range(3):
+        assert np.array_equal(pulses_whole[k], pulses1[k])
+
+
+def test_run_streams_reraises_a_job_error():
+    from concurrent.futures import ThreadPoolExecutor
+
+    def bad(i0, i1):
+        if i0 > 0:
+            raise RuntimeError("block failed")
+        return i1
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        with pytest.raises(RuntimeError, match="block failed"):
+            run_streams(pool, 2, [bad, bad, bad], [0, 5, 10])
+
+
+def test_physics_triad_threads_do_not_change_the_output():
+    """SensorTriad physics mode (navigation-grade preset, lock-in on) through run_streams:
+    bit-identical for 1, 2 and 3 threads, chunk after chunk."""
+    from ins_sim.motion import MotionChunk
+    from ins_sim.sensors.config import load_sensor_config
+    from ins_sim.sensors.triad import SensorTriad
+
+    cfg = load_sensor_config("navigation-grade", overrides={"triad.mode": "physics", "triad.stripping": "fir"})
+    assert cfg.gyros[0].lock_in_deg_per_s > 0.0
+
+    def chunk(i0, n, h=1e-4):
+        t = (i0 + np.arange(n + 1)) * h
+        amp, w = np.array([0.3, 0.2, 0.25]), 2 * np.pi * np.array([7.0, 11.0, 13.0])
+        arg = w * t[:, None]
+        z = np.zeros((n + 1, 3))
+        return MotionChunk(t=t, pos=z, v_n=z, C_nb=np.broadcast_to(np.eye(3), (n + 1, 3, 3)).copy(),
+                           omega_ib_b=amp * np.sin(arg), omega_dot_ib_b=amp * w * np.cos(arg),
+                           omega_ddot_ib_b=-amp * w**2 * np.sin(arg), omega_dddot_ib_b=-amp * w**3 * np.cos(arg),
+                           f_b=z + [0.0, 0.0, -9.8], dtheta_b=(amp / w) * (np.cos(arg[:-1]) - np.cos(arg[1:])),
+                           dv_b=np.zeros((n, 3)) + [0.0, 0.0, -9.8 * h])
+
+    outs = []
+    for threads in (1, 2, 3):
+        tri = SensorTriad(cfg, np.random.default_rng(123), threads=threads)
+        outs.append(np.concatenate([tri.process(chunk(i0, 3000)).dtheta for i0 in (0, 3000)]))
+    assert np.array_equal(outs[0], outs[1]) and np.array_equal(outs[0], outs[2])
+    assert np.ptp(outs[0]) > 0.0

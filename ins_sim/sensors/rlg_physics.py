@@ -58,8 +58,17 @@ DEG_PER_SQRT_H = np.pi / 180.0 / 60.0
 #: (averaging) transform carries the slow part of the lock-in phase (see :func:`count_pulses`).
 LOCKIN_WINDOW_ACC = 4.0
 LOCKIN_WINDOW_B = 20.0
-#: RK4 substep: at most this much free beat phase (rad) per step inside the window.
-LOCKIN_PHASE_STEP = 1.5
+#: RK4 substep: at most this much free beat phase (rad) per step inside the window. RK4 acts here
+#: as Simpson quadrature of the fast ``sin psi`` (relative error ~ step^4/2880 where the phase
+#: runs fastest, at the window edges, where the integrand is the small wiggle ``b/a``): 2.5 rad
+#: leaves the brute-force comparison at the level of 1.5 rad (dominated by the neglected wiggle);
+#: 3 rad starts to add (~1.4x), 4 rad ~3-4x.
+LOCKIN_PHASE_STEP = 2.5
+#: The RK4 stages of :func:`_rk4_window` take ``exp(i delta)`` by its Taylor polynomial for the
+#: offset ``delta`` from an anchor lock-in phase; the anchor is moved (exact rotation) once
+#: ``|delta|`` exceeds this (rad), so the relative error of the integrand is below
+#: ``delta^4/24 < 3e-7``. A navigation-grade kick is ~0.02 rad: usually no re-anchoring at all.
+LOCKIN_ANCHOR_RAD = 0.05
 
 #: The dither sinusoid is evaluated exactly every this many counter intervals (global index).
 DITHER_ANCHOR = 64
@@ -225,49 +234,71 @@ def _cis_small(d):
 
 
 @njit(cache=True, nogil=True)
-def _rk4_window(zr, zi, a_start, s, b, e, er, ei, dt, n):
+def _rk4_window(ur, ui, a_start, s, b, e, dt, n):
     """RK4 of ``e' = -b sin(Phi_f(tau) + e)`` over ``n`` steps of ``dt`` from the window start,
     where the free phase is quadratic, ``Phi_f = Phi_0 + a_start tau + s tau^2 / 2``.
 
-    ``(zr, zi) = exp(i Phi_0)``, ``(er, ei) = exp(i e)``. No transcendental in the loop:
-    ``exp(i Phi_f)`` at the half-step nodes follows the exact recurrence ``z <- z w,
-    w <- w exp(i s (dt/2)^2)`` (the phase step grows linearly), and ``exp(i e)`` and the RK
-    stage offsets (``|d| <= dt b``) enter through :func:`_cis_small`. Returns ``e`` and
-    ``exp(i Phi_f)``, ``exp(i e)`` at the end.
+    ``(ur, ui) = exp(i (Phi_0 + e))`` at the start. No transcendental in the loop:
+    ``u = exp(i (Phi_f + e_a))``, with ``e_a`` an anchor value of ``e``, follows at the half-step
+    nodes the exact recurrence ``u <- u w, w <- w exp(i s (dt/2)^2)`` (the phase step grows
+    linearly), and the stage values ``sin(Phi_f + e_a + d) = Im(u) cos d + Re(u) sin d`` use the
+    Taylor polynomials of ``cos d, sin d`` to third order in the offset ``d = e - e_a``
+    (re-anchored, with an exact rotation of ``u``, when ``|d| > LOCKIN_ANCHOR_RAD``). Returns
+    ``e`` and ``exp(i (Phi_f + e))`` at the end.
     """
     hs = 0.5 * dt
     step0 = a_start * hs + 0.5 * s * hs * hs
     wr = math.cos(step0)
     wi = math.sin(step0)
     rr, ri = _cis_small(s * hs * hs)
+    d = 0.0
+    mb = -b
     for _ in range(n):
-        # z0 = z, z1 = z w, z2 = z1 w' (w' = w r), then w <- w r r
-        z1r = zr * wr - zi * wi
-        z1i = zr * wi + zi * wr
+        # u0 = u, u1 = u w, u2 = u1 w' (w' = w r), then w <- w r r
+        u1r = ur * wr - ui * wi
+        u1i = ur * wi + ui * wr
         wr, wi = wr * rr - wi * ri, wr * ri + wi * rr
-        z2r = z1r * wr - z1i * wi
-        z2i = z1r * wi + z1i * wr
+        u2r = u1r * wr - u1i * wi
+        u2i = u1r * wi + u1i * wr
         wr, wi = wr * rr - wi * ri, wr * ri + wi * rr
-        # rotate by exp(i e): u = z exp(i e)
-        u0i = zr * ei + zi * er
-        u1r = z1r * er - z1i * ei
-        u1i = z1r * ei + z1i * er
-        u2r = z2r * er - z2i * ei
-        u2i = z2r * ei + z2i * er
-        f1 = -b * u0i
-        c, sn = _cis_small(0.5 * dt * f1)
-        f2 = -b * (u1i * c + u1r * sn)
-        c, sn = _cis_small(0.5 * dt * f2)
-        f3 = -b * (u1i * c + u1r * sn)
-        c, sn = _cis_small(dt * f3)
-        f4 = -b * (u2i * c + u2r * sn)
-        de = dt * (f1 + 2.0 * f2 + 2.0 * f3 + f4) / 6.0
-        e += de
-        c, sn = _cis_small(de)
-        er, ei = er * c - ei * sn, er * sn + ei * c
-        zr = z2r
-        zi = z2i
-    return e, zr, zi, er, ei
+        d2 = d * d
+        f1 = mb * (ui * (1.0 - 0.5 * d2) + ur * d * (1.0 - d2 / 6.0))
+        x = d + hs * f1
+        x2 = x * x
+        f2 = mb * (u1i * (1.0 - 0.5 * x2) + u1r * x * (1.0 - x2 / 6.0))
+        x = d + hs * f2
+        x2 = x * x
+        f3 = mb * (u1i * (1.0 - 0.5 * x2) + u1r * x * (1.0 - x2 / 6.0))
+        x = d + dt * f3
+        x2 = x * x
+        f4 = mb * (u2i * (1.0 - 0.5 * x2) + u2r * x * (1.0 - x2 / 6.0))
+        d += dt * (f1 + 2.0 * f2 + 2.0 * f3 + f4) / 6.0
+        ur = u2r
+        ui = u2i
+        if abs(d) > LOCKIN_ANCHOR_RAD:
+            c, sn = math.cos(d), math.sin(d)
+            ur, ui = ur * c - ui * sn, ur * sn + ui * c
+            e += d
+            d = 0.0
+    c, sn = _cis_small(d)
+    return e + d, ur * c - ui * sn, ur * sn + ui * c
+
+
+@njit(cache=True, nogil=True)
+def _inv_rate_interval(a0, a1, h):
+    """``int_0^h dt / a(t)`` for ``a`` linear from ``a0`` to ``a1`` of one sign: with the mean rate
+    ``a_m`` and ``y = (a1 - a0)/(a1 + a0)`` it is ``(h / a_m) atanh(y) / y``; the series
+    ``atanh(y)/y = sum y^(2j)/(2j + 1)`` to ``j = 8`` (relative error < ``y^18/19 < 4e-12`` for
+    ``|y| < 0.25``, the common case), else the closed form ``log1p(s h / a0) / s``."""
+    inv = 1.0 / (a1 + a0)
+    y = (a1 - a0) * inv
+    if abs(y) < 0.25:
+        y2 = y * y
+        f = 1.0 + y2 * (1.0 / 3.0 + y2 * (1.0 / 5.0 + y2 * (1.0 / 7.0 + y2 * (1.0 / 9.0 + y2 * (
+            1.0 / 11.0 + y2 * (1.0 / 13.0 + y2 * (1.0 / 15.0 + y2 * (1.0 / 17.0))))))))
+        return 2.0 * h * inv * f
+    s = (a1 - a0) / h
+    return math.log1p(s * h / a0) / s
 
 
 @njit(cache=True, nogil=True)
@@ -301,8 +332,10 @@ def count_pulses(inc, g, b, h, state):
     Adler mean beat rate ``sqrt(a^2 - b^2) ~ a - b^2/(2a)`` of a constant rate above lock-in),
     with residuals ``O(b a'/a^3, b^3/a^2)``. The count uses the slow part outside windows (the
     neglected wiggle is below ``b/a`` < 1e-3 pulse). Cost: about
-    ``2 LOCKIN_WINDOW_ACC^2 / LOCKIN_PHASE_STEP`` ~ 21 RK4 steps per dither turn-around (about
-    0.3 us per counter sample at 440 Hz dither). Accuracy: against a brute-force RK4 of the
+    ``2 LOCKIN_WINDOW_ACC^2 / LOCKIN_PHASE_STEP`` ~ 13 RK4 steps per dither turn-around; about
+    0.10 / 0.12 / 0.13 us per counter sample at 380 / 440 / 520 Hz dither (the samples outside the
+    windows take the short path: one closed-form ``int dt/a`` (:func:`_inv_rate_interval`) and
+    the count). Accuracy: against a brute-force RK4 of the
     Adler equation over whole dither cycles the accumulated lock-in phase agrees to the size of
     the neglected wiggle (~1e-4 pulse after 130 turn-arounds; a window of 3 sqrt(a') instead of
     4 leaves ~3x more, 2 sqrt(a') 15x more).
@@ -315,28 +348,49 @@ def count_pulses(inc, g, b, h, state):
     r = state[0]
     inside = state[1] > 0.5
     twopi = 2.0 * math.pi
+    inv_twopi = 1.0 / twopi
+    inv_h = 1.0 / h
+    half_b2 = 0.5 * b * b
+    acc2 = LOCKIN_WINDOW_ACC * LOCKIN_WINDOW_ACC
+    bw2 = (LOCKIN_WINDOW_B * b) ** 2
     for k in range(m):
         e = 0.0
         if b > 0.0:
-            c = inc[k] / h - 0.5 * (g[k] + g[k + 1])
+            c = inc[k] * inv_h - 0.5 * (g[k] + g[k + 1])
             a0 = twopi * (g[k] + c)
             a1 = twopi * (g[k + 1] + c)
-            s = (a1 - a0) / h
-            at = max(LOCKIN_WINDOW_ACC * math.sqrt(abs(s)), LOCKIN_WINDOW_B * b)
-            # in-window sub-interval {tau in [0, h]: |a0 + s tau| < at}
-            if s == 0.0:
-                lo = 0.0 if abs(a0) < at else h
+            s = (a1 - a0) * inv_h
+            # most samples: the whole interval is outside the window (min |a| >= at, a linear)
+            a_min = 0.0 if (a0 > 0.0) != (a1 > 0.0) else min(abs(a0), abs(a1))
+            at2 = max(acc2 * abs(s), bw2)
+            if a_min * a_min >= at2 and not inside:
+                e = -half_b2 * _inv_rate_interval(a0, a1, h)
+                dl = e * inv_twopi
+                lock[k] = dl
+                r += inc[k] + dl
+                nk = math.floor(r)
+                r -= nk
+                out[k] = np.int64(nk)
+                continue
+            if a_min * a_min >= at2:
+                lo = h
                 hi = h
             else:
-                t1 = (-at - a0) / s
-                t2 = (at - a0) / s
-                lo = max(0.0, min(t1, t2))
-                hi = min(h, max(t1, t2))
+                at = math.sqrt(at2)
+                # in-window sub-interval {tau in [0, h]: |a0 + s tau| < at}
+                if s == 0.0:
+                    lo = 0.0 if abs(a0) < at else h
+                    hi = h
+                else:
+                    t1 = (-at - a0) / s
+                    t2 = (at - a0) / s
+                    lo = max(0.0, min(t1, t2))
+                    hi = min(h, max(t1, t2))
             phi0 = twopi * r
             empty = lo >= hi
             # second-order averaged pull outside the window, delta_slow' = -b^2 / (2 a)
             if empty:
-                e -= 0.5 * b * b * _inv_rate_integral(a0, s, 0.0, h)
+                e -= half_b2 * _inv_rate_interval(a0, a1, h)
             else:
                 if lo > 0.0:
                     e -= 0.5 * b * b * _inv_rate_integral(a0, s, 0.0, lo)
@@ -347,24 +401,23 @@ def count_pulses(inc, g, b, h, state):
                 inside = False
             if not empty:
                 p0 = phi0 + a0 * lo + 0.5 * s * lo * lo
-                zr = math.cos(p0)
-                zi = math.sin(p0)
-                er, ei = _cis_small(e)
+                ur = math.cos(p0 + e)
+                ui = math.sin(p0 + e)
                 if not inside:
-                    jump = _near_identity(zr * er - zi * ei, zr * ei + zi * er, a0 + s * lo, s, b)
+                    jump = _near_identity(ur, ui, a0 + s * lo, s, b)
                     e += jump
                     c_j, s_j = _cis_small(jump)
-                    er, ei = er * c_j - ei * s_j, er * s_j + ei * c_j
+                    ur, ui = ur * c_j - ui * s_j, ur * s_j + ui * c_j
                     inside = True
                 amax = max(abs(a0 + s * lo), abs(a0 + s * hi), b)
                 n = int(math.ceil((hi - lo) * amax / LOCKIN_PHASE_STEP))
                 if n < 1:
                     n = 1
-                e, zr, zi, er, ei = _rk4_window(zr, zi, a0 + s * lo, s, b, e, er, ei, (hi - lo) / n, n)
+                e, ur, ui = _rk4_window(ur, ui, a0 + s * lo, s, b, e, (hi - lo) / n, n)
                 if hi < h:
-                    e -= _near_identity(zr * er - zi * ei, zr * ei + zi * er, a0 + s * hi, s, b)
+                    e -= _near_identity(ur, ui, a0 + s * hi, s, b)
                     inside = False
-        dl = e / twopi
+        dl = e * inv_twopi
         lock[k] = dl
         r += inc[k] + dl
         nk = math.floor(r)

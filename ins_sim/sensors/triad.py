@@ -36,6 +36,7 @@ from ins_sim.sensors.accelerometer import Accelerometer
 from ins_sim.sensors.config import ARCSEC, DEG_PER_H, GyroConfig, TriadConfig
 from ins_sim.sensors.gyro_model import ModelGyro, dynamic_coefficients
 from ins_sim.sensors.rlg_physics import RlgPhysics, RlgPhysicsParams
+from ins_sim.sensors.stream_pool import block_edges, run_streams
 from ins_sim.sensors.stripping import make_stripper
 
 NOMINAL_GYRO_AXES = np.array(
@@ -46,6 +47,10 @@ NOMINAL_GYRO_AXES = np.array(
     ]
 )
 """Rows i, o, s of gyro x, y, z in body axes before misalignment."""
+
+#: Physics mode: time blocks per gyro and chunk for the load-balanced threading (3 gyros on 2
+#: threads: 2 blocks give a makespan of 1.5 gyro-chunks instead of 2).
+PHYSICS_BLOCKS = 2
 
 
 def gyro_axes_b(misalignment_rad: np.ndarray) -> np.ndarray:
@@ -149,14 +154,18 @@ class SensorTriad:
     config : TriadConfig
     rng : numpy.random.Generator (its seed is recorded; the triad spawns its streams from it)
     threads : model mode runs the six independent sensors on this many threads (their noise
-        draws and JIT kernels release the GIL); the output does not depend on it.
+        draws and JIT kernels release the GIL); physics mode runs the three gyros on them,
+        load-balanced by :func:`~ins_sim.sensors.stream_pool.run_streams` (each gyro's chunk in
+        ``PHYSICS_BLOCKS`` time blocks, a split that does not depend on ``threads``); the output
+        does not depend on it.
     """
 
     def __init__(self, config: TriadConfig, rng: np.random.Generator, threads: int = 2):
         if not (isinstance(threads, int) and threads >= 1):
             raise ValueError(f"threads = {threads!r} must be an integer >= 1")
         self.config = config
-        self._pool = ThreadPoolExecutor(max_workers=threads) if threads > 1 and config.mode == "model" else None
+        self._threads = threads
+        self._pool = ThreadPoolExecutor(max_workers=threads) if threads > 1 else None
         seed = _seed_record(rng)
         streams = rng.spawn(6)
         self.gyro_axes_b = gyro_axes_b(np.array([g.axis_misalignment_arcsec for g in config.gyros]) * ARCSEC)
@@ -237,11 +246,24 @@ class SensorTriad:
         k = n // d
         dtheta = np.empty((k, 3))
         dyn = np.empty((k, 3))
-        for j, g in enumerate(self.gyros):
-            axes = self.gyro_axes_b[j]
-            dtheta[:, j], dyn[:, j] = g.process(
-                project_ios(axes, chunk.omega_ib_b), project_ios(axes, chunk.omega_dot_ib_b), project_ios(axes, chunk.dtheta_b)
-            )
+        motion = [
+            [project_ios(axes, chunk.omega_ib_b), project_ios(axes, chunk.omega_dot_ib_b), project_ios(axes, chunk.dtheta_b)]
+            for axes in self.gyro_axes_b
+        ]
+
+        def job(j):
+            om, od, dth = motion[j]
+
+            def run(i0, i1):
+                return self.gyros[j].process(om[i0 : i1 + 1], od[i0 : i1 + 1], dth[i0:i1])
+
+            return run
+
+        edges = block_edges(n, PHYSICS_BLOCKS, d)
+        results = run_streams(self._pool, self._threads, [job(j) for j in range(3)], edges)
+        for j, blocks in enumerate(results):
+            dtheta[:, j] = np.concatenate([b[0] for b in blocks])
+            dyn[:, j] = np.concatenate([b[1] for b in blocks])
         pts = {f: getattr(chunk, f)[::d] for f in ("t", "pos", "v_n", "C_nb", "omega_ib_b", "omega_dot_ib_b", "omega_ddot_ib_b", "omega_dddot_ib_b", "f_b")}
         truth = MotionChunk(
             **pts,
