@@ -1,12 +1,14 @@
 """Trajectory + exact increment generation throughput in samples/s (issue 2 target: >= 1 M/s).
 
-Run: ``python benchmarks/bench_trajectory.py [--hours H] [--chunk-s S] [--reference-s R]``.
+Run: ``python benchmarks/bench_trajectory.py [--hours H] [--chunk-s S] [--reference-s R] [--motion NAME]``.
 
 Scenarios, 200 Hz, streamed chunk by chunk with :meth:`Trajectory.iter_motion` (bounded memory):
 
 - ``benign-1h``: the segments of the ``benign-manoeuvres`` catalogue motion repeated to last
   ``--hours`` (accelerations, coordinated turns, climbs and descents on WGS-84);
-- ``sculling-lever-arm``: the catalogue vibration scenario over its whole length.
+- ``sculling-lever-arm``: the catalogue vibration scenario over its whole length;
+- or, with ``--motion NAME``, that catalogue motion alone over its whole length (capped at
+  ``--hours``).
 
 Each line prints the compiled path (numba, warm) with 1 and with all numba threads (the
 kernels are ``parallel=True``), the numpy-jet reference path (the pre-optimisation
@@ -66,9 +68,13 @@ def main() -> None:
     ap.add_argument("--hours", type=float, default=1.0)
     ap.add_argument("--chunk-s", type=float, default=10.0)
     ap.add_argument("--reference-s", type=float, default=60.0)
+    ap.add_argument("--motion", default=None, help="a catalogue motion name (ins-sim trajectories)")
     args = ap.parse_args()
-    scenarios = [("benign-1h", Trajectory.from_toml(benign_spec(args.hours)), args.hours * 3600.0),
-                 ("sculling-lever-arm", Trajectory.from_catalogue("sculling-lever-arm"), None)]
+    if args.motion is not None:
+        scenarios = [(args.motion, Trajectory.from_catalogue(args.motion), args.hours * 3600.0)]
+    else:
+        scenarios = [("benign-1h", Trajectory.from_toml(benign_spec(args.hours)), args.hours * 3600.0),
+                     ("sculling-lever-arm", Trajectory.from_catalogue("sculling-lever-arm"), None)]
     n_thr = numba.get_num_threads()
     print(f"trajectory + increment generation, {RATE_HZ:.0f} Hz, chunks of {args.chunk_s:g} s, "
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cpus")

@@ -97,3 +97,158 @@ def test_compiled_gauss_nodes_match_reference_on_vibration():
     ref = traj._increments_gauss(t, w_h, reference=True)
     for a, b in zip(fast, ref):
         assert np.abs(a - b).max() <= 1e-13 * np.abs(b).max()
+
+
+def _overlay_spec(earth):
+    """Every compiled body term at once: a rate-table spin (ramped angle), tonal and random
+    angular vibration, coning, sculling and linear vibration (sensor offsets), a lever arm and
+    a mount rotation, over a manoeuvring path; ``earth`` is ``wgs84`` or ``flat``."""
+    init = ('lat_deg = 30.0\nlon_deg = 10.0\nheight_m = 500.0' if earth == "wgs84" else
+            'north_m = 10.0\neast_m = -5.0\nheight_m = 500.0')
+    return f'''
+name = "all-overlays-{earth}"
+earth = "{earth}"
+lever_arm_m = [0.05, -0.02, 0.1]
+[initial]
+{init}
+speed_m_per_s = 40.0
+heading_deg = 30.0
+mount_rpy_deg = [1.0, -2.0, 3.0]
+[[segment]]
+kind = "turn"
+duration_s = 4.0
+heading_change_deg = 45.0
+ramp_s = 1.0
+[[segment]]
+kind = "rate"
+axis = [0.0, 0.6, 0.8]
+duration_s = 3.0
+rate_deg_per_s = 90.0
+ramp_s = 0.5
+[[segment]]
+kind = "accelerate"
+duration_s = 3.0
+delta_speed_m_per_s = 5.0
+[[overlay]]
+kind = "angular_vibration"
+axis = "z"
+start_s = 0.5
+duration_s = 8.0
+tones = [{{ frequency_hz = 37.0, amplitude_deg = 0.2 }}, {{ frequency_hz = 61.0, rate_amplitude_deg_per_s = 30.0, phase_deg = 40.0 }}]
+[[overlay]]
+kind = "random_angular_vibration"
+axis = [1.0, 0.6, 0.4]
+start_s = 0.0
+duration_s = 10.0
+f_min_hz = 20.0
+f_max_hz = 300.0
+accel_psd_rad2_per_s4_per_hz = 5.0
+n_tones = 25
+seed = 3
+[[overlay]]
+kind = "coning"
+axis = "y"
+start_s = 1.0
+duration_s = 7.0
+half_angle_deg = 0.5
+frequency_hz = 9.0
+[[overlay]]
+kind = "sculling"
+start_s = 2.0
+duration_s = 6.0
+frequency_hz = 25.0
+angular_amplitude_deg = 0.5
+linear_accel_amplitude_m_per_s2 = 5.0
+phase_deg = 30.0
+[[overlay]]
+kind = "linear_vibration"
+axis = "x"
+start_s = 0.0
+duration_s = 9.0
+tones = [{{ frequency_hz = 45.0, accel_amplitude_m_per_s2 = 20.0 }}, {{ frequency_hz = 80.0, accel_amplitude_m_per_s2 = 7.0, phase_deg = -60.0 }}]
+'''
+
+
+def _assert_close(a, b, what):
+    assert np.abs(a - b).max() <= 1e-12 * max(np.abs(b).max(), 1e-12), what
+
+
+@pytest.mark.parametrize("earth", ["wgs84", "flat"])
+def test_compiled_body_terms_match_reference_at_every_order(earth):
+    """The compiled rotation chain and sensor offsets (every overlay kind, lever arm, mount)
+    against the numpy jets, for omega_ib_b to orders 0..3 and f_b with its derivatives
+    (the latter against finite differences of the reference's f_b)."""
+    traj = Trajectory.from_toml(_overlay_spec(earth))
+    t = _times(traj, 120, 5)
+    ref = traj._truth_reference(t, 3)
+    for m in range(4):
+        tr, w, _ = traj._truth(t, m, 0)
+        _assert_close(tr.C_nb, ref.C_nb, (earth, m, "C_nb"))
+        _assert_close(tr.v_n, ref.v_n, (earth, m, "v_n"))
+        _assert_close(tr.f_b, ref.f_b, (earth, m, "f_b"))
+        for k in range(m + 1):
+            _assert_close(w[k], ref.omega[k], (earth, m, k))
+    assert np.abs(tr.pos[:, 2] - ref.pos[:, 2]).max() <= 1e-9
+    _assert_close(tr.pos[:, :2], ref.pos[:, :2], (earth, "pos"))
+    # f_b derivatives (orders 1..3): central differences converge to them at second order
+    tm = np.array([2.5, 4.3, 6.7])
+    _, _, f = traj._truth(tm, 0, 3)
+    h0 = 0.05 / (2 * np.pi * traj.program.f_max_hz(0.0, traj.duration_s))
+    for k in (1, 2, 3):
+        errs = []
+        for h in (h0, h0 / 2):
+            fd = (traj._truth(tm + h, 0, 3)[2][k - 1] - traj._truth(tm - h, 0, 3)[2][k - 1]) / (2 * h)
+            errs.append(np.abs(fd - f[k]).max() / np.abs(f[k]).max())
+        assert errs[1] < 1e-8 or 3.0 < errs[0] / errs[1] < 5.0, (earth, k, errs)
+        assert errs[1] < 1e-2, (earth, k, errs)
+
+
+@pytest.mark.parametrize("spec", ["all-wgs84", "all-flat", "field-isolator", "missile", "sculling-lever-arm", "coning"])
+def test_compiled_gauss_increments_match_reference(spec):
+    """Gauss-Legendre increments from the compiled evaluator (tone phases shared with the grid)
+    against the numpy-jet nodes, early and late in the motion."""
+    traj = (Trajectory.from_toml(_overlay_spec(spec.split("-")[1])) if spec.startswith("all-")
+            else Trajectory.from_catalogue(spec))
+    tested = 0
+    for t0 in (0.9, 0.7 * traj.duration_s, 0.97 * traj.duration_s):
+        t = t0 + np.arange(41) * 0.005
+        w_h = traj._w_h(t)
+        if w_h <= T.HERMITE_MAX_WH:  # slow content: the chunk takes the Hermite rule
+            continue
+        tested += 1
+        chunk = traj.motion(t0, 40, 0.005)
+        ref = traj._increments_gauss(chunk.t, w_h, reference=True)
+        for a, b in zip((chunk.dtheta_b, chunk.dv_b), ref):
+            assert np.abs(a - b).max() <= 1e-13 * np.abs(b).max(), (spec, t0)
+    assert tested >= 2, spec
+
+
+def test_split_tone_phase_matches_direct_evaluation():
+    """Tone phases by angle addition (t = t_base + tau) equal the direct evaluation at
+    t_base + tau up to the rounding of that sum (w ulp(t)), so at small times to round-off."""
+    traj = Trajectory.from_toml(_overlay_spec("wgs84"))
+    left = np.array([1.1, 2.3, 5.7])
+    tau = np.array([0.0013, 0.0031, 0.0049])
+    t = left + tau
+    direct = traj._truth_reference(t, 2)
+    split = traj._truth_reference(t, 2, (left, tau))
+    for a, b in zip(split.omega, direct.omega):
+        assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max()
+    assert np.abs(split.f_b - direct.f_b).max() <= 1e-12 * np.abs(direct.f_b).max()
+
+
+@pytest.mark.parametrize("w_h", [0.1, 0.6, 1.9, 7.0, 63.0])
+def test_gauss_rule_sizing_integrates_tones_at_the_margin_frequency(w_h):
+    """The chosen rule integrates cos(w t + p) over [0, h] for w up to GAUSS_MARGIN times the
+    sizing frequency against the closed form, to the stated bound (plus round-off)."""
+    n, n_sub = T.gauss_size(w_h)
+    u, wq = T._gauss_rule(n, n_sub)
+    assert abs(wq.sum() - 1.0) <= 1e-15 and np.all((u > 0) & (u < 1))
+    for frac in (0.5, 1.0):
+        wx = T.GAUSS_MARGIN * w_h * frac  # w h in units of h = 1
+        for p in (0.0, 0.7, 1.9):
+            exact = (np.sin(wx + p) - np.sin(p)) / wx
+            quad = np.dot(wq, np.cos(wx * u + p))
+            assert abs(quad - exact) <= T.GAUSS_TOL + 4e-16 * n * n_sub, (w_h, n, n_sub, frac, p)
+    if n > 4:  # and it is the fewest nodes that meet the bound
+        assert T._gauss_error_bound(n - 1, T.GAUSS_MARGIN * w_h / n_sub) > T.GAUSS_TOL

@@ -378,3 +378,248 @@ def _hermite_increments(h, omega, f, alpha, beta):
             dtheta[i, a] = acc_w
             dv[i, a] = acc_f
     return dtheta, dv
+
+
+@njit(cache=True, parallel=True)
+def _tone_phases(t, w, p, out):
+    """``out[i, j] = (sin, cos)(w_j t_i + p_j)``: the tone phases at the base times, shared by
+    every quadrature node of an interval (:func:`_body_kernel`)."""
+    for i in prange(len(t)):
+        for j in range(len(w)):
+            a = w[j] * t[i] + p[j]
+            out[i, j, 0] = np.sin(a)
+            out[i, j, 1] = np.cos(a)
+
+
+@njit(cache=True, inline="always")
+def _tone_sum(sc, ib, j_lo, j_hi, w, coef, cb_tab, sb_tab, m, tau, tau0, out, p):
+    """Jet of ``sum_j a_j sin(w_j (t_base + tau) + p_j)`` (:func:`.profiles.tones` with
+    ``split``): ``(sin, cos)(w t_base + p)`` from ``sc[ib]``, those of ``w tau`` from the
+    table at the node's nominal offset ``tau0`` rotated by ``d = w (tau - tau0)`` (series
+    to ``d^3``, error below ``d^4 / 24 < 1e-21`` for ``|d| < 1e-5``; directly beyond).
+    ``coef[j, k] = a_j w_j^k / k!``; ``d^k/dt^k`` cycles sin, cos, -sin, -cos."""
+    for k in range(p + 1):
+        out[k] = 0.0
+    dt = tau - tau0
+    for j in range(j_lo, j_hi):
+        sa, ca = sc[ib, j, 0], sc[ib, j, 1]
+        cb, sb = cb_tab[j, m], sb_tab[j, m]
+        if dt != 0.0:
+            d = w[j] * dt
+            if abs(d) < 1e-5:
+                d2 = d * d
+                cd = 1.0 - 0.5 * d2
+                sd = d - d * d2 / 6.0
+                cb, sb = cb * cd - sb * sd, sb * cd + cb * sd
+            else:
+                cb, sb = np.cos(w[j] * tau), np.sin(w[j] * tau)
+        s = sa * cb + ca * sb
+        c = ca * cb - sa * sb
+        for k in range(p + 1):
+            r = k % 4
+            cyc = s if r == 0 else (c if r == 1 else (-s if r == 2 else -c))
+            out[k] += coef[j, k] * cyc
+
+
+@njit(cache=True, inline="always")
+def _envelope(t, start, end, ramp, table, up, dn, out, p):
+    """``E = up - up * down`` (:func:`.profiles.envelope`) as a jet of order ``p``."""
+    for k in range(p + 1):
+        up[k] = 0.0
+        dn[k] = 0.0
+    _ramp_add(t, start, ramp, 1.0, 0, table, up, p)
+    _ramp_add(t, end - ramp, ramp, 1.0, 0, table, dn, p)
+    for k in range(p + 1):
+        out[k] = up[k] - _mul_k(up, dn, k)
+
+
+@njit(cache=True, parallel=True)
+def _body_kernel(t, n_per, tau, tau0, sc, tone_w, tone_coef, cb_tab, sb_tab, ops_i, ops_f, ops_m, ops_k, ops_k2,
+                 ramp_rows, off_i, off_f, off_axis, lever, has_lever, table, p_att, q_pos, q_v, has_offsets, wgs84,
+                 consts, c_in, pos_in, c_out, pos_out, v_out):
+    """Body rotations and sensor offsets per sample: the point-wise twin of
+    ``Trajectory._rotate`` and ``Trajectory._offset_point`` (module docstring of
+    :mod:`.trajectory`, steps 1-2).
+
+    Point ``g`` is at ``t[g] = t_base[g // n_per] + tau[g // n_per, g % n_per]``; tone phases
+    come from ``sc`` (:func:`_tone_phases` at ``t_base``) by angle addition
+    (:func:`_tone_sum`), everything else is evaluated at ``t[g]``.
+
+    The chain ``C_nb = C_nb0 R_1 R_2 ...`` (order ``p_att``) applies ``ops`` in order:
+    kind 0 a constant matrix ``ops_m`` (inactive terms folded), kind 1 a rotation by a sum of
+    ramps (rows ``ramp_rows[lo:hi]``: ``t0, duration, delta, n_int``) about the axis with
+    ``K = ops_k``, ``K^2 = ops_k2``: ``R = I + sin(beta) K + (1 - cos(beta)) K^2``; kind 2 the
+    same with ``beta = E(t) sum tones[lo:hi]``; kind 3 classical coning
+    ``R = I + sin(alpha) [u x] + (1 - cos(alpha)) (u u^T - I)``,
+    ``u = cos(w t) e2 + sin(w t) e3`` with ``(e1, e2, e3) = ops_m``. ``ops_f`` rows are
+    ``start, end, ramp_s, half_angle, w``.
+
+    With ``has_offsets``: the displacement ``d_n = C_nb0 sum_o axis_o E_o(t) tones_o + C_nb l``
+    (order ``q_pos``), the displaced position (:func:`.earth_jets.offset_position`, order
+    ``q_pos``) and its velocity (:func:`.earth_jets.velocity_from_position`, order ``q_v``).
+    """
+    A_, E2_ = consts[0], consts[1]
+    n_s = len(t)
+    p = p_att
+    Q = q_pos
+    n_ops = ops_i.shape[0]
+    n_off = off_i.shape[0]
+    nb = (n_s + _BLOCK - 1) // _BLOCK
+    for b in prange(nb):
+        L = max(p, Q) + 2
+        C = np.zeros((L, 3, 3))
+        Cn = np.zeros((L, 3, 3))
+        R = np.zeros((L, 3, 3))
+        K = np.zeros((L, 3, 3))
+        K2 = np.zeros((L, 3, 3))
+        u = np.zeros((L, 3))
+        db = np.zeros((L, 3))
+        dn = np.zeros((L, 3))
+        up, dnr, env, ts = np.zeros(L), np.zeros(L), np.zeros(L), np.zeros(L)
+        beta, s, c, omc = np.zeros(L), np.zeros(L), np.zeros(L), np.zeros(L)
+        ph, su, cu = np.zeros(L), np.zeros(L), np.zeros(L)
+        lat, lon, hgt = np.zeros(L), np.zeros(L), np.zeros(L)
+        nlat, nlon, nhgt = np.zeros(L), np.zeros(L), np.zeros(L)
+        es, ec, es2, ew, esq = np.zeros(L), np.zeros(L), np.zeros(L), np.zeros(L), np.zeros(L)
+        rn, rm, rnh, rmh = np.zeros(L), np.zeros(L), np.zeros(L), np.zeros(L)
+        den, o0, o1, dd0, dd1 = np.zeros(L), np.zeros(L), np.zeros(L), np.zeros(L), np.zeros(L)
+        for g in range(b * _BLOCK, min(n_s, (b + 1) * _BLOCK)):
+            tg = t[g]
+            ib = g // n_per
+            m = g - ib * n_per
+            tau_g = tau[ib, m]
+            tau0_g = tau0[m]
+            for k in range(p + 1):
+                for a in range(3):
+                    for bb in range(3):
+                        C[k, a, bb] = c_in[k, g, a, bb]
+            for r in range(n_ops):
+                kind = ops_i[r, 0]
+                if kind == 0:
+                    for k in range(p + 1):
+                        for a in range(3):
+                            for bb in range(3):
+                                Cn[k, a, bb] = C[k, a, 0] * ops_m[r, 0, bb] + C[k, a, 1] * ops_m[r, 1, bb] + C[k, a, 2] * ops_m[r, 2, bb]
+                else:
+                    if kind == 1:
+                        for k in range(p + 1):
+                            beta[k] = 0.0
+                        for q in range(ops_i[r, 1], ops_i[r, 2]):
+                            _ramp_add(tg, ramp_rows[q, 0], ramp_rows[q, 1], ramp_rows[q, 2], int(ramp_rows[q, 3]), table, beta, p)
+                    else:
+                        _envelope(tg, ops_f[r, 0], ops_f[r, 1], ops_f[r, 2], table, up, dnr, env, p)
+                    if kind == 2:
+                        _tone_sum(sc, ib, ops_i[r, 1], ops_i[r, 2], tone_w, tone_coef, cb_tab, sb_tab, m, tau_g, tau0_g, ts, p)
+                        _mul(env, ts, beta, p)
+                    if kind <= 2:
+                        _sin_cos(beta, s, c, p)
+                        for k in range(p + 1):
+                            for a in range(3):
+                                for bb in range(3):
+                                    x = s[k] * ops_k[r, a, bb] - c[k] * ops_k2[r, a, bb]
+                                    if k == 0:
+                                        x += (1.0 if a == bb else 0.0) + ops_k2[r, a, bb]
+                                    R[k, a, bb] = x
+                    else:  # coning
+                        for k in range(p + 1):
+                            beta[k] = env[k] * ops_f[r, 3]
+                            ph[k] = 0.0
+                        ph[0] = ops_f[r, 4] * tg
+                        if p >= 1:
+                            ph[1] = ops_f[r, 4]
+                        _sin_cos(beta, s, c, p)
+                        _sin_cos(ph, su, cu, p)
+                        for k in range(p + 1):
+                            omc[k] = (1.0 - c[k]) if k == 0 else -c[k]
+                            for a in range(3):
+                                u[k, a] = cu[k] * ops_m[r, a, 1] + su[k] * ops_m[r, a, 2]
+                        for k in range(p + 1):
+                            K[k, 0, 0], K[k, 0, 1], K[k, 0, 2] = 0.0, -u[k, 2], u[k, 1]
+                            K[k, 1, 0], K[k, 1, 1], K[k, 1, 2] = u[k, 2], 0.0, -u[k, 0]
+                            K[k, 2, 0], K[k, 2, 1], K[k, 2, 2] = -u[k, 1], u[k, 0], 0.0
+                            for a in range(3):
+                                for bb in range(3):
+                                    acc = u[0, a] * u[k, bb]
+                                    for j in range(1, k + 1):
+                                        acc += u[j, a] * u[k - j, bb]
+                                    K2[k, a, bb] = acc - (1.0 if (k == 0 and a == bb) else 0.0)
+                        for k in range(p + 1):
+                            for a in range(3):
+                                for bb in range(3):
+                                    x1 = s[0] * K[k, a, bb]
+                                    x2 = omc[0] * K2[k, a, bb]
+                                    for j in range(1, k + 1):
+                                        x1 += s[j] * K[k - j, a, bb]
+                                        x2 += omc[j] * K2[k - j, a, bb]
+                                    R[k, a, bb] = x1 + x2 + (1.0 if (k == 0 and a == bb) else 0.0)
+                    for k in range(p + 1):  # C <- C R (jet product)
+                        for a in range(3):
+                            for bb in range(3):
+                                acc = 0.0
+                                for j in range(k + 1):
+                                    acc += C[j, a, 0] * R[k - j, 0, bb] + C[j, a, 1] * R[k - j, 1, bb] + C[j, a, 2] * R[k - j, 2, bb]
+                                Cn[k, a, bb] = acc
+                for k in range(p + 1):
+                    for a in range(3):
+                        for bb in range(3):
+                            C[k, a, bb] = Cn[k, a, bb]
+            for k in range(p + 1):
+                for a in range(3):
+                    for bb in range(3):
+                        c_out[k, g, a, bb] = C[k, a, bb]
+            if not has_offsets:
+                continue
+            # displacement d_n = C_nb0 d_b + C_nb l
+            for k in range(Q + 1):
+                for a in range(3):
+                    db[k, a] = 0.0
+            for o in range(n_off):
+                _envelope(tg, off_f[o, 0], off_f[o, 1], off_f[o, 2], table, up, dnr, env, Q)
+                _tone_sum(sc, ib, off_i[o, 0], off_i[o, 1], tone_w, tone_coef, cb_tab, sb_tab, m, tau_g, tau0_g, ts, Q)
+                for k in range(Q + 1):
+                    x = _mul_k(env, ts, k)
+                    for a in range(3):
+                        db[k, a] += x * off_axis[o, a]
+            for k in range(Q + 1):
+                for a in range(3):
+                    acc = 0.0
+                    for j in range(k + 1):
+                        acc += c_in[j, g, a, 0] * db[k - j, 0] + c_in[j, g, a, 1] * db[k - j, 1] + c_in[j, g, a, 2] * db[k - j, 2]
+                    if has_lever:
+                        acc += C[k, a, 0] * lever[0] + C[k, a, 1] * lever[1] + C[k, a, 2] * lever[2]
+                    dn[k, a] = acc
+            for k in range(Q + 1):
+                lat[k], lon[k], hgt[k] = pos_in[k, 0, g], pos_in[k, 1, g], pos_in[k, 2, g]
+            if wgs84:  # lat + d_N/(R_M+h), lon + d_E/((R_N+h) cos lat), h - d_D at the base point
+                for k in range(Q + 1):
+                    _earth_k(lat, hgt, es, ec, es2, ew, esq, rn, rm, rnh, rmh, k, A_, E2_)
+                    den[k] = _mul_k(rnh, ec, k)
+                    o0[k] = _div_k(dn[k, 0], rmh, o0, k)
+                    o1[k] = _div_k(dn[k, 1], den, o1, k)
+                    nlat[k] = lat[k] + o0[k]
+                    nlon[k] = lon[k] + o1[k]
+                    nhgt[k] = hgt[k] - dn[k, 2]
+                # v = [(R_M+h) lat', (R_N+h) cos lat lon', -h'] at the displaced point
+                for k in range(q_v + 1):
+                    dd0[k] = (k + 1) * nlat[k + 1]
+                    dd1[k] = (k + 1) * nlon[k + 1]
+                for k in range(q_v + 1):
+                    _earth_k(nlat, nhgt, es, ec, es2, ew, esq, rn, rm, rnh, rmh, k, A_, E2_)
+                    den[k] = _mul_k(rnh, ec, k)
+                for k in range(q_v + 1):
+                    v_out[k, 0, g] = _mul_k(rmh, dd0, k)
+                    v_out[k, 1, g] = _mul_k(den, dd1, k)
+                    v_out[k, 2, g] = -(k + 1) * nhgt[k + 1]
+            else:
+                for k in range(Q + 1):
+                    nlat[k] = lat[k] + dn[k, 0]
+                    nlon[k] = lon[k] + dn[k, 1]
+                    nhgt[k] = hgt[k] + dn[k, 2]
+                for k in range(q_v + 1):
+                    v_out[k, 0, g] = (k + 1) * nlat[k + 1]
+                    v_out[k, 1, g] = (k + 1) * nlon[k + 1]
+                    v_out[k, 2, g] = (k + 1) * nhgt[k + 1]
+            for k in range(Q + 1):
+                pos_out[k, 0, g] = nlat[k]
+                pos_out[k, 1, g] = nlon[k]
+                pos_out[k, 2, g] = nhgt[k]

@@ -108,17 +108,29 @@ def envelope(t: np.ndarray, t_start: float, t_end: float, ramp: float, order: in
     return up - up * down
 
 
-def tones(t: np.ndarray, freq_hz: np.ndarray, amp: np.ndarray, phase_rad: np.ndarray, order: int) -> Jet:
+def tones(t: np.ndarray, freq_hz: np.ndarray, amp: np.ndarray, phase_rad: np.ndarray, order: int,
+          split: tuple[np.ndarray, np.ndarray] | None = None) -> Jet:
     """``sum_j amp_j sin(2 pi f_j t + phase_j)`` with exact derivatives.
 
     ``d^k/dt^k A sin(w t + p) = A w^k sin(w t + p + k pi / 2)``.
+
+    ``split = (t_base, tau)`` gives the times as ``t = t_base + tau`` (quadrature nodes at
+    offsets ``tau`` from a grid point): the phase is then ``(w t_base + p) + w tau`` by the
+    angle-addition formulas, so it does not carry the rounding of ``t_base + tau`` (an error
+    of ``w ulp(t) / 2`` rad, 1e-10 rad at 60 Hz after 40 min) and the sine and cosine of
+    ``w t_base + p`` are shared by all nodes of an interval.
     """
     t = np.asarray(t, dtype=float)
     out = np.zeros((order + 1,) + t.shape)
     for f, a, p in zip(np.atleast_1d(freq_hz), np.atleast_1d(amp), np.atleast_1d(phase_rad)):
         w = 2.0 * np.pi * f
-        arg = w * t + p
-        s, c = np.sin(arg), np.cos(arg)
+        if split is None:
+            arg = w * t + p
+            s, c = np.sin(arg), np.cos(arg)
+        else:
+            arg, off = w * split[0] + p, w * split[1]
+            sa, ca, so, co = np.sin(arg), np.cos(arg), np.sin(off), np.cos(off)
+            s, c = sa * co + ca * so, ca * co - sa * so
         # sin(x + k pi/2) cycles through sin, cos, -sin, -cos.
         cyc = (s, c, -s, -c)
         for k in range(order + 1):

@@ -99,14 +99,16 @@ class AxisRotation:
     net_rate: float = 0.0
     merged_from: "AxisRotation | None" = field(default=None, compare=False, repr=False)
 
-    def angle(self, t: np.ndarray, order: int) -> Jet:
+    def angle(self, t: np.ndarray, order: int, split: tuple[np.ndarray, np.ndarray] | None = None) -> Jet:
+        """The angle jet; ``split = (t_base, tau)`` passes the tone phases as
+        ``t = t_base + tau`` (:func:`.profiles.tones`)."""
         if self.ramps:
             return _sum_ramps(0.0, list(self.ramps), t, order)
         env = envelope(t, self.window.start, self.window.end, self.ramp_s, order)
-        return env * tones(t, self.tone_f, self.tone_a, self.tone_p, order)
+        return env * tones(t, self.tone_f, self.tone_a, self.tone_p, order, split)
 
-    def matrix(self, t: np.ndarray, order: int) -> Jet:
-        s, c = J.sin_cos(self.angle(t, order))
+    def matrix(self, t: np.ndarray, order: int, split: tuple[np.ndarray, np.ndarray] | None = None) -> Jet:
+        s, c = J.sin_cos(self.angle(t, order, split))
         k = skew(self.axis)
         k2 = k @ k
         out = s.c[..., None, None] * k - c.c[..., None, None] * k2
@@ -129,7 +131,9 @@ class ConingRotation:
     window: Window
     ramp_s: float
 
-    def matrix(self, t: np.ndarray, order: int) -> Jet:
+    def matrix(self, t: np.ndarray, order: int, split: tuple[np.ndarray, np.ndarray] | None = None) -> Jet:
+        """``split`` is accepted for the interface of :class:`AxisRotation` and not used: the
+        cone phase ``w t`` is evaluated at ``t``."""
         w = 2.0 * math.pi * self.frequency_hz
         alpha = envelope(t, self.window.start, self.window.end, self.ramp_s, order) * self.half_angle_rad
         sa, ca = J.sin_cos(alpha)
@@ -160,10 +164,14 @@ class LinearOffset:
     tone_p: np.ndarray
     ramp_s: float
 
-    def displacement(self, t: np.ndarray, order: int) -> Jet:
-        w = 2.0 * math.pi * self.tone_f
+    @property
+    def tone_amplitude_m(self) -> np.ndarray:
+        """Displacement amplitudes ``-a_j / w_j^2``."""
+        return -self.tone_a / (2.0 * math.pi * self.tone_f) ** 2
+
+    def displacement(self, t: np.ndarray, order: int, split: tuple[np.ndarray, np.ndarray] | None = None) -> Jet:
         env = envelope(t, self.window.start, self.window.end, self.ramp_s, order)
-        s = env * tones(t, self.tone_f, -self.tone_a / w**2, self.tone_p, order)
+        s = env * tones(t, self.tone_f, self.tone_amplitude_m, self.tone_p, order, split)
         return s[..., None] * self.axis
 
 

@@ -22,10 +22,13 @@ How the truth is made exact and independent of any strapdown discretisation:
    ``h^9 x^(8) (4!)^2 / (8! 9!)``, relative below 1e-17), except on intervals that touch a
    profile knot, where the rate's third derivative may jump (the bank of a turn is C3, so
    the roll rate is C2) and those use the Gauss-Legendre rule below. Otherwise
-   Gauss-Legendre quadrature of the rates at interior nodes: 4 nodes when
-   ``2 pi f_max h <= 0.15`` and otherwise 8 nodes on sub-intervals with
-   ``2 pi f_max h_sub <= 1.2`` (relative quadrature error below 1e-16 for content up to
-   ``f_max``). The only inexactness is where a sample interval straddles a knot strictly
+   Gauss-Legendre quadrature of the rates at interior nodes: the fewest ``n >= 4`` nodes
+   (:func:`gauss_size`) whose error bound ``(n!)^4 / ((2n+1) ((2n)!)^3) (w h)^(2n)``
+   (A&S 25.4.30) at twice ``w = 2 pi f_max`` (second harmonics of products of terms) is below
+   2e-16, on equal sub-intervals only beyond 100 nodes (relative quadrature error below
+   2e-16 for content up to ``2 f_max``). Node ``m`` is at ``t_i + h_i u_m`` and the tone
+   phases there are ``(w t_i + p) + w h_i u_m`` by angle addition (:func:`.profiles.tones`),
+   the ``(sin, cos)(w t_i + p)`` shared with the grid point. The only inexactness is where a sample interval straddles a knot strictly
    inside it (a jump in the fourth derivative of a C3 profile): a relative error of order
    ``(h/T_ramp)^5``, ~1e-12 for 200 Hz and 1 s ramps.
 
@@ -33,14 +36,16 @@ Speed: steps 1-3 run in compiled point-wise kernels below (numba; the jet recurr
 :mod:`.jet` on one sample at a time, no temporaries): ``_path_kernel`` (path attitude,
 velocity, position with the DOP853 dense output evaluated exactly as scipy does) and
 ``_rates_kernel`` (body rate, specific force and their derivatives, with WGS-84 gravity as
-a jet of latitude and height). Body rotations and sensor offsets stay numpy jets between the
-two. :meth:`Trajectory._truth_reference` is the numpy-jet reference they are tested against.
+a jet of latitude and height), with ``_body_kernel`` between them (body rotations: spins,
+tonal and random vibration, coning; sensor offsets: linear vibration, sculling, lever arm).
+:meth:`Trajectory._truth_reference` is the numpy-jet reference they are tested against.
 """
 from __future__ import annotations
 
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -48,17 +53,65 @@ from scipy.integrate import solve_ivp
 
 from ins_sim import earth as E
 from ins_sim.motion import MotionChunk
+from ins_sim.rotations import skew
 
 from . import earth_jets as EJ
 from . import jet as J
-from ._kernels import _hermite_increments, _path_kernel, _rates_kernel
+from ._kernels import _body_kernel, _hermite_increments, _path_kernel, _rates_kernel, _tone_phases
 from .jet import Jet
 from .profiles import RAMP_MAX_ORDER, RAMP_TABLE
-from .program import G0_BANK, Program, compile_spec
+from .program import G0_BANK, AxisRotation, ConingRotation, LinearOffset, Program, compile_spec
 from .spec import MotionSpec, load_spec
 
-_GL4 = np.polynomial.legendre.leggauss(4)
-_GL8 = np.polynomial.legendre.leggauss(8)
+#: Gauss-Legendre sizing (module docstring, step 4): relative error bound, frequency margin
+#: (second harmonics: products of tones, centripetal terms) and largest rule.
+GAUSS_TOL = 2e-16
+GAUSS_MARGIN = 2.0
+GAUSS_MAX_NODES = 100
+
+
+def _gauss_error_bound(n: int, wh: float) -> float:
+    """``(n!)^4 / ((2n+1) ((2n)!)^3) (w h)^(2n)``: the n-point Gauss-Legendre error on an
+    interval ``h`` relative to ``h max|f|`` for content up to ``w`` rad/s (the remainder
+    ``h^(2n+1) (n!)^4 / ((2n+1) ((2n)!)^3) f^(2n)``, Abramowitz & Stegun 25.4.30)."""
+    return math.exp(4.0 * math.lgamma(n + 1) - math.log(2 * n + 1) - 3.0 * math.lgamma(2 * n + 1) + 2 * n * math.log(wh))
+
+
+def gauss_size(w_h: float) -> tuple[int, int]:
+    """``(n, n_sub)``: the fewest nodes ``n >= 4`` (on ``n_sub`` equal sub-intervals, as few
+    as possible with ``n <= GAUSS_MAX_NODES``) whose error bound at ``GAUSS_MARGIN * w_h``
+    is below ``GAUSS_TOL``."""
+    x = GAUSS_MARGIN * w_h
+    n_sub = 1
+    while True:
+        for n in range(4, GAUSS_MAX_NODES + 1):
+            if x <= 0.0 or _gauss_error_bound(n, x / n_sub) <= GAUSS_TOL:
+                return n, n_sub
+        n_sub += 1
+
+
+@lru_cache(maxsize=64)
+def _gauss_rule(n: int, n_sub: int) -> tuple[np.ndarray, np.ndarray]:
+    """Composite Gauss-Legendre rule on [0, 1]: node fractions ``u`` and weights."""
+    x, w = np.polynomial.legendre.leggauss(n)
+    sub = np.arange(n_sub)[:, None]
+    return ((sub + 0.5 * (x[None, :] + 1.0)) / n_sub).ravel(), np.broadcast_to(0.5 * w / n_sub, (n_sub, n)).ravel().copy()
+
+
+@dataclass(frozen=True)
+class _Phases:
+    """Tone phases ``(sin, cos)(w t_base + p)`` of the tone terms active on a chunk
+    (:func:`._kernels._tone_phases`), shared between the grid and its quadrature nodes;
+    ``cols[id(term)]`` is the term's column range."""
+
+    cols: dict
+    w: np.ndarray
+    coef: np.ndarray
+    p: np.ndarray
+    sc: np.ndarray
+
+    def rows(self, idx) -> "_Phases":
+        return _Phases(self.cols, self.w, self.coef, self.p, np.ascontiguousarray(self.sc[idx]))
 
 
 def _hermite_weights(m: int = 4) -> tuple[np.ndarray, np.ndarray]:
@@ -146,6 +199,7 @@ class Trajectory:
         self.earth = E.earth_from_name(spec.earth, spec.gravity_m_per_s2)
         self._pieces = self._solve_path()
         self._dense = self._pack_dense()
+        self._tone_data = {id(term): self._tone_coefficients(term) for term in self._tone_terms(-math.inf, math.inf)}
 
     # construction ---------------------------------------------------------------------
     @classmethod
@@ -235,17 +289,18 @@ class Trajectory:
         return [Jet(c[:, i]) for i in range(3)]
 
     # attitude --------------------------------------------------------------------------
-    def _attitude(self, t: np.ndarray, order: int) -> tuple[Jet, Jet]:
+    def _attitude(self, t: np.ndarray, order: int, split=None) -> tuple[Jet, Jet]:
         """``(C_nb0, C_nb)``: path-with-mount attitude and full attitude, as matrix jets."""
         prog = self.program
         v, chi, gamma = prog.path(t, order + 1)
         bank = J.arctan(v.truncate(order) * chi.differentiate() / G0_BANK)
         c_nb0 = _euler_dcm(bank, gamma.truncate(order), chi.truncate(order))
         c_nb0 = Jet(np.matmul(c_nb0.c, prog.C_mount))
-        return c_nb0, self._rotate(c_nb0, t, order)
+        return c_nb0, self._rotate(c_nb0, t, order, split)
 
-    def _rotate(self, c_nb: Jet, t: np.ndarray, order: int) -> Jet:
-        """Apply the body-rotation chain to the path attitude jet (constant where inactive)."""
+    def _rotate(self, c_nb: Jet, t: np.ndarray, order: int, split=None) -> Jet:
+        """Apply the body-rotation chain to the path attitude jet (constant where inactive);
+        ``split`` as in :func:`.profiles.tones`."""
         prog = self.program
         t_lo, t_hi = float(t.min()), float(t.max())
         const = None
@@ -254,7 +309,7 @@ class Trajectory:
                 if const is not None:
                     c_nb = Jet(np.matmul(c_nb.c, const))
                     const = None
-                c_nb = J.matmul(c_nb, rot.matrix(t, order))
+                c_nb = J.matmul(c_nb, rot.matrix(t, order, split))
             else:
                 m = rot.matrix(np.array([t_lo]), 0).c[0, 0]
                 const = m if const is None else const @ m
@@ -280,11 +335,16 @@ class Trajectory:
         return Truth(t, tr.pos.reshape(sh + (3,)), tr.v_n.reshape(sh + (3,)), tr.C_nb.reshape(sh + (3, 3)),
                      [w.reshape(sh + (3,)) for w in tr.omega], tr.f_b.reshape(sh + (3,)))
 
-    def _truth(self, t: np.ndarray, omega_order: int, f_order: int) -> tuple[Truth, np.ndarray, np.ndarray]:
+    def _truth(self, t: np.ndarray, omega_order: int, f_order: int, split: tuple[np.ndarray, np.ndarray] | None = None,
+               phases: _Phases | None = None) -> tuple[Truth, np.ndarray, np.ndarray]:
         """Truth at the 1-D times ``t`` by the compiled evaluator, plus ``omega_ib_b`` and
         ``f_b`` with their derivatives as arrays ``(omega_order + 1, N, 3)`` and
         ``(f_order + 1, N, 3)``. Same equations as
-        :meth:`_truth_reference` (module docstring); agrees with it to round-off."""
+        :meth:`_truth_reference` (module docstring); agrees with it to round-off.
+
+        ``split = (t_base, tau)``, ``t_base`` ``(M,)`` and ``tau`` ``(M, n)``, gives
+        ``t = (t_base[:, None] + tau).ravel()`` for the tone phases (:func:`.profiles.tones`);
+        ``phases`` are those of ``t_base`` if already known (:meth:`_phases`)."""
         self._check_times(t)
         prog = self.program
         wgs84 = prog.earth == "wgs84"
@@ -296,47 +356,144 @@ class Trajectory:
         if max(p_att + 1, q_v) > RAMP_MAX_ORDER:  # beyond the compiled tables: numpy jets
             if n:
                 raise ValueError(f"f_order = {n}: the reference path gives f_b values only")
-            tr = self._truth_reference(t, m)
+            tr = self._truth_reference(t, m, None if split is None else self._flat_split(split))
             return tr, np.stack(tr.omega), tr.f_b[None]
         n_s = len(t)
-        base, ramps = prog.path_table(float(t.min()), float(t.max()))
+        t_lo, t_hi = float(t.min()), float(t.max())
+        base, ramps = prog.path_table(t_lo, t_hi)
         c_out = np.empty((p_att + 1, n_s, 3, 3))
         v_out = np.empty((q_v + 1, 3, n_s))
         pos_out = np.empty((q_pos + 1, 3, n_s))
-        _path_kernel(t, float(t.min()), base, ramps, RAMP_TABLE, p_att, q_v, q_pos, wgs84,
+        _path_kernel(t, t_lo, base, ramps, RAMP_TABLE, p_att, q_v, q_pos, wgs84,
                      np.ascontiguousarray(prog.C_mount), bool(np.array_equal(prog.C_mount, np.eye(3))), G0_BANK,
                      _EARTH_CONSTS, *self._dense, c_out, v_out, pos_out)
-        c_nb0 = Jet(c_out)
-        c_nb = self._rotate(c_nb0, t, p_att)
-        if has_offsets:
-            base_pos = [Jet(pos_out[:, i]) for i in range(3)]
-            pos, v_n = self._offset_point(t, c_nb0, c_nb, base_pos, q_v)
-            pos_arr = np.ascontiguousarray(np.stack([p.c for p in pos], axis=1))
-            v_arr = np.ascontiguousarray(np.stack([v.c for v in v_n], axis=1))
+        ops = self._body_ops(t_lo, t_hi)
+        offs = [o for o in prog.offsets if o.window.overlaps(t_lo, t_hi)]
+        if ops or has_offsets:
+            t_base, tau = (t, np.zeros((n_s, 1))) if split is None else split
+            if phases is None:
+                phases = self._phases(t_base, t_lo, t_hi)
+            tau0 = np.ascontiguousarray(tau[0])
+            arg = phases.w[:, None] * tau0[None, :]
+            off_i = np.array([phases.cols[id(o)] for o in offs], dtype=np.int64).reshape(-1, 2)
+            off_f = np.array([(o.window.start, o.window.end, o.ramp_s) for o in offs], dtype=float).reshape(-1, 3)
+            off_axis = np.array([o.axis for o in offs], dtype=float).reshape(-1, 3)
+            c_nb = np.empty_like(c_out)
+            pos_b = np.empty((q_pos + 1, 3, n_s)) if has_offsets else pos_out
+            v_b = np.empty((q_v + 1, 3, n_s)) if has_offsets else v_out
+            _body_kernel(t, tau.shape[1], np.ascontiguousarray(tau), tau0, phases.sc, phases.w, phases.coef,
+                         np.cos(arg), np.sin(arg), *self._ops_arrays(ops, phases), off_i, off_f, off_axis,
+                         prog.lever_arm_b.astype(float), bool(np.any(prog.lever_arm_b != 0.0)), RAMP_TABLE,
+                         p_att, q_pos, q_v, has_offsets, wgs84, _EARTH_CONSTS, c_out, pos_out, c_nb, pos_b, v_b)
+            pos_arr, v_arr = pos_b, v_b
         else:
-            pos_arr, v_arr = pos_out, v_out
+            c_nb, pos_arr, v_arr = c_out, pos_out, v_out
         w_out = np.empty((m + 1, n_s, 3))
         f_out = np.empty((n + 1, n_s, 3))
         g_flat = 0.0 if wgs84 else float(self.earth.gravity_m_per_s2)
-        _rates_kernel(np.ascontiguousarray(c_nb.c), pos_arr, v_arr, m, n, wgs84, g_flat, _EARTH_CONSTS, w_out, f_out)
-        tr = Truth(t, np.ascontiguousarray(pos_arr[0].T), np.ascontiguousarray(v_arr[0].T), c_nb.c[0],
+        _rates_kernel(c_nb, pos_arr, v_arr, m, n, wgs84, g_flat, _EARTH_CONSTS, w_out, f_out)
+        tr = Truth(t, np.ascontiguousarray(pos_arr[0].T), np.ascontiguousarray(v_arr[0].T), c_nb[0],
                    [w_out[k] for k in range(m + 1)], f_out[0])
         return tr, w_out, f_out
 
-    def _offset_point(self, t: np.ndarray, c_nb0: Jet, c_nb: Jet, base: list[Jet], q: int) -> tuple[list[Jet], list[Jet]]:
+    @staticmethod
+    def _flat_split(split: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """``(t_base (M,), tau (M, n))`` as flat arrays matching ``t`` (for the reference)."""
+        t_base, tau = split
+        return np.repeat(t_base, tau.shape[1]), tau.ravel()
+
+    # compiled body terms ---------------------------------------------------------------
+    def _tone_terms(self, t_lo: float, t_hi: float) -> list:
+        """The tone-driven terms (vibration rotations, linear offsets) active on ``[t_lo, t_hi]``."""
+        prog = self.program
+        rots = [r for r in prog.rotations if isinstance(r, AxisRotation) and not r.ramps]
+        return [x for x in rots + list(prog.offsets) if x.window.overlaps(t_lo, t_hi)]
+
+    @staticmethod
+    def _tone_coefficients(term) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(w, coef, p)`` with ``coef[j, k] = a_j w_j^k / k!`` (:func:`.profiles.tones`)."""
+        amp = term.tone_amplitude_m if isinstance(term, LinearOffset) else term.tone_a
+        w = 2.0 * np.pi * np.asarray(term.tone_f, dtype=float)
+        coef = np.array([[a * wj**k / math.factorial(k) for k in range(RAMP_MAX_ORDER + 2)] for a, wj in zip(amp, w)])
+        return w, coef.reshape(-1, RAMP_MAX_ORDER + 2), np.asarray(term.tone_p, dtype=float)
+
+    def _phases(self, t_base: np.ndarray, t_lo: float, t_hi: float) -> _Phases:
+        """Tone phases at ``t_base`` of the tone terms active on ``[t_lo, t_hi]``."""
+        terms = self._tone_terms(t_lo, t_hi)
+        data = [self._tone_data[id(x)] for x in terms]
+        sizes = np.cumsum([0] + [len(d[0]) for d in data])
+        cols = {id(x): (int(sizes[i]), int(sizes[i + 1])) for i, x in enumerate(terms)}
+        w = np.concatenate([d[0] for d in data]) if data else np.zeros(0)
+        coef = np.concatenate([d[1] for d in data]) if data else np.zeros((0, RAMP_MAX_ORDER + 2))
+        p = np.concatenate([d[2] for d in data]) if data else np.zeros(0)
+        sc = np.empty((len(t_base), len(w), 2))
+        if len(w):
+            _tone_phases(np.ascontiguousarray(t_base), w, p, sc)
+        return _Phases(cols, w, np.ascontiguousarray(coef), p, sc)
+
+    def _body_ops(self, t_lo: float, t_hi: float) -> tuple:
+        """The rotation chain on ``[t_lo, t_hi]`` as :func:`._kernels._body_kernel` ops, the
+        inactive terms folded into constants exactly as :meth:`_rotate` does."""
+        ops, const = [], None
+        for rot in self.program.rotations:
+            if rot.window.overlaps(t_lo, t_hi):
+                if const is not None:
+                    ops.append((0, const))
+                    const = None
+                ops.append((1 if isinstance(rot, AxisRotation) and rot.ramps else (2 if isinstance(rot, AxisRotation) else 3), rot))
+            else:
+                m = rot.matrix(np.array([t_lo]), 0).c[0, 0]
+                const = m if const is None else const @ m
+        if const is not None:
+            ops.append((0, const))
+        return ops
+
+    @staticmethod
+    def _ops_arrays(items: list, phases: _Phases) -> tuple[np.ndarray, ...]:
+        """Pack :meth:`_body_ops` into ``ops_i, ops_f, ops_m, ops_k, ops_k2, ramp_rows``."""
+        n = len(items)
+        ops_i = np.zeros((n, 3), dtype=np.int64)
+        ops_f = np.zeros((n, 5))
+        ops_m = np.zeros((n, 3, 3))
+        ops_k = np.zeros((n, 3, 3))
+        ops_k2 = np.zeros((n, 3, 3))
+        ramp_rows = []
+        for r, (kind, x) in enumerate(items):
+            ops_i[r, 0] = kind
+            if kind == 0:
+                ops_m[r] = x
+                continue
+            if kind == 3:
+                ops_m[r] = x.frame
+                ops_f[r] = (x.window.start, x.window.end, x.ramp_s, x.half_angle_rad, 2.0 * math.pi * x.frequency_hz)
+                continue
+            ops_k[r] = skew(x.axis)
+            ops_k2[r] = ops_k[r] @ ops_k[r]
+            if kind == 1:
+                ops_i[r, 1:] = (len(ramp_rows), len(ramp_rows) + len(x.ramps))
+                ramp_rows += [(q.t0, q.duration, q.delta, q.n_int) for q in x.ramps]
+            else:
+                ops_i[r, 1:] = phases.cols[id(x)]
+                ops_f[r, :3] = (x.window.start, x.window.end, x.ramp_s)
+        return ops_i, ops_f, ops_m, ops_k, ops_k2, np.array(ramp_rows, dtype=float).reshape(-1, 4)
+
+    def _offset_point(self, t: np.ndarray, c_nb0: Jet, c_nb: Jet, base: list[Jet], q: int,
+                      split=None) -> tuple[list[Jet], list[Jet]]:
         """Position (order ``q + 1``) and velocity (order ``q``) of the displaced sensor point."""
         kind = self.program.earth
         d_b = Jet.constant(0.0, q + 1, t.shape + (3,))
         for off in self.program.offsets:
-            d_b = d_b + off.displacement(t, q + 1)
+            d_b = d_b + off.displacement(t, q + 1, split)
         d_n = J.matmul(c_nb0, d_b)
         if np.any(self.program.lever_arm_b != 0.0):
             d_n = d_n + Jet(np.matmul(c_nb.truncate(q + 1).c, self.program.lever_arm_b))
         pos = EJ.offset_position(kind, base, [d_n[..., i] for i in range(3)])
         return pos, EJ.velocity_from_position(kind, pos)
 
-    def _truth_reference(self, t: np.ndarray, omega_order: int = 3) -> Truth:
-        """The numpy-jet reference evaluator of the truth (module docstring, steps 1-3)."""
+    def _truth_reference(self, t: np.ndarray, omega_order: int = 3,
+                         split: tuple[np.ndarray, np.ndarray] | None = None) -> Truth:
+        """The numpy-jet reference evaluator of the truth (module docstring, steps 1-3);
+        ``split = (t_base, tau)`` (same shape as ``t``) as in :func:`.profiles.tones`."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         self._check_times(t)
         kind = self.program.earth
@@ -345,9 +502,9 @@ class Trajectory:
         p_att = omega_order + 1 if not has_offsets else max(omega_order + 1, q + 1)
         v_path = self._path_velocity(t, q + 1)
         base = self._path_position(t, q + 1, v_path)
-        c_nb0, c_nb = self._attitude(t, p_att)
+        c_nb0, c_nb = self._attitude(t, p_att, split)
         if has_offsets:
-            pos, v_n = self._offset_point(t, c_nb0, c_nb, base, q)
+            pos, v_n = self._offset_point(t, c_nb0, c_nb, base, q, split)
         else:
             pos, v_n = base, [v.truncate(q) for v in v_path]
 
@@ -375,12 +532,14 @@ class Trajectory:
         """Exact ``(dtheta_b, dv_b)`` over the intervals of the grid ``t`` (see module docstring)."""
         t = self._check_grid(t)
         w_h = self._w_h(t)
+        phases = self._phases(t, float(t[0]), float(t[-1]))
         if w_h <= HERMITE_MAX_WH:
-            _, w, f = self._truth(t, 3, 3)
-            return self._increments_hermite(t, w_h, w, f)
-        return self._increments_gauss(t, w_h)
+            _, w, f = self._truth(t, 3, 3, phases=phases)
+            return self._increments_hermite(t, w_h, w, f, phases)
+        return self._increments_gauss(t, w_h, phases=phases)
 
-    def _increments_hermite(self, t: np.ndarray, w_h: float, w: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _increments_hermite(self, t: np.ndarray, w_h: float, w: np.ndarray, f: np.ndarray,
+                            phases: _Phases | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Two-point Hermite quadrature from the derivatives ``w``, ``f`` (0..3) on the grid,
         except on intervals that touch a profile knot (closed interval): there the third
         derivative of the rate may jump and a grid point exactly on the knot carries only one
@@ -393,7 +552,7 @@ class Trajectory:
             on_grid = t[np.minimum(j, len(t) - 1)] == knots
             sel = np.unique(np.concatenate([j - 1, j[on_grid]]))
             sel = sel[(sel >= 0) & (sel < len(t) - 1)]
-            dtheta[sel], dv[sel] = self._increments_gauss(t, w_h, select=sel)
+            dtheta[sel], dv[sel] = self._increments_gauss(t, w_h, select=sel, phases=phases)
         return dtheta, dv
 
     @staticmethod
@@ -408,26 +567,27 @@ class Trajectory:
         return 2.0 * math.pi * self.program.f_max_hz(float(t[0]), float(t[-1])) * float(np.diff(t).max())
 
     def _increments_gauss(self, t: np.ndarray, w_h: float, reference: bool = False,
-                          select: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                          select: np.ndarray | None = None, phases: _Phases | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Increments by Gauss-Legendre quadrature of the rates at interior nodes (module
         docstring, step 4) over all intervals of ``t`` or the ``select``-ed ones;
-        ``reference`` evaluates the nodes with the numpy-jet evaluator."""
+        ``reference`` evaluates the nodes with the numpy-jet evaluator. Node ``m`` of the
+        interval from ``t_i`` is at ``t_i + tau_im`` with ``tau_im = h_i u_m`` (tone phases by
+        angle addition, :func:`.profiles.tones`); ``phases`` are the grid's (:meth:`_phases`)."""
         h = np.diff(t)
         left0 = t[:-1]
+        rows = slice(0, len(t) - 1)
         if select is not None:
-            h, left0 = h[select], left0[select]
-        if w_h <= 0.15:
-            (x, w), n_sub = _GL4, 1
+            h, left0, rows = h[select], left0[select], select
+        u, wq = _gauss_rule(*gauss_size(w_h))
+        tau = h[:, None] * u[None, :]
+        nodes = (left0[:, None] + tau).ravel()
+        if reference:
+            tr = self._truth_reference(nodes, 0, self._flat_split((left0, tau)))
         else:
-            (x, w), n_sub = _GL8, int(math.ceil(w_h / 1.2))
-        # nodes: (N, n_sub, m)
-        sub = np.arange(n_sub)
-        left = left0[:, None, None] + h[:, None, None] * (sub[None, :, None] + 0.5 * (x[None, None, :] + 1.0)) / n_sub
-        nodes = left.ravel()
-        tr = self._truth_reference(nodes, 0) if reference else self._truth(nodes, 0, 0)[0]
-        wts = (0.5 * w / n_sub)[None, None, :] * h[:, None, None]
-        dtheta = np.einsum("nsm,nsmi->ni", wts, tr.omega[0].reshape(left.shape + (3,)))
-        dv = np.einsum("nsm,nsmi->ni", wts, tr.f_b.reshape(left.shape + (3,)))
+            tr = self._truth(nodes, 0, 0, (left0, tau), None if phases is None else phases.rows(rows))[0]
+        wts = wq[None, :] * h[:, None]
+        dtheta = np.einsum("nm,nmi->ni", wts, tr.omega[0].reshape(tau.shape + (3,)))
+        dv = np.einsum("nm,nmi->ni", wts, tr.f_b.reshape(tau.shape + (3,)))
         return dtheta, dv
 
     def motion(self, t0: float, n_intervals: int, dt: float) -> MotionChunk:
@@ -438,11 +598,12 @@ class Trajectory:
         t = self._check_grid(t)
         w_h = self._w_h(t)
         hermite = w_h <= HERMITE_MAX_WH
-        tr, w, f = self._truth(t, 3, 3 if hermite else 0)
+        phases = self._phases(t, float(t[0]), float(t[-1]))
+        tr, w, f = self._truth(t, 3, 3 if hermite else 0, phases=phases)
         if hermite:
-            dtheta, dv = self._increments_hermite(t, w_h, w, f)
+            dtheta, dv = self._increments_hermite(t, w_h, w, f, phases)
         else:
-            dtheta, dv = self._increments_gauss(t, w_h)
+            dtheta, dv = self._increments_gauss(t, w_h, phases=phases)
         return MotionChunk(t=t, pos=tr.pos, v_n=tr.v_n, C_nb=tr.C_nb, omega_ib_b=tr.omega[0],
                            omega_dot_ib_b=tr.omega[1], omega_ddot_ib_b=tr.omega[2], omega_dddot_ib_b=tr.omega[3],
                            f_b=tr.f_b, dtheta_b=dtheta, dv_b=dv)
