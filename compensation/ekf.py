@@ -34,9 +34,9 @@ for every propagation step from increments already compensated with the current 
 gyro output contains the dynamic error itself, ``omega (1 + (f/f_n)^2)`` for a tone, so
 regressors from raw output overstate ``omega_dot`` by the weighted ``(f/f_n)^2`` (4.7% on the
 lab-calibration tones, 28% with K x100 at 20 Hz) and bias K by as much. Rigid model: the exact
-fixed point through the inverse filter (:func:`~compensation.regressors.rigid_compensation_kernel`)
+fixed point through the inverse filter (:func:`~compensation.fixed_point.rigid_compensation_kernel`)
 for every K̂, and the transition and measurement Jacobians use the sensitivity form ``R_eff``
-of :func:`~compensation.regressors.compensated_regressors` (the compensated output moves with
+of :func:`~compensation.fixed_point.compensated_regressors` (the compensated output moves with
 K by ``R / (1 + |K| (2 pi f)^2)`` for a tone, not by ``R``). Switching from raw to compensated
 regressors once K was known to 10%, as an earlier version did, changed the meaning of the K
 state mid-run by 22% at K x100 and the jump was absorbed by the cross-axis coefficients.
@@ -76,7 +76,8 @@ from ins_sim.strapdown import CONING_SAMPLES, NavState, Strapdown
 from . import aiding, body_rate
 from ._ekf_jit import sensor_columns
 from .ins_error_model import N_NAV, nav_error_matrix
-from .regressors import FIR_HALF_LENGTH, FIR_PASS, compensated_regressors, gyro_regressors, rate_derivatives
+from .fixed_point import compensated_regressors
+from .regressors import FIR_HALF_LENGTH, FIR_PASS, gyro_regressors, rate_derivatives
 from .results import EstimationResult
 
 log = logging.getLogger(__name__)
@@ -394,7 +395,7 @@ class AugmentedEkf:
             del run.nis[k][n:]
 
     def _regressors(self, run: _Run, imu: ImuData, start: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
-        """``(R, R_eff)`` of intervals ``start..stop-1`` (:func:`~compensation.regressors.compensated_regressors`):
+        """``(R, R_eff)`` of intervals ``start..stop-1`` (:func:`~compensation.fixed_point.compensated_regressors`):
         regressors of the increments compensated for the current K̂, which give the compensated
         output ``dtheta - R K̂``, and their sensitivity to the residual K, which the transition
         and the measurement Jacobians use. Rigid: the exact fixed point for every K̂, with each

@@ -177,8 +177,9 @@ def test_rigid_compensation_kernel_recovers_the_true_increments():
     through the kernel and come out as the true increments (closed form) to 1e-4 of the error
     removed; the kernel's operator form matches the regressors times K."""
     from compensation.ekf import NOMINAL_GYRO_AXES
-    from compensation.regressors import (FIR_HALF_LENGTH, RIGID_KERNEL_HALF, apply_kernel,
-                                         rigid_compensation_kernel, rigid_dynamic_error_operator)
+    from compensation.fixed_point import (apply_kernel, compensated_regressors, rigid_compensation_kernel,
+                                          rigid_dynamic_error_operator)
+    from compensation.regressors import FIR_HALF_LENGTH
 
     axes, dt, N = np.array(NOMINAL_GYRO_AXES), 1 / 400.0, 2000
     t = dt * np.arange(N + 1)
@@ -189,13 +190,34 @@ def test_rigid_compensation_kernel_recovers_the_true_increments():
     A, h = rigid_dynamic_error_operator(K, axes, dt)
     d_true = np.diff(theta, axis=0)
     d_meas = d_true + np.diff(theta_ddot, axis=0) @ A.T
-    L, G = FIR_HALF_LENGTH, RIGID_KERNEL_HALF
+    L = FIR_HALF_LENGTH
     dyn = np.einsum("njp,jp->nj", measured_regressors("rigid", axes, d_meas, dt), K)
     dyn_op = np.stack([h @ d_meas[k - L:k + L + 1] for k in range(L + 1, N - L - 1)]) @ A.T
     assert np.abs(dyn[L + 1:N - L - 1] - dyn_op).max() < 1e-12 * np.abs(dyn).max()
-    d_comp = apply_kernel(d_meas, rigid_compensation_kernel(K, axes, dt))
+    g = rigid_compensation_kernel(K, axes, dt)
+    G = (len(g) - 1) // 2
+    d_comp = apply_kernel(d_meas, g)
     err = np.abs(d_comp - d_true[G:N - G]).max()
     assert err < 1e-4 * np.abs(d_meas - d_true).max(), err
+    # the fixed point: the compensated increments dtheta - R K, with R the (FIR-estimated)
+    # regressors of the exactly compensated ones, are the true increments up to the
+    # differentiator's gain error at the tones
+    R, R_eff = compensated_regressors("rigid", axes, d_meas, dt, K)
+    gain_err = np.abs(differentiator_gain(W / (2 * np.pi) * dt) - 1.0).max()
+    sl = slice(G + L, N - G - L)
+    err = np.abs((d_meas - np.einsum("njp,jp->nj", R, K))[sl] - d_true[sl]).max()
+    assert err < 2.0 * gain_err * np.abs(d_meas - d_true).max(), (err, gain_err)
+    # R are the generic identifiable regressors of the exactly compensated increments
+    R_ref = measured_regressors("rigid", axes, apply_kernel(np.pad(d_meas, ((G, G), (0, 0)), mode="edge"), g), dt)
+    assert np.abs(R - R_ref).max() < 1e-12 * np.abs(R).max()
+    # sensitivity form against a finite difference of the compensated increments in K1 of gyro x
+    dK = np.zeros_like(K)
+    dK[0, 0] = 1e-8
+    d_plus = d_meas - np.einsum("njp,jp->nj", compensated_regressors("rigid", axes, d_meas, dt, K + dK)[0], K + dK)
+    d_minus = d_meas - np.einsum("njp,jp->nj", compensated_regressors("rigid", axes, d_meas, dt, K - dK)[0], K - dK)
+    fd = -(d_plus - d_minus)[:, 0] / 2e-8  # d(dtheta_c)/dK = -R_eff
+    assert np.abs(fd[sl] - R_eff[sl, 0, 0]).max() < 2e-3 * np.abs(R_eff[sl, 0, 0]).max()
+    assert np.abs(R_eff[sl, 0, 0]).max() < 0.9 * np.abs(R[sl, 0, 0]).max()  # 1/(1 + 0.28) at 20 Hz
     with pytest.raises(ValueError, match="singular"):
         rigid_compensation_kernel(-K * 1e3, axes, dt)
 

@@ -245,7 +245,7 @@ def navigate(imu: ImuData, dtheta: np.ndarray, dv: np.ndarray, earth: EarthModel
 
 def output_regressors(kind: str, dtheta: np.ndarray, dt: float, K: np.ndarray) -> np.ndarray:
     """Regressors of the measured increments compensated for their own dynamic error ``K``
-    (:func:`compensation.regressors.compensated_regressors`, nominal gyro axes), so that
+    (:func:`compensation.fixed_point.compensated_regressors`, nominal gyro axes), so that
     ``dtheta - R K`` is what a compensator with coefficients ``K`` outputs: the same function
     of K for the true and the estimated coefficients, so the free-inertial variants differ only
     in K. Regressors from the raw output instead would carry the output's own dynamic error,
@@ -253,11 +253,12 @@ def output_regressors(kind: str, dtheta: np.ndarray, dt: float, K: np.ndarray) -
     K through them injected more error than it removed in several amplified scenarios. A rigid
     K of the unphysical sign (an estimate) has no inverse: raw-output regressors then."""
     from compensation.ekf import NOMINAL_GYRO_AXES
-    from compensation.regressors import compensated_regressors, measured_regressors
+    from compensation.fixed_point import compensated_regressors
+    from compensation.regressors import measured_regressors
 
     axes = np.asarray(NOMINAL_GYRO_AXES)
     try:
-        return compensated_regressors(kind, axes, dtheta, dt, K)
+        return compensated_regressors(kind, axes, dtheta, dt, K)[0]
     except ValueError:
         return measured_regressors(kind, axes, dtheta, dt)
 
