@@ -9,7 +9,7 @@ at every filter epoch the attitude NEES is averaged over the N seeds and compare
 two-sided 95% band of ``chi2(3N)/N``; the same for the NIS of each aiding kind at every
 measurement index; the tables give the mean over epochs and the fraction of epochs inside
 the band (about 95% when the filter is consistent). K: NEES of the *determined* coefficients
-(posterior sigma below a tenth of the prior's: the data, not the prior, set them; the true
+(posterior sigma below a tenth of its prior's: the data, not the prior, set them; the true
 coefficients are not draws from the prior, so undetermined ones carry no test) against the
 band of the mean of N ``chi2(d)``; and per coefficient the mean and spread of ``(K_hat -
 K_true)/sigma`` over seeds (0 and 1 when consistent) and the relative error.
@@ -41,7 +41,10 @@ def run_seed(args: tuple[str, bool, int]) -> dict:
     t0 = time.perf_counter()
     res = rn.run_ekf(sc, cal, ms, rn.true_state(imu, k0), traj.earth)
     wall = time.perf_counter() - t0
-    return {"seed": seed, "wall_s": wall, "n_samples": cal.n_intervals, "sigma_K0": cfg.sigma_K0_s2,
+    from compensation.ekf import k_prior_sigma
+
+    return {"seed": seed, "wall_s": wall, "n_samples": cal.n_intervals,
+            "sigma_K0": np.tile(k_prior_sigma(cfg.dynamic_error, cfg.sigma_K0_s2, cfg.sigma_K0_cross_s2), 3).tolist(),
             "nees_attitude": np.asarray(res.nees_attitude, dtype=float).tolist(),
             "nis": {k: np.asarray(v, dtype=float).tolist() for k, v in res.nis.items() if len(v)},
             "K_hat": res.K_hat.tolist(), "K_true": res.K_true.tolist(), "K_cov": res.K_cov.tolist(),
@@ -77,7 +80,7 @@ def summarise(runs: list[dict]) -> dict:
     cov = np.array([r["K_cov"] for r in runs])
     sig = np.sqrt(np.einsum("nii->ni", cov))
     if K_hat.size:
-        det = np.all(sig < 0.1 * runs[0]["sigma_K0"], axis=0)  # determined in every seed
+        det = np.all(sig < 0.1 * np.array(runs[0]["sigma_K0"]), axis=0)  # determined in every seed
         idx = np.nonzero(det)[0]
         nees = [float(e @ np.linalg.solve(c[np.ix_(idx, idx)], e)) for e, c in zip((K_hat - K_true)[:, idx], cov)]
         z = (K_hat - K_true) / sig

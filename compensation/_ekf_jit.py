@@ -1,16 +1,24 @@
 """numba kernel: the sensor-error columns of the EKF transition over one propagation step.
 
-Over the samples ``k`` of a step (interval ``dt``, attitude ``C_k``, specific force ``f_k``
-in NED, compensated increments ``dtheta_k``, regressors ``R_k``) a constant sensor error
-``s`` drives ``phi' = -C d_omega``, ``dv' = [f x] phi + C d_f``, ``dr' = dv``, with
+Over the samples ``k`` of a step (interval ``dt``, attitude ``C_k`` at the start of the
+sample's coning group, specific force ``f_k`` in NED, compensated increments ``dtheta_k``,
+regressors ``R_k``) a constant sensor error ``s`` drives ``phi' = -C d_omega``,
+``dv' = [f x] phi + C d_f``, ``dr' = dv``, with
 
 ``d_omega dt = dt b_g + sum_(i,j) e_i M_ij dtheta_kj + sum_j e_j (R_kj . K_j)`` and ``d_f dt = dt b_a``
 
 (``M`` the gyro error matrix: its diagonal the scale-factor errors, the rest the axis
-misalignments; only the listed ``(i, j)`` entries are states). The accumulated responses
-``A_phi, A_dv, A_dr`` (3 x n_s) follow by trapezoidal integration sample by sample, which
-keeps the correlation of ``f`` with the attitude response inside a step (the sculling and
-lever-arm rectification that makes K observable through velocity).
+misalignments; only the listed ``(i, j)`` entries are states).
+
+The velocity response mirrors the strapdown's update of each coning group of ``n`` samples
+(:mod:`ins_sim.strapdown`: ``dv_b = sum u_j + sum_(i,j) B_ij d_i x u_j``, ``B = 1/2 +`` the
+antisymmetric sculling coefficients): a gyro error ``delta_i`` in sample ``i`` (attitude
+response ``u_i = -C delta_i``) moves the group's velocity by ``sum_(i,j) B_ij [dv_j x] u_i``,
+on top of ``[dv_j x] phi_s`` from the attitude error ``phi_s`` at the group's start. A plain
+per-sample trapezoid (``B_ij = 1`` for ``i < j``, ``1/2`` on the diagonal) misses the sculling
+part, ``(1/6)(u_1 x dv_2 - u_2 x dv_1)`` for two samples, which rectifies when the gyro error is
+in quadrature with the specific force (the K1 error under in-phase sculling: K1 came out 1.1%
+biased at 20 Hz / 400 Hz, 20 samples a period). Position: trapezoidal in the velocity response.
 
 Column layout: ``[b_g (3), b_a (3), M entries (len(m_pairs)), K (3p if use_k)]``.
 """
@@ -21,49 +29,58 @@ from numba import njit
 
 
 @njit(cache=True)
-def sensor_columns(C, f_n, dtheta, R, dt, m_pairs, use_k):
+def sensor_columns(C, f_n, dtheta, R, dt, m_pairs, use_k, B):
     m = C.shape[0]
+    n = B.shape[0]
     p = R.shape[2]
     n_m = m_pairs.shape[0]
     n_s = 6 + n_m + (3 * p if use_k else 0)
     A_phi = np.zeros((3, n_s))
     A_dv = np.zeros((3, n_s))
     A_dr = np.zeros((3, n_s))
-    u_phi = np.zeros((3, n_s))
-    u_dv = np.zeros((3, n_s))
-    for k in range(m):
-        u_phi[:, :] = 0.0
-        u_dv[:, :] = 0.0
-        for a in range(3):
-            for b in range(3):
-                u_phi[a, b] = -C[k, a, b] * dt
-                u_dv[a, 3 + b] = C[k, a, b] * dt
-        for q in range(n_m):
-            i, j = m_pairs[q, 0], m_pairs[q, 1]
+    u_phi = np.zeros((n, 3, n_s))
+    u_dv = np.zeros((n, 3, n_s))
+    for g0 in range(0, m, n):
+        u_phi[:, :, :] = 0.0
+        u_dv[:, :, :] = 0.0
+        for i in range(n):
+            k = g0 + i
             for a in range(3):
-                u_phi[a, 6 + q] = -C[k, a, i] * dtheta[k, j]
-        if use_k:
-            col = 6 + n_m
-            for j in range(3):
-                for q in range(p):
-                    for a in range(3):
-                        u_phi[a, col + j * p + q] = -C[k, a, j] * R[k, j, q]
-        fx, fy, fz = f_n[k, 0], f_n[k, 1], f_n[k, 2]
-        for c in range(n_s):
-            # attitude response at the middle of the sample drives the velocity: [f x] phi
-            px = A_phi[0, c] + 0.5 * u_phi[0, c]
-            py = A_phi[1, c] + 0.5 * u_phi[1, c]
-            pz = A_phi[2, c] + 0.5 * u_phi[2, c]
-            dvx = (fy * pz - fz * py) * dt + u_dv[0, c]
-            dvy = (fz * px - fx * pz) * dt + u_dv[1, c]
-            dvz = (fx * py - fy * px) * dt + u_dv[2, c]
-            A_dr[0, c] += (A_dv[0, c] + 0.5 * dvx) * dt
-            A_dr[1, c] += (A_dv[1, c] + 0.5 * dvy) * dt
-            A_dr[2, c] += (A_dv[2, c] + 0.5 * dvz) * dt
-            A_dv[0, c] += dvx
-            A_dv[1, c] += dvy
-            A_dv[2, c] += dvz
-            A_phi[0, c] += u_phi[0, c]
-            A_phi[1, c] += u_phi[1, c]
-            A_phi[2, c] += u_phi[2, c]
+                for b in range(3):
+                    u_phi[i, a, b] = -C[k, a, b] * dt
+                    u_dv[i, a, 3 + b] = C[k, a, b] * dt
+            for q in range(n_m):
+                ii, jj = m_pairs[q, 0], m_pairs[q, 1]
+                for a in range(3):
+                    u_phi[i, a, 6 + q] = -C[k, a, ii] * dtheta[k, jj]
+            if use_k:
+                col = 6 + n_m
+                for j in range(3):
+                    for q in range(p):
+                        for a in range(3):
+                            u_phi[i, a, col + j * p + q] = -C[k, a, j] * R[k, j, q]
+        for j in range(n):
+            k = g0 + j
+            vx, vy, vz = f_n[k, 0] * dt, f_n[k, 1] * dt, f_n[k, 2] * dt
+            for c in range(n_s):
+                # attitude the velocity increment j sees: phi_s plus sum_i B_ij u_i
+                px, py, pz = A_phi[0, c], A_phi[1, c], A_phi[2, c]
+                for i in range(n):
+                    w = B[i, j]
+                    px += w * u_phi[i, 0, c]
+                    py += w * u_phi[i, 1, c]
+                    pz += w * u_phi[i, 2, c]
+                dvx = vy * pz - vz * py + u_dv[j, 0, c]
+                dvy = vz * px - vx * pz + u_dv[j, 1, c]
+                dvz = vx * py - vy * px + u_dv[j, 2, c]
+                A_dr[0, c] += (A_dv[0, c] + 0.5 * dvx) * dt
+                A_dr[1, c] += (A_dv[1, c] + 0.5 * dvy) * dt
+                A_dr[2, c] += (A_dv[2, c] + 0.5 * dvz) * dt
+                A_dv[0, c] += dvx
+                A_dv[1, c] += dvy
+                A_dv[2, c] += dvz
+        for i in range(n):
+            for a in range(3):
+                for c in range(n_s):
+                    A_phi[a, c] += u_phi[i, a, c]
     return A_phi, A_dv, A_dr

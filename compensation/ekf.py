@@ -44,7 +44,8 @@ state mid-run by 22% at K x100 and the jump was absorbed by the cross-axis coeff
 Propagation over a step of ``M`` IMU samples (``propagation_samples``): navigation block
 ``Phi = I + F T + (F T)^2 / 2`` with ``F`` (:func:`~compensation.ins_error_model.nav_error_matrix`)
 at the step's middle epoch and mean specific force; sensor columns accumulated sample by
-sample (``compensation._ekf_jit.sensor_columns``); process noise ``Q = diag(q) T`` from angle
+sample, the velocity response mirroring the strapdown's sculling terms
+(``compensation._ekf_jit.sensor_columns``); process noise ``Q = diag(q) T`` from angle
 and velocity random walk and bias random walks (first order in ``T``).
 
 Measurements (:mod:`compensation.aiding`) are applied at the last coning-group epoch at or
@@ -71,7 +72,7 @@ from ins_sim import earth as E
 from ins_sim.imu_data import ImuData
 from ins_sim.metrics import NavErrors, nav_errors
 from ins_sim.rotations import rotvec_to_dcm3
-from ins_sim.strapdown import CONING_SAMPLES, NavState, Strapdown
+from ins_sim.strapdown import CONING_SAMPLES, NavState, Strapdown, increment_coefficients
 
 from . import aiding, body_rate
 from ._ekf_jit import sensor_columns
@@ -282,6 +283,7 @@ class AugmentedEkf:
         self.scales = scales
         self._gate = chi2.ppf(config.gate_probability, 3)
         self.axes = np.asarray(config.gyro_axes_b, dtype=float)
+        self._B = increment_coefficients(config.coning).B
 
     # ----------------------------------------------------------------------------------
     def _initial_covariance(self) -> np.ndarray:
@@ -443,7 +445,7 @@ class AugmentedEkf:
             sol = run.sd.run(dth, dvc)
             Cs = np.repeat(np.concatenate([before.C_nb[None], sol.C_nb[:-1]]), group, axis=0)
             f_n = np.einsum("nij,nj->ni", Cs, dvc / dt)
-            A_phi, A_dv, A_dr = sensor_columns(Cs, f_n, dth, R_eff, dt, self.m_pairs, self.p > 0)
+            A_phi, A_dv, A_dr = sensor_columns(Cs, f_n, dth, R_eff, dt, self.m_pairs, self.p > 0, self._B)
             T = (m_end - run.k) * dt
             mid = len(sol) // 2
             F = nav_error_matrix(self.earth, sol.pos[mid], sol.v_n[mid], sol.C_nb[mid],

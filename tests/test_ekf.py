@@ -247,3 +247,43 @@ def test_gnss_aided_amplified_sculling_recovers_K1_of_the_excited_gyro():
         if len(nis):
             lo, hi = chi2.ppf([0.005, 0.995], 3 * len(nis)) / len(nis)
             assert lo < nis.mean() < hi, (kind, nis.mean(), lo, hi)
+
+
+@pytest.mark.parametrize("coning", ["two-sample", "three-sample"])
+def test_sensor_columns_match_the_strapdowns_response(coning):
+    """The K and gyro-bias columns of the transition over 0.6 s of in-phase sculling (20 Hz,
+    400 Hz, the gyro error in quadrature with the specific force, where the strapdown's
+    sculling terms rectify) against the strapdown itself: navigate the exact increments with
+    and without an error ``R dK`` (and ``b dt``) and compare the changes of attitude, velocity
+    and position with the columns times the error (first order: to 2e-3 of the response).
+    Before the columns mirrored the strapdown's sculling terms, the K1 velocity response was
+    off by 1%, which biased K1 by as much on the amplified sculling scenario."""
+    from compensation._ekf_jit import sensor_columns
+    from compensation.ekf import NOMINAL_GYRO_AXES
+    from ins_sim.metrics import nav_errors
+    from ins_sim.strapdown import CONING_SAMPLES, Strapdown, increment_coefficients
+
+    rate, n = 400.0, 240
+    traj = Trajectory.from_catalogue("sculling-lever-arm")
+    ch = traj.motion(0.0, n, 1.0 / rate)
+    init = NavState(0.0, ch.pos[0], ch.v_n[0], ch.C_nb[0])
+    axes = np.array(NOMINAL_GYRO_AXES)
+    R = measured_regressors("rigid", axes, ch.dtheta_b, 1.0 / rate)
+    base = Strapdown(init, 1.0 / rate, traj.earth, coning).run(ch.dtheta_b, ch.dv_b)
+    group = CONING_SAMPLES[coning]
+    C_start = np.concatenate([ch.C_nb[:1], base.C_nb[:-1]])
+    Cs = np.repeat(C_start, group, axis=0)
+    f_n = np.einsum("nij,nj->ni", Cs, ch.dv_b * rate)
+    A_phi, A_dv, A_dr = sensor_columns(Cs, f_n, ch.dtheta_b, R, 1.0 / rate, np.zeros((0, 2), dtype=np.int64), True,
+                                       increment_coefficients(coning).B)
+    cases = {"K1 of gyro x": (6 + 0, R[:, :, 0] * np.array([1e-7, 0.0, 0.0])),
+             "gyro bias z": (2, np.tile([0.0, 0.0, 1e-4 / rate], (n, 1)))}
+    for name, (col, d) in cases.items():
+        err = Strapdown(init, 1.0 / rate, traj.earth, coning).run(ch.dtheta_b + d, ch.dv_b)
+        e = nav_errors(err.t[-1:], err.pos[-1:], err.v_n[-1:], err.C_nb[-1:], base.pos[-1:], base.v_n[-1:],
+                       base.C_nb[-1:], traj.earth)
+        scale = 1e-7 if col >= 6 else 1e-4
+        # (absolute floors: round-off of the attitude, and of lla positions, ~1e-9 m)
+        for got, want, floor in ((e.phi_n[0], A_phi[:, col] * scale, 1e-15), (e.dv_n[0], A_dv[:, col] * scale, 1e-12),
+                                 (e.dpos_n[0], A_dr[:, col] * scale, 5e-9)):
+            assert np.linalg.norm(got - want) < 2e-3 * np.linalg.norm(want) + floor, (name, got, want)
