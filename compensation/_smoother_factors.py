@@ -155,10 +155,13 @@ def imu_factors(earth, pos, v, C, T, pre, sigma_bias_rw, use_sf: bool):
 
 
 def predict_batch(kind: str, earth, z, lever_b, pos, v_n, C_nb, omega_b, a_n, tau):
-    """:func:`aiding.predict` for many measurements of one ``kind`` at once: residuals
-    ``dz (n, 3)`` and ``H (n, 3, 9)`` (the same model, vectorised; checked against it in the tests)."""
+    """:func:`aiding.predict` and :func:`aiding.rate_jacobian` for many measurements of one
+    ``kind`` at once: residuals ``dz (n, 3)``, ``H (n, 3, 9)`` and the rate Jacobian
+    ``J_w = d dz / d omega_b (n, 3, 3)`` (the same models, vectorised; checked against them
+    in the tests)."""
     n = len(tau)
     H = np.zeros((n, 3, 9))
+    Jw = np.zeros((n, 3, 3))
     C_t = C_nb @ rotvec_to_dcm(omega_b * tau[:, None])
     v_t = v_n + a_n * tau[:, None]
     I3 = np.broadcast_to(np.eye(3), (n, 3, 3))
@@ -172,40 +175,80 @@ def predict_batch(kind: str, earth, z, lever_b, pos, v_n, C_nb, omega_b, a_n, ta
             dz = pos + d_n - z
         H[:, :, 6:9] = I3
         H[:, :, 0:3] = skew(l_n)
+        Jw = -tau[:, None, None] * C_t @ skew(lever_b)
     elif kind == "gnss_velocity":
         lv_n = np.einsum("nij,nj->ni", C_t, np.cross(omega_b, lever_b))
         dz = v_t + lv_n - z
         H[:, :, 3:6] = I3
         H[:, :, 0:3] = skew(lv_n)
+        Jw = -C_t @ skew(lever_b)
     elif kind == "attitude":
         dz = attitude_error_n(C_t, z)
         H[:, :, 0:3] = I3
+        Jw = -tau[:, None, None] * C_t
     elif kind == "zupt":
         dz = v_t - z
         H[:, :, 3:6] = I3
     else:
         raise ValueError(f"measurement kind {kind!r}: allowed {', '.join(aiding.KINDS)}")
-    return dz, H
+    return dz, H, Jw
 
 
-def measurement_factors(kind: str, earth, z, R, lever_b, dt_m, pos_i, v_i, C_i, pre, tau_k, omega_b, f_b,
-                        use_sf: bool):
+def body_rates(dtheta_w, R_w, taps, dt, bg, sg, K):
+    """Compensated body rate at many measurement times and its sensor Jacobian.
+
+    :mod:`compensation.body_rate` vectorised over ``n`` measurements: ``dtheta_w (n, L, 3)``
+    and ``R_w (n, L, 3, p)`` the increments and regressors of each measurement's window,
+    ``taps (n, L)`` their interpolation taps, ``bg (n, 3)`` the gyro bias of the keyframe
+    each measurement hangs on, ``sg (3,)``, ``K (3, p)``. With the compensation of
+    :mod:`compensation._smoother_preint`, ``dth_m = (dtheta_m - b_g dt - R_m K) / (1 + s_g)``,
+    the rate is ``w = sum_m a_m dth_m / dt`` and (exactly, the map being linear in ``b_g``
+    and ``K``) ``dw/db_g = -I / (1 + s_g)``, ``dw_j/ds_j = -w_j / (1 + s_j)``,
+    ``dw_j/dK_jq = -(sum_m a_m R_mjq) / dt / (1 + s_j)``: the negative of
+    :func:`body_rate.sensitivity` (which gives the change per unit *residual* sensor error)
+    with the diagonal of ``M`` as the scale factors, to first order in ``s_g``.
+
+    Returns ``(w (n, 3), G (n, 3, 9 + 3p))``, the columns of ``G`` in the order of the
+    preintegration Jacobian ``[b_g, b_a (zero), s_g, K (gyro-major)]``.
+    """
+    n, p = len(taps), K.shape[1]
+    inv = 1.0 / (1.0 + sg)
+    dyn = np.einsum("nmjq,jq->nmj", R_w, K) if p else 0.0
+    dth = (dtheta_w - bg[:, None, :] * dt - dyn) * inv
+    w = np.einsum("nm,nmj->nj", taps, dth) / dt
+    G = np.zeros((n, 3, 9 + 3 * p))
+    ax = np.arange(3)
+    G[:, ax, ax] = -inv
+    G[:, ax, 6 + ax] = -w * inv
+    if p:
+        r = np.einsum("nm,nmjq->njq", taps, R_w) / dt * inv[None, :, None]
+        for j in range(3):
+            G[:, j, 9 + j * p:9 + (j + 1) * p] = -r[:, j]
+    return w, G
+
+
+def measurement_factors(kind: str, earth, z, R, lever_b, dt_m, pos_i, v_i, C_i, pre, tau_k, omega_b, G_w, var_w,
+                        f_b, use_sf: bool):
     """Whitened rows of ``n`` aiding measurements of one kind, each on its keyframe ``i``
     through a partial preintegration (``pre`` at the measurement's IMU epoch, ``tau_k`` s
-    after the keyframe; ``dt_m`` s from that epoch to the measurement time; ``omega_b`` and
-    ``f_b`` the compensated body rate and specific force there). Returns
-    ``(A_x (n, 3, 15), A_s (n, 3, n_s), r (n, 3))``.
+    after the keyframe; ``dt_m`` s from that epoch to the measurement time; ``f_b`` the
+    compensated specific force there). ``omega_b (n, 3)`` is the compensated body rate at
+    the measurement time, ``G_w (n, 3, 9 + 3p)`` its sensor Jacobian and ``var_w (n,)`` its
+    noise variance per axis (:func:`body_rates`, :func:`compensation.body_rate.noise_variance`).
+    Returns ``(A_x (n, 3, 15), A_s (n, 3, n_s), r (n, 3))``.
 
     The state at the epoch, ``e_k = Phi e_i + Gamma ds``, with ``phi_k = phi_i - C_k J_R ds``,
     ``dv_k = dv_i + [C_i dV x] phi_i + C_i J_v ds``, ``dr_k = dr_i + tau dv_i +
-    [C_i dP x] phi_i + C_i J_p ds``; the model and ``H`` are those of :func:`aiding.predict`
-    (:func:`predict_batch`), the acceleration for the extrapolation over ``dt_m`` is
-    ``C f + g - W x v``.
+    [C_i dP x] phi_i + C_i J_p ds``; the model, ``H`` and the rate Jacobian ``J_w`` are those
+    of :func:`aiding.predict` and :func:`aiding.rate_jacobian` (:func:`predict_batch`), the
+    acceleration for the extrapolation over ``dt_m`` is ``C f + g - W x v``. The sensor
+    columns are ``H Gamma + J_w G_w`` (the gyro bias enters through the keyframe's bias
+    block), and the covariance ``R + var_w J_w J_w^T``.
     """
     dR, dV, dP, V1, P1, J = pre
     pos_k, v_k, C_k = imu_predict(earth, pos_i, v_i, C_i, dR, dV, dP, V1, P1, tau_k)
     a_n = np.einsum("nij,nj->ni", C_k, f_b) + earth.gravity_n(pos_k) - np.cross(frame_rates(earth, pos_k, v_k)[1], v_k)
-    dz, H = predict_batch(kind, earth, z, lever_b, pos_k, v_k, C_k, omega_b, a_n, dt_m)
+    dz, H, Jw = predict_batch(kind, earth, z, lever_b, pos_k, v_k, C_k, omega_b, a_n, dt_m)
     n = len(tau_k)
     Phi = np.broadcast_to(np.eye(9), (n, 9, 9)).copy()
     Phi[:, 3:6, 0:3] = skew(np.einsum("nij,nj->ni", C_i, dV))
@@ -215,8 +258,9 @@ def measurement_factors(kind: str, earth, z, R, lever_b, dt_m, pos_i, v_i, C_i, 
     Gam[:, 0:3] = -C_k @ J[:, 0:3]
     Gam[:, 3:6] = C_i @ J[:, 3:6]
     Gam[:, 6:9] = C_i @ J[:, 6:9]
-    HG = H @ Gam
+    HG = H @ Gam + Jw @ G_w
     Ax = np.concatenate([H @ Phi, HG[:, :, 0:6]], axis=2)
     As = HG[:, :, 6:] if use_sf else HG[:, :, 9:]
-    Wh = np.linalg.inv(np.linalg.cholesky(R))
+    Rm = R + var_w[:, None, None] * (Jw @ np.swapaxes(Jw, 1, 2))
+    Wh = np.linalg.inv(np.linalg.cholesky(Rm))
     return Wh @ Ax, Wh @ As, np.einsum("nij,nj->ni", Wh, dz)

@@ -32,19 +32,32 @@ error stays exact however long the keyframe interval is compared with the vibrat
 period. The noise covariance ``S <- A S A^T + B Q B^T`` with ``Q = diag(q_th I, q_v I)``
 per sample (angle and velocity random walk).
 
-``higher_order``: the rotation vector of a sample gets the coning term
-``dth_{k-1} x dth_k / 12`` and ``u_k`` the sculling term ``(dth_{k-1} x dv_k + dv_{k-1} x dth_k) / 12``
-(Savage, JGCD 21(1), 1998, single-sample-plus-previous forms; the previous sample is
-compensated with the current interval's parameters). Without them a three-axis vibration
-leaves residuals of ~3e-7 rad per 1 s interval at the truth. Their sensor Jacobians are
-included (``B`` gains the ``[dth_{k-1} x]/12`` terms and the previous sample enters through
-``B_prev G_{k-1}``); in the noise covariance the correlation they create between
-neighbouring samples (relative size ``|dth|/12``) is left out.
+``higher_order``: with ``p_th = sum_j c_j dth_{k-j}`` and ``p_v = sum_j c_j dv_{k-j}`` over the
+three previous samples (compensated with the current interval's parameters), the rotation
+vector of a sample gets the coning term ``p_th x dth_k`` and ``u_k`` the sculling term
+``p_th x dv_k + p_v x dth_k``, the sculling coefficients equal to the coning ones (Savage,
+JGCD 21(1), 1998, the coning/sculling equivalence). The coefficients match the exact coning
+of a pure coning motion, ``sum_j c_j 4 sin^2(x/2) sin(j x) = (x - sin x)/2`` (``x = W dt``;
+Ignagni, JGCD 19(2), 1996), through ``x^7``: with ``4 sin^2(x/2) sin(j x) = 2 sin(j x) -
+sin((j+1) x) - sin((j-1) x)``, ``sum_j c_j (2 j^n - (j+1)^n - (j-1)^n) = -1/2`` for
+``n = 3, 5, 7``, so ``c = (113/840, -13/420, 1/280)``. (One previous sample, ``c_1 = 1/12``,
+matches through ``x^3`` only: at 200 Hz it left a rectified sculling remainder of 1.7e-3
+m/s^2 in the 1 deg / 1 g 20 Hz motion of sculling-lever-arm, 12% of what K1 x100 rectifies,
+and biased K1 by several percent; the relative coning error at ``x = 0.63`` is 5e-4 instead
+of 8e-2.) Without these terms a three-axis vibration leaves residuals of ~3e-7 rad per 1 s
+interval at the truth. Their sensor Jacobians are included (``B`` gains the ``[p_th x]``,
+``[p_v x]`` terms and the previous samples enter through ``B_prev sum_j c_j G_{k-j}``); in the
+noise covariance the correlation they create between neighbouring samples (relative size
+``|dth|/12``) is left out.
 """
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+
+#: Coning/sculling coefficients of the previous samples ``k-1, k-2, k-3`` (module docstring).
+CONING_C = np.array([113.0 / 840.0, -13.0 / 420.0, 1.0 / 280.0])
 
 
 @njit(cache=True)
@@ -158,7 +171,9 @@ def _compensate(dtheta, dv, dt, R, k, bg, ba, sg, K, m, dth, dvc, G):
 
 @njit(cache=True)
 def _update_jacobian(J, E, Mu, Mw, Bth, Bvth, Bvv, Bpth, Bpv, Pth, Pvth, Pvv, G, G_prev, dt, higher_order):
-    """``J <- A J + B G_k + B_prev G_{k-1}`` written out column by column (no temporaries)."""
+    """``J <- A J + B G_k + B_prev G_prev`` written out column by column (no temporaries);
+    ``G_prev = c_1 G_{k-1} + c_2 G_{k-2}`` (the previous samples enter the coning and sculling
+    terms with the same structure, scaled by their coefficients)."""
     for c in range(J.shape[1]):
         f0, f1, f2 = J[0, c], J[1, c], J[2, c]
         v0, v1, v2 = J[3, c], J[4, c], J[5, c]
@@ -203,6 +218,10 @@ def preintegrate(dtheta, dv, dt, R, kf, bg, ba, sg, K, q_idx, q_int, q_th, q_v, 
     A = np.eye(9)
     B = np.zeros((9, 6))
     G = np.zeros((6, ns))
+    Gc = np.zeros((6, ns))
+    n_prev = len(CONING_C) if higher_order else 0
+    pth = np.zeros(3)
+    pdv = np.zeros(3)
     n = 0
     M = kf.shape[0] - 1
     v3 = np.empty((7, 3))  # scratch vectors and 3x3 blocks, reused for every sample
@@ -220,11 +239,15 @@ def preintegrate(dtheta, dv, dt, R, kf, bg, ba, sg, K, q_idx, q_int, q_th, q_v, 
         J = np.zeros((9, ns))
         S = np.zeros((9, 9))
         k0, k1 = kf[m], kf[m + 1]
-        dth_prev = np.zeros(3)
-        dv_prev = np.zeros(3)
-        G_prev = np.zeros((6, ns))
-        if higher_order and k0 > 0:
-            _compensate(dtheta, dv, dt, R, k0 - 1, bg, ba, sg, K, m, dth_prev, dv_prev, G_prev)
+        # previous samples, compensated with this interval's parameters, in a ring buffer:
+        # sample k - 1 - j in row (head + j) % n_prev
+        head = 0
+        pr_th = np.zeros((n_prev, 3))
+        pr_dv = np.zeros((n_prev, 3))
+        pr_G = np.zeros((n_prev, 6, ns))
+        if higher_order:
+            for j in range(min(n_prev, k0)):
+                _compensate(dtheta, dv, dt, R, k0 - 1 - j, bg, ba, sg, K, m, pr_th[j], pr_dv[j], pr_G[j])
         for k in range(k0, k1 + 1):
             while n < Q and q_int[n] == m and q_idx[n] == k:
                 o_R[n] = dR
@@ -238,21 +261,28 @@ def preintegrate(dtheta, dv, dt, R, kf, bg, ba, sg, K, q_idx, q_int, q_th, q_v, 
             if k == k1:
                 break
             _compensate(dtheta, dv, dt, R, k, bg, ba, sg, K, m, dth, dvc, G)
-            # rotation vector and velocity terms (coning/sculling with the previous sample,
-            # Savage 1998, eq 30, 56), all into preallocated buffers
-            c12 = 1.0 / 12.0 if higher_order else 0.0
+            # rotation vector and velocity terms (coning/sculling with the two previous
+            # samples, module docstring), all into preallocated buffers
+            # the previous samples' weighted sums sum_j c_j x_{k-j}
+            for i in range(3):
+                pth[i] = 0.0
+                pdv[i] = 0.0
+                for j in range(n_prev):
+                    r = (head + j) % n_prev
+                    pth[i] += CONING_C[j] * pr_th[r, i]
+                    pdv[i] += CONING_C[j] * pr_dv[r, i]
             for i in range(3):
                 i1, i2 = (i + 1) % 3, (i + 2) % 3
-                rot[i] = dth[i] + c12 * (dth_prev[i1] * dth[i2] - dth_prev[i2] * dth[i1])
+                rot[i] = dth[i] + (pth[i1] * dth[i2] - pth[i2] * dth[i1])
                 cr = dth[i1] * dvc[i2] - dth[i2] * dvc[i1]
-                scul = c12 * (dth_prev[i1] * dvc[i2] - dth_prev[i2] * dvc[i1] + dv_prev[i1] * dth[i2] - dv_prev[i2] * dth[i1])
+                scul = pth[i1] * dvc[i2] - pth[i2] * dvc[i1] + pdv[i1] * dth[i2] - pdv[i2] * dth[i1]
                 u[i] = dvc[i] + 0.5 * cr + scul
                 w[i] = (0.5 * dvc[i] + cr / 6.0) * dt
             _exp_jr_into(rot, E, Jr, T1, T2)
             _skew_into(dth, Sth)
             _skew_into(dvc, Sdv)
-            _skew_into(dth_prev, Sp)
-            _skew_into(dv_prev, Svp)
+            _skew_into(pth, Sp)
+            _skew_into(pdv, Svp)
             tau = (k - k0) * dt
             for i in range(3):
                 Ru[i] = dR[i, 0] * u[0] + dR[i, 1] * u[1] + dR[i, 2] * u[2]
@@ -265,9 +295,9 @@ def preintegrate(dtheta, dv, dt, R, kf, bg, ba, sg, K, q_idx, q_int, q_th, q_v, 
             for i in range(3):
                 for j in range(3):
                     d = 1.0 if i == j else 0.0
-                    T1[i, j] = d + c12 * Sp[i, j]
-                    T2[i, j] = -0.5 * Sdv[i, j] + c12 * Svp[i, j]
-                    T3[i, j] = d + 0.5 * Sth[i, j] + c12 * Sp[i, j]
+                    T1[i, j] = d + Sp[i, j]
+                    T2[i, j] = -0.5 * Sdv[i, j] + Svp[i, j]
+                    T3[i, j] = d + 0.5 * Sth[i, j] + Sp[i, j]
                     T4[i, j] = (0.5 * d + Sth[i, j] / 6.0) * dt
             _mm3_into(Jr, T1, Bth)
             _mm3_into(dR, T2, Bvth)
@@ -278,11 +308,18 @@ def preintegrate(dtheta, dv, dt, R, kf, bg, ba, sg, K, q_idx, q_int, q_th, q_v, 
             _mm3_into(dR, Sth, Pvv)
             for i in range(3):
                 for j in range(3):
-                    Pvth[i, j] = -c12 * Bpth[i, j]  # -(dR [dv x]) / 12
+                    Pvth[i, j] = -Bpth[i, j]  # -(dR [dv x]), per unit coefficient
                     Bpth[i, j] *= -dt / 6.0
-                    Pth[i, j] *= -c12
-                    Pvv[i, j] *= -c12
-            _update_jacobian(J, E, Mu, Mw, Bth, Bvth, Bvv, Bpth, Bpv, Pth, Pvth, Pvv, G, G_prev, dt, higher_order)
+                    Pth[i, j] = -Pth[i, j]
+                    Pvv[i, j] = -Pvv[i, j]
+            if higher_order:
+                for i in range(6):
+                    for j in range(ns):
+                        acc = 0.0
+                        for q in range(n_prev):
+                            acc += CONING_C[q] * pr_G[(head + q) % n_prev, i, j]
+                        Gc[i, j] = acc
+            _update_jacobian(J, E, Mu, Mw, Bth, Bvth, Bvv, Bpth, Bpv, Pth, Pvth, Pvv, G, Gc, dt, higher_order)
             if with_cov:
                 A[0:3, 0:3] = E.T
                 A[3:6, 0:3] = -Mu
@@ -295,9 +332,10 @@ def preintegrate(dtheta, dv, dt, R, kf, bg, ba, sg, K, q_idx, q_int, q_th, q_v, 
                 B[6:9, 3:6] = Bpv
                 S = A @ S @ A.T + q_th * (B[:, 0:3] @ B[:, 0:3].T) + q_v * (B[:, 3:6] @ B[:, 3:6].T)
             if higher_order:
-                dth_prev[:] = dth
-                dv_prev[:] = dvc
-                G_prev[:, :] = G
+                head = (head + n_prev - 1) % n_prev
+                pr_th[head] = dth
+                pr_dv[head] = dvc
+                pr_G[head] = G
             for i in range(3):
                 P1[i] += V1[i] * dt + (tau + dt / 3.0) * Rw[i]
                 V1[i] += (tau + 0.5 * dt) * Ru[i]

@@ -15,7 +15,13 @@ Factors (:mod:`compensation._smoother_factors`):
 - aiding measurements (:mod:`compensation.aiding`: GNSS position with lever arm, GNSS velocity,
   attitude reference, zero velocity) on the state at their IMU epoch, reached from the
   preceding keyframe by a partial preintegration, with the model and Jacobian of
-  :func:`aiding.predict`;
+  :func:`aiding.predict`. The body rate those models use (lever-arm velocity, the carry
+  from the epoch to the measurement time) is the compensated rate *at the measurement
+  time*, interpolated from the window of increments around it (:mod:`compensation.body_rate`)
+  with the current ``b_g, s_g, K``; its sensor Jacobian (the gyro output carries the dynamic
+  error ``K1 omega''``, a source of K information through a lever arm) enters the rows as
+  ``J_w G_w`` (:func:`aiding.rate_jacobian`, :func:`_smoother_factors.body_rates`) and its
+  quantization and angle-random-walk noise as ``var_w J_w J_w^T`` in ``R``;
 - priors on ``X(0)`` and ``S`` with the sigmas of the EKF's initial covariance
   (:meth:`SmootherConfig.from_ekf`).
 
@@ -39,10 +45,30 @@ same QR factors (:mod:`compensation._smoother_marginals`; gtsam's ``marginalCova
 re-eliminates with Cholesky and fails on these graphs). Variables are scaled internally
 (:data:`SCALES`) so that the whitened Jacobian columns are of similar size.
 
+Measured regressors. The gyro output carries the dynamic error itself, so regressors from
+the raw output overstate ``omega_dot`` by ``1 + |K1| W^2`` for a tone (28% at 20 Hz with K
+x100) and bias K by as much. After the first solution, for the gyros whose K1 it determined
+to 10% (with the physical sign), the regressors are the fixed point ``R = r(y - R K)`` of the
+output ``y`` (:func:`compensation.fixed_point.compensated_regressors`, exact for the rigid
+model), and the compensated increments, which move with K by the sensitivity form
+``R_eff`` (``R / (1 + |K1| W^2)`` for a tone), are linearised about that ``K*``:
+``y - R K* - R_eff (K - K*) = (y - (R - R_eff) K*) - R_eff K``, which the factors see as
+increments and regressors. Solve and recompute alternate until K moves by less than 0.05
+sigma (:data:`MAX_REGRESSOR_PASSES`). (A single recompute from the first solution left its
+error ``d`` as ``|K1| W^2 d`` in the second, and using ``R`` instead of ``R_eff`` overstates the
+information on K by ``(1 + |K1| W^2)^2``: over seeds the K1 errors were 1.6 times those with
+truth regressors at the same reported sigma.)
+
 Output: :class:`compensation.results.EstimationResult` with ``method="smoother"``: errors of the
 smoothed keyframes against the truth in ``imu`` and their sigmas, ``K_hat`` with covariance,
 the final cost ``chi2`` (sum of squared whitened residuals) and its degrees of freedom
-``dof = rows - variables``.
+``dof = rows - variables``, and ``nis[kind]`` the *post-fit* normalised residual square
+``r_k^T R_k^-1 r_k`` of each measurement at the solution. Unlike the EKF's innovations these
+are residuals of a fit that used the measurement: with the whitened Jacobian ``A`` of the
+whole graph, the residual is ``(I - A (A^T A)^-1 A^T) n``, so
+``E[nis_k] = dim_k - tr(A_k (A^T A)^-1 A_k^T)`` (the measurement's influence, its share of
+the estimated variables; the influences of all rows sum to the number of variables). With
+many measurements per estimated state the mean per kind is slightly below its dimension 3.
 """
 from __future__ import annotations
 
@@ -59,13 +85,17 @@ from ins_sim.rotations import attitude_error_n, rotvec_to_dcm
 from ins_sim.sensors.dynamic_error import IDENTIFIABLE_NAMES
 from ins_sim.strapdown import NavState
 
-from . import aiding
+from . import aiding, body_rate
 from ._smoother_marginals import chain_marginals
-from ._smoother_factors import imu_factors, imu_predict, measurement_factors, retract_position
+from ._smoother_factors import body_rates, imu_factors, imu_predict, measurement_factors, retract_position
 from ._smoother_preint import preintegrate
 from .ekf import EkfConfig
+from .fixed_point import compensated_regressors
 from .regressors import measured_regressors
 from .results import EstimationResult
+
+#: Solve / recompute passes of the regressor fixed point (measured regressors).
+MAX_REGRESSOR_PASSES = 4
 
 #: Internal scale of each tangent component (variable = physical value / scale).
 SCALES = {"phi": 1e-6, "v": 1e-4, "r": 1e-2, "b_g": 1e-9, "b_a": 1e-5, "s_g": 1e-6, "K": 1e-9}
@@ -154,11 +184,13 @@ class _State:
 
 @dataclass
 class _Linear:
-    """One linearisation: the gtsam graph, its cost and row count."""
+    """One linearisation: the gtsam graph, its cost and row count, the whitened aiding
+    residuals (one row per measurement, in measurement order)."""
 
     graph: gtsam.GaussianFactorGraph
     cost: float
     rows: int
+    meas_r: np.ndarray
 
 
 def _X(i: int) -> int:
@@ -242,18 +274,20 @@ class BatchSmoother:
                 graph.add(gtsam.JacobianFactor(_X(i), A1, _X(i + 1), A2, -rr, self._unit[15]))
         # aiding, vectorised per kind, then one factor per keyframe
         n_meas = len(self._meas)
+        rm = np.zeros((0, 3))
         if n_meas:
             Ax = np.empty((n_meas, 3, 15))
             Am = np.empty((n_meas, 3, self.n_s))
             rm = np.empty((n_meas, 3))
             for kind, g in self._by_kind.items():
                 q, i, k = self._meas_q[g["idx"]], self._i_m[g["idx"]], np.minimum(self._k_m[g["idx"]], self._N - 1)
-                dyn = np.einsum("njp,jp->nj", self._R[k], st.K) if self.p else 0.0
-                w_b = (self._dtheta[k] - st.bg[i] * self._dt - dyn) / (1.0 + st.sg) / self._dt
+                K = st.K if self.p else np.zeros((3, 0))
+                w = g["window"]
+                w_b, G_w = body_rates(self._dtheta[w], self._R[w], g["taps"], self._dt, st.bg[i], st.sg, K)
                 f_b = self._dv[k] / self._dt - st.ba[i]
                 ax, am, r_ = measurement_factors(kind, self.earth, g["z"], g["R"], g["lever"], g["dt_m"], st.pos[i],
                                                  st.v[i], st.C[i], (dR[q], dV[q], dP[q], V1[q], P1[q], J[q]),
-                                                 g["tau"], w_b, f_b, c.scale_factor)
+                                                 g["tau"], w_b, G_w, g["var_w"], f_b, c.scale_factor)
                 Ax[g["idx"]], Am[g["idx"]], rm[g["idx"]] = ax, am, r_
             cost += float(np.sum(rm**2))
             rows += 3 * n_meas
@@ -280,7 +314,7 @@ class BatchSmoother:
             graph.add(gtsam.JacobianFactor(_S, np.diag(ss / self._sig_s0), -rs, self._unit[self.n_s]))
             cost += float(rs @ rs)
             rows += self.n_s
-        return _Linear(graph, cost, rows)
+        return _Linear(graph, cost, rows, rm)
 
     def _solve(self, lin: _Linear):
         bn = lin.graph.eliminateSequential(self._ordering, gtsam.EliminateQR)
@@ -368,7 +402,13 @@ class BatchSmoother:
             if len(idx) == 0:
                 continue
             ms = [self._meas[n] for n in idx]
+            first, taps = self._rate_windows(np.array([m.t for m in ms]), imu.t[0], dt, N)
+            window = first[:, None] + np.arange(taps.shape[1])
             self._by_kind[kind] = {
+                "window": window,
+                "taps": taps,
+                "var_w": np.array([body_rate.noise_variance(a, dt, c.gyro_quantum_rad, c.arw_rad_per_sqrt_s)
+                                   for a in taps]),
                 "idx": idx,
                 "z": np.array([m.z for m in ms], dtype=float),
                 "R": np.array([m.R for m in ms], dtype=float) + np.eye(3) * self._extra[kind],
@@ -397,24 +437,36 @@ class BatchSmoother:
         st = self._initial_state(initial, M)
         st, lin, history = self._gauss_newton(st)
         if self.p and regressors is None:
-            # The gyro output carries the dynamic error itself (omega (1 + (f/f_n)^2) for a
-            # tone), so regressors from raw output overstate omega_dot and bias K by as much.
-            # One fixed-point step, as in compensation.ekf: recompute them from the output
-            # compensated with the K of this first solution, for the gyros whose K1 it
-            # determined to 10%, and solve again from there.
-            bt, _ = self._solve(lin)
-            sig = self._result(imu, st, lin, bt, 0.0).K_sigma
-            K_use = np.where(sig[:, :1] < 0.1 * np.abs(st.K[:, :1]), st.K, 0.0)
-            if np.any(K_use):
-                compensated = imu.dtheta - np.einsum("njp,jp->nj", self._R, K_use)
-                self._R = np.ascontiguousarray(measured_regressors(self.kind, self.axes, compensated, dt))
+            # regressors of the output compensated for its own dynamic error (module docstring)
+            for _ in range(MAX_REGRESSOR_PASSES):
+                bt, _ = self._solve(lin)
+                sig = self._result(imu, st, lin, bt, 0.0).K_sigma
+                det = (sig[:, 0] < 0.1 * np.abs(st.K[:, 0])) & (st.K[:, 0] < 0.0)
+                K_use = np.where(det[:, None], st.K, 0.0)
+                if not np.any(K_use):
+                    break
+                R_fix, R_eff = compensated_regressors(self.kind, self.axes, imu.dtheta, dt, K_use)
+                self._dtheta = np.ascontiguousarray(imu.dtheta - np.einsum("njp,jp->nj", R_fix - R_eff, K_use))
+                self._R = np.ascontiguousarray(R_eff)
+                K_before = st.K.copy()
                 st, lin, more = self._gauss_newton(st)
                 history += more
+                if np.all(np.abs(st.K - K_before) < 0.05 * sig):
+                    break
         bt, _ = self._solve(lin)
         #: Diagnostics of the last run: cost per iteration, final linear graph and its QR Bayes net.
         self.cost_history = history
         self.last_graph, self.last_bayes_net, self.keyframe_indices = lin.graph, bt, self._kf.copy()
         return self._result(imu, st, lin, bt, time.perf_counter() - t_start)
+
+    @staticmethod
+    def _rate_windows(t: np.ndarray, t0: float, dt: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """First interval of each measurement's rate-interpolation window and its taps
+        (:func:`body_rate.locate`, :func:`body_rate.weights`)."""
+        loc = [body_rate.locate(float(tk), t0, dt, n) for tk in t]
+        first = np.array([f for f, _ in loc], dtype=np.int64)
+        taps = np.array([body_rate.weights(x) for _, x in loc]).reshape(len(t), 2 * body_rate.HALF + 1)
+        return first, taps
 
     def _initial_state(self, initial: NavState, M: int) -> _State:
         """Dead reckoning through the preintegrated intervals with zero sensor corrections."""
@@ -469,7 +521,7 @@ class BatchSmoother:
                         "gyro_scale_factor": st.sg.copy()},
             sensor_sigma={"gyro_bias_rad_s": sig_last[9:12], "accel_bias_m_s2": sig_last[12:15],
                           "gyro_scale_factor": np.sqrt(np.diag(P_s))[:3] if c.scale_factor else np.zeros(3)},
-            nis={},
+            nis={kind: np.sum(lin.meas_r[g["idx"]] ** 2, axis=1) for kind, g in self._by_kind.items()},
             nees_attitude=nees,
             rejected=[],
             chi2=lin.cost,

@@ -167,8 +167,9 @@ def test_imu_residuals_at_truth_are_far_below_the_noise(keyframe_s):
     assert np.max(np.abs(r)) < 0.15, np.abs(r).max(axis=0)
 
 
-@pytest.mark.xfail(strict=True, reason="known limit: the one-previous-sample sculling term leaves ~1.7e-3 m/s^2 "
-                   "(1e-4 relative) of the 10 m/s^2 rectified sculling of a 1 g / 1 deg 20 Hz motion at 200 Hz")
+@pytest.mark.xfail(strict=True, reason="known limit: the three-previous-sample coning/sculling terms leave ~8e-5 "
+                   "m/s^2 of rectified sculling (1.4 sigma of the navigation-grade VRW over 1 s; 1.7e-3 with one "
+                   "previous sample) of a 1 g / 1 deg 20 Hz motion at 200 Hz; at 400 Hz 5e-6")
 def test_imu_residuals_at_truth_sculling_200hz():
     r = _truth_residuals(Trajectory.from_catalogue("sculling-lever-arm"), 5.0, 20.0, 200.0, 1.0, ARW_NAV, VRW_NAV)
     assert np.max(np.abs(r)) < 0.1, np.abs(r).max(axis=0)
@@ -192,12 +193,124 @@ def test_batched_measurement_models_equal_aiding_predict():
             z = rotvec_to_dcm(rng.normal(0, 1e-3, (n, 3))) @ C
         else:
             z = rng.normal(0, 1, (n, 3))
-        dz, H = predict_batch(kind, E.WGS84, z, lever, pos, v, C, w, a, tau)
+        dz, H, Jw = predict_batch(kind, E.WGS84, z, lever, pos, v, C, w, a, tau)
         for k in range(n):
             m = aiding.Measurement(kind, 1.0, z[k], np.eye(3), lever[k])
             dz_ref, H_ref = aiding.predict(m, E.WGS84, pos[k], v[k], C[k], w[k], a[k], tau[k])
             np.testing.assert_allclose(dz[k], dz_ref, rtol=1e-12, atol=1e-12)
             np.testing.assert_allclose(H[k], H_ref, rtol=1e-12, atol=1e-15)
+            np.testing.assert_allclose(Jw[k], aiding.rate_jacobian(m, C[k], w[k], tau[k]), rtol=1e-12, atol=1e-15)
+
+
+def test_body_rates_match_body_rate_module_and_finite_differences():
+    """The vectorised compensated rate and its sensor Jacobian: with ``s_g = 0`` the rate is
+    :func:`body_rate.rate` of the compensated window and ``G`` is minus
+    :func:`body_rate.sensitivity` (diagonal M entries as scale factors); with ``s_g != 0``
+    every column equals central differences of the rate (the map is exactly as written)."""
+    from compensation import body_rate
+    from compensation._smoother_factors import body_rates
+
+    rng = np.random.default_rng(5)
+    dtheta, _, dt, R = _synthetic(n=200, p=3)
+    t = rng.uniform(0.05, 0.9, 4)
+    loc = [body_rate.locate(tk, 0.0, dt, len(dtheta)) for tk in t]
+    taps = np.array([body_rate.weights(x) for _, x in loc])
+    win = np.array([f for f, _ in loc])[:, None] + np.arange(taps.shape[1])
+    bg = rng.normal(0, 1e-5, (4, 3))
+    K = rng.normal(0, 1e-5, (3, 3))
+    w, G = body_rates(dtheta[win], R[win], taps, dt, bg, np.zeros(3), K)
+    pairs = np.array([(0, 0), (1, 1), (2, 2)])
+    for k in range(4):
+        dth = dtheta[win[k]] - bg[k] * dt - np.einsum("mjq,jq->mj", R[win[k]], K)
+        np.testing.assert_allclose(w[k], body_rate.rate(dth, taps[k], dt), rtol=1e-13, atol=1e-15)
+        D = body_rate.sensitivity(dth, R[win[k]], taps[k], dt, pairs, np.eye(3))
+        np.testing.assert_allclose(G[k][:, [0, 1, 2, 6, 7, 8] + list(range(9, 18))], -D, rtol=1e-13, atol=1e-15)
+        assert np.all(G[k][:, 3:6] == 0.0)
+    sg = np.array([2e-4, -1e-4, 3e-4])
+    w, G = body_rates(dtheta[win], R[win], taps, dt, bg, sg, K)
+    for col, h in [(c, 1e-6) for c in range(3)] + [(c, 1e-6) for c in range(6, 9)] + [(c, 1e-8) for c in range(9, 18)]:
+        def f(sign):
+            bg2, sg2, K2 = bg.copy(), sg.copy(), K.copy()
+            if col < 3:
+                bg2[:, col] += sign * h
+            elif col < 9:
+                sg2[col - 6] += sign * h
+            else:
+                K2.ravel()[col - 9] += sign * h
+            return body_rates(dtheta[win], R[win], taps, dt, bg2, sg2, K2)[0]
+        fd = (f(1.0) - f(-1.0)) / (2 * h)
+        np.testing.assert_allclose(G[:, :, col], fd, rtol=1e-6, atol=1e-9 * np.abs(G[:, :, col]).max())
+
+
+@pytest.mark.parametrize("kind", ["gnss_velocity", "gnss_position", "attitude"])
+def test_measurement_sensor_jacobian_matches_finite_differences(kind):
+    """The whitened rows of an aiding measurement 33 samples after its keyframe, on a 1.8 m
+    lever arm, against central differences of the whole chain (partial preintegration from
+    the keyframe, compensated body rate at the measurement time from its window, model of
+    :func:`aiding.predict`): the keyframe's gyro-bias columns and every scale-factor and K
+    column agree to 1e-5 of the largest block entry (the rate noise term, which only
+    re-weights, is zero here). The measurement is on an IMU epoch: between epochs
+    :func:`aiding.predict`'s ``H`` leaves out the attitude dependence of the carry ``a_n tau``
+    (first order in ``tau``; 0.7% of the bias columns of a velocity row at 0.3 samples here)."""
+    from compensation import body_rate
+    from compensation._smoother_factors import body_rates, imu_predict, measurement_factors
+
+    dtheta, dv, dt, R = _synthetic()
+    kf = np.array([0, 150, 400], dtype=np.int64)
+    k_m, t_m = 183, 183 * dt
+    q_idx, q_int = np.array([150, 183, 400]), np.array([0, 1, 1])
+    first, x = body_rate.locate(t_m, 0.0, dt, len(dtheta))
+    taps = body_rate.weights(x)[None]
+    win = first + np.arange(taps.shape[1])[None]
+    # positions on the flat Earth for the position rows (latitude in float64 resolves 1e-9 m,
+    # too coarse for central differences of a 1e-9 m response)
+    earth = E.FlatEarth() if kind == "gnss_position" else E.WGS84
+    pos = np.array([[10.0, -5.0, -100.0]]) if kind == "gnss_position" else np.array([[np.radians(45.0), np.radians(7.0), 100.0]])
+    v = np.array([[3.0, -1.0, 0.2]])
+    C = euler_to_dcm(np.array([[0.1, -0.2, 0.7]]))
+    lever = np.array([[0.3, -0.5, 1.8]])
+    Rm = np.eye(3)[None] * 1e-4
+
+    def partial(bg, sg, K):
+        bgs, bas = np.tile(bg, (2, 1)), np.zeros((2, 3))
+        pre = preintegrate(dtheta, dv, dt, R, kf, bgs, bas, sg, K, q_idx, q_int, 1e-12, 1e-8, False, True)
+        return tuple(a[1:2] for a in pre[:6])
+
+    def rows(bg, sg, K):
+        pm = partial(bg, sg, K)
+        w, G = body_rates(dtheta[win], R[win], taps, dt, bg[None], sg, K)
+        return measurement_factors(kind, earth, z, Rm, lever, np.array([t_m - k_m * dt]), pos, v, C, pm,
+                                   np.array([(k_m - 150) * dt]), w, G, np.zeros(1), dv[k_m:k_m + 1] / dt, True)
+
+    bg, sg = np.array([1e-6, -2e-6, 3e-6]), np.array([1e-4, -2e-4, 3e-4])
+    K = np.array([[-1e-5, 2e-7, 1e-7], [-2e-5, 1e-7, -3e-7], [-1.5e-5, 5e-8, 2e-7]])
+    # a measurement near the prediction (the residual models are linearised at small errors)
+    pos_k, v_k, C_k = imu_predict(earth, pos, v, C, *partial(bg, sg, K)[:5], np.array([(k_m - 150) * dt]))
+    if kind == "gnss_position":
+        z = pos_k + C_k[0] @ lever[0] + np.array([0.01, -0.02, 0.01])
+    elif kind == "attitude":
+        z = rotvec_to_dcm(np.array([[1e-6, -2e-6, 5e-7]])) @ C_k
+    else:
+        z = v_k + np.array([[0.01, -0.02, 0.01]])
+    Ax, As, _ = rows(bg, sg, K)
+    an = np.concatenate([Ax[0][:, 9:12], As[0]], axis=1)
+    fd = np.empty_like(an)
+    for col in range(an.shape[1]):
+        h = 1e-6 if col < 6 else 1e-8
+        def r(sign):
+            bg2, sg2, K2 = bg.copy(), sg.copy(), K.copy()
+            if col < 3:
+                bg2[col] += sign * h
+            elif col < 6:
+                sg2[col - 3] += sign * h
+            else:
+                K2.ravel()[col - 6] += sign * h
+            return rows(bg2, sg2, K2)[2][0]
+        fd[:, col] = (r(1.0) - r(-1.0)) / (2 * h)
+    for blk in (slice(0, 3), slice(3, 6), slice(6, 15)):
+        scale = np.abs(an[:, blk]).max()
+        assert scale > 0.0
+        assert np.abs(fd[:, blk] - an[:, blk]).max() < 1e-5 * scale, (blk, fd[:, blk], an[:, blk])
 
 
 # ----------------------------------------------------------------------------- solver pieces
@@ -385,3 +498,89 @@ def test_lab_calibration_K1_from_measured_regressors():
     k_true, k_hat, k_sig = res.K_true[0, 0], res.K_hat[0, 0], res.K_sigma[0, 0]
     assert abs(k_hat - k_true) < 0.02 * abs(k_true), (k_hat, k_true)
     assert abs(k_hat - k_true) < 3 * k_sig, (k_hat, k_true, k_sig)
+
+
+# ----------------------------------------------------------------------------- scenarios over seeds
+SCENARIO_SEEDS = list(range(10)) if FULL else [0, 1]
+
+
+def _scenario_runs(name):
+    """The smoother as the runner runs it (``ins_sim.experiment.runner``: tuning, measured
+    regressors with the fixed-point pass) on ``name`` with the scenario seed replaced per run;
+    reduced: ``[quick]`` windows at the scenario's own nav rate."""
+    from dataclasses import replace
+
+    from ins_sim.experiment import runner
+    from ins_sim.experiment.scenario import load_scenario
+
+    base = load_scenario(name)
+    out = []
+    for seed in SCENARIO_SEEDS:
+        sc = load_scenario(name, quick=not FULL).with_seed(100 + seed)
+        sc = replace(sc, nav_rate_hz=base.nav_rate_hz)
+        traj = runner.trajectory_of(sc)
+        imu, _ = runner.simulate(sc, False, traj)
+        meas = runner.simulate_aiding(sc, traj, traj.earth)
+        k0, k1 = (runner.index_of(imu, t) for t in (sc.calibration_start_s, sc.calibration_end_s))
+        cal = imu.slice(k0, min(imu.n_intervals, k1 + runner.MARGIN_INTERVALS))
+        out.append(runner.run_smoother(sc, cal, meas, runner.true_state(imu, k0), traj.earth))
+    return out
+
+
+def _lab_runs():
+    """lab-calibration (tests/lab_data.py): attitude reference 100 Hz, zero velocity 10 Hz,
+    measured regressors; reduced: the first 20 s (x vibration), full: the 180 s calibration."""
+    from compensation.ekf import EkfConfig
+    from ins_sim.sensors.config import DEG_PER_SQRT_H
+
+    out = []
+    for seed in SCENARIO_SEEDS:
+        imu, ms, _, cfg = lab_record(seed, 180.0 if FULL else 20.0)
+        g = cfg.gyros[0]
+        sm = BatchSmoother(SmootherConfig.from_ekf(EkfConfig(
+            arw_rad_per_sqrt_s=g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H, gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC,
+            sigma_gyro_bias0_rad_per_s=3 * 0.005 * np.pi / 180 / 3600)), E.WGS84)
+        out.append(sm.run(imu, ms, NavState(0.0, imu.pos[0], imu.v_n[0], imu.C_nb[0])))
+    return out
+
+
+def _seed_statistics(runs):
+    """Normalised K errors (seeds, 3, p) and spread across seeds over the mean sigma (3, p)."""
+    z = np.array([(r.K_hat - r.K_true) / r.K_sigma for r in runs])
+    K = np.array([r.K_hat for r in runs])
+    return z, K.std(axis=0, ddof=1) / np.mean([r.K_sigma for r in runs], axis=0)
+
+
+def _post_fit_nis_below_dim(runs):
+    """Post-fit NIS: its mean per kind is ``3 - influence`` (module docstring of the smoother),
+    so below 3 up to the chi-square spread of the mean, and not far below (the influences sum
+    to the number of variables, a small share of the rows)."""
+    for kind in runs[0].nis:
+        q = np.concatenate([r.nis[kind] for r in runs])
+        assert np.all(q >= 0.0)
+        assert 3.0 - 0.5 < q.mean() < 3.0 + 3.0 * np.sqrt(6.0 / len(q)), (kind, q.mean(), len(q))
+
+
+_LAB_OPEN = pytest.mark.xfail(strict=True, reason="open (issue 5): the smoother estimates gyro scale factors but not "
+                              "the preset's 3-5 arcsec axis misalignments, which the 0.1 arcsec reference resolves: full "
+                              "size 38% of the pairs within 2 sigma, cross coefficients at 5-10 sigma; with the "
+                              "misalignments zeroed 89% (4 seeds); reduced 7/9")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [pytest.param("lab-calibration", marks=_LAB_OPEN), "sculling-lever-arm-amplified"])
+def test_scenario_K_within_2_sigma_over_seeds(name):
+    """Issue-5 acceptance on the shipped scenarios, estimated regressors: K within 2 sigma for
+    >= 90% of the coefficient-seed pairs; with >= 10 seeds (INS_SIM_FULL=1) the spread of the
+    data-determined coefficients across seeds within 30% of the reported sigma; chi2/dof and
+    the post-fit NIS per kind consistent with the model."""
+    runs = _lab_runs() if name == "lab-calibration" else _scenario_runs(name)
+    z, ratio = _seed_statistics(runs)
+    assert np.mean(np.abs(z) < 2.0) >= 0.9, z
+    chi2, dof = sum(r.chi2 for r in runs), sum(r.dof for r in runs)
+    assert abs(chi2 / dof - 1.0) < 3.0 * np.sqrt(2.0 / dof) + 0.15, chi2 / dof
+    _post_fit_nis_below_dim(runs)
+    if len(runs) >= 10:
+        det = np.all([r.K_sigma < 0.1 * np.abs(r.K_true) for r in runs], axis=0)  # determined to 10%
+        assert np.any(det)
+        assert np.all(np.abs(ratio[det] - 1.0) < 0.3), ratio
