@@ -165,9 +165,23 @@ def simulate_aiding(sc: Scenario, traj, earth: EarthModel) -> list:
 
 
 # ---------------------------------------------------------------------------- estimators
+def _accel_bias_like_ug(a) -> float:
+    """1-sigma of what an accelerometer's estimated bias has to absorb, ug: the turn-on draw,
+    the bias instability, and, under gravity, its scale-factor error and axis misalignment
+    (``eps g``, ``delta g``: the estimators have no states for them; on the sculling scenario
+    a 50 ppm z scale factor left out of the prior pushed 50 ug of vertical error into K1x,
+    -0.9%, 3 sigma)."""
+    mis_rad = max(abs(v) for v in a.axis_misalignment_arcsec) * ARCSEC
+    return math.sqrt(a.bias_repeatability_ug**2 + a.bias_instability_ug**2 + a.scale_factor_error_ppm**2
+                     + (mis_rad * 1e6) ** 2)
+
+
 def tuning(sc: Scenario, imu: ImuData) -> dict:
     """Estimator design from the sensor specification: noise densities, quantum, priors
-    (3 x the configured 1-sigma spreads). K, prior mean 0: K1 sigma 3 x the largest nominal
+    (the configured 1-sigma spreads of the turn-on draws, so that the estimators' covariance
+    predicts the spread of their estimates over seeds; fixed per-unit errors such as the
+    scale factors: their largest magnitude; accelerometer biases: :func:`_accel_bias_like_ug`).
+    K, prior mean 0: K1 sigma 3 x the largest nominal
     ``1/omega_n^2`` of the triad's flexures (PHYSICS.md §2.1; times the scenario's
     amplification), the rigid cross terms K2, K3 (``~ theta K1``, dither-axis misalignment
     ``theta`` ~20") 1e-3 of that. Shared by the EKF and the smoother so both see the same
@@ -177,15 +191,15 @@ def tuning(sc: Scenario, imu: ImuData) -> dict:
     a = max(cfg.accels, key=lambda x: x.vrw_m_per_s_per_sqrt_h)
     kind = imu.metadata.get("dynamic_error_model", "none")
     sigma_k1 = 3.0 * sc.amplification * max(1.0 / (2.0 * math.pi * x.natural_frequency_hz) ** 2 for x in cfg.gyros)
-    sf = 3.0 * max(max(abs(x.scale_factor_error_ppm) for x in cfg.gyros), 1.0) * 1e-6
+    sf = max(max(abs(x.scale_factor_error_ppm) for x in cfg.gyros), 1.0) * 1e-6
     return dict(
         dynamic_error=None if kind == "none" else kind,
         coning=sc.coning,
         arw_rad_per_sqrt_s=max(g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H, 1e-9),
         vrw_m_per_s_per_sqrt_s=max(a.vrw_m_per_s_per_sqrt_h * M_PER_S_PER_SQRT_H, 1e-6),
         gyro_quantum_rad=max(x.scale_factor_arcsec_per_pulse for x in cfg.gyros) * ARCSEC,
-        sigma_gyro_bias0_rad_per_s=3.0 * max(max(x.bias_repeatability_deg_per_h for x in cfg.gyros), 1e-4) * DEG_PER_H,
-        sigma_accel_bias0_m_per_s2=3.0 * max(max(x.bias_repeatability_ug for x in cfg.accels), 1.0) * UG,
+        sigma_gyro_bias0_rad_per_s=max(max(x.bias_repeatability_deg_per_h for x in cfg.gyros), 1e-4) * DEG_PER_H,
+        sigma_accel_bias0_m_per_s2=max(max(_accel_bias_like_ug(x) for x in cfg.accels), 1.0) * UG,
         sigma_gyro_matrix0=sf,
         sigma_scale_factor0=sf,
         sigma_K0_s2=sigma_k1,
