@@ -83,6 +83,8 @@ from .results import EstimationResult
 
 log = logging.getLogger(__name__)
 
+#: Relative move of K (to the largest |K1|) that recomputes the fixed-point regressors.
+REGRESSOR_K_STEP = 1e-4
 #: Internal scaling of the sensor states (state = physical value / scale).
 STATE_SCALES = {"b_g": 1e-7, "b_a": 1e-4, "M": 1e-6, "K": 1e-7}
 #: Gyro error matrix entries estimated for each ``gyro_errors`` option.
@@ -228,6 +230,7 @@ class _Run:
     consecutive: int = 0
     imu: ImuData | None = None
     R_given: np.ndarray | None = None
+    K_regressors: np.ndarray | None = None
     R_raw: np.ndarray | None = None
     angle: np.ndarray = field(default_factory=lambda: np.zeros(3))
     lo: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -249,7 +252,7 @@ class _Run:
 
 #: ``_Run`` fields an update interval changes: lists (truncated on restore) and small values (copied)
 _RUN_LISTS = ("idx", "pos", "v", "C", "P_att", "sigma", "K_t", "K_hist", "K_sigma", "rejected")
-_RUN_SMALL = ("b_g", "b_a", "M", "K", "state", "k", "last_acc", "consecutive", "angle", "lo", "hi", "lo_u", "hi_u")
+_RUN_SMALL = ("b_g", "b_a", "M", "K", "K_regressors", "state", "k", "last_acc", "consecutive", "angle", "lo", "hi", "lo_u", "hi_u")
 
 
 class AugmentedEkf:
@@ -382,13 +385,13 @@ class AugmentedEkf:
     def _snapshot(self, run: _Run) -> dict:
         """What an update interval changes in ``run`` (for the iterated update)."""
         lists = {k: len(getattr(run, k)) for k in _RUN_LISTS}
-        return {"x": run.kf.x.copy(), "P": run.kf.P.copy(), "sd": copy.deepcopy(run.sd, {id(run.sd.earth): run.sd.earth}),
+        return {"x": run.kf.x.copy(), "P": run.kf.P.copy(), "sd": run.sd.copy(),
                 "small": {k: copy.copy(getattr(run, k)) for k in _RUN_SMALL}, "lists": lists,
                 "nis": {k: len(v) for k, v in run.nis.items()}}
 
     def _restore(self, run: _Run, snap: dict) -> None:
         run.kf.x, run.kf.P = snap["x"].copy(), snap["P"].copy()
-        run.sd = copy.deepcopy(snap["sd"], {id(snap["sd"].earth): snap["sd"].earth})
+        run.sd = snap["sd"].copy()
         for k, v in snap["small"].items():
             setattr(run, k, copy.copy(v))
         for k, n in snap["lists"].items():
@@ -419,6 +422,12 @@ class AugmentedEkf:
         if not np.any(K):
             R = run.R_raw[start:stop]
             return R, R
+        # the regressors' linearisation point moves only when K has moved by REGRESSOR_K_STEP
+        # of the largest |K1| (a kernel change of REGRESSOR_K_STEP |K1| (2 pi f)^2 < 3e-5 at K x100)
+        if run.K_regressors is None or run.K_regressors.shape != K.shape or \
+                np.max(np.abs(K - run.K_regressors)) > REGRESSOR_K_STEP * np.max(np.abs(K[:, 0])):
+            run.K_regressors = K
+        K = run.K_regressors
         pad = 2 * FIR_HALF_LENGTH + 2
         lo, hi = max(0, start - pad), min(imu.n_intervals, stop + pad)
         try:
@@ -471,8 +480,11 @@ class AugmentedEkf:
     def _update(self, run: _Run, m: aiding.Measurement) -> np.ndarray | None:
         """Gate, update, feed back (module docstring); the K correction applied (None if gated)."""
         c, kf, st = self.config, run.kf, run.state
-        omega_b, D, var_omega = self._rate_at(run, m.t)
         tau = m.t - st.t
+        if m.kind == "attitude" or (m.kind != "zupt" and np.any(m.lever_arm_b)):
+            omega_b, D, var_omega = self._rate_at(run, m.t)
+        else:  # the model does not use the rate (no lever arm): rate_jacobian is zero
+            omega_b, D, var_omega = np.zeros(3), np.zeros((3, self.n - N_NAV)), 0.0
         dz, H_nav = aiding.predict(m, self.earth, st.pos, st.v_n, st.C_nb, omega_b, run.last_acc, tau)
         J = aiding.rate_jacobian(m, st.C_nb, omega_b, tau)
         H = np.zeros((3, self.n))

@@ -57,6 +57,7 @@ so that a static or slowly turning system does not collect a systematic rounding
 """
 from __future__ import annotations
 
+import copy
 import functools
 from dataclasses import dataclass
 from fractions import Fraction
@@ -267,6 +268,13 @@ class Strapdown:
     def state(self) -> NavState:
         """State at the last update epoch (pending samples are not included)."""
         return NavState(self._t0 + self._n_used * self.dt, self._pos.copy(), self._v.copy(), quat_to_dcm(self._q))
+
+    def copy(self) -> "Strapdown":
+        """An independent integrator in the same state (the Earth model and tables shared)."""
+        out = copy.copy(self)
+        for name in ("_q", "_v", "_pos", "_pending_dtheta", "_pending_dv"):
+            setattr(out, name, getattr(self, name).copy())
+        return out
 
     def correct(self, phi_n: np.ndarray, dv_n: np.ndarray, pos: np.ndarray) -> None:
         """Closed-loop feedback at the current epoch: remove an estimated attitude error

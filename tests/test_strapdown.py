@@ -192,6 +192,26 @@ def test_chunked_run_equals_one_shot(coning, backend):
     np.testing.assert_array_equal(st.v_n, whole.v_n[-1])
 
 
+def test_copy_continues_identically_and_independently():
+    """A copy taken at an update epoch continues exactly as the original, correcting the copy
+    leaves the original untouched, and a copy with a pending sample carries it."""
+    dt = 0.01
+    dtheta, dv = _random_motion(201, dt, seed=3)
+    sd = Strapdown(NavState(0.0, LLA0, np.array([50.0, 5.0, -1.0]), C0), dt, WGS84, "two-sample")
+    sd.run(dtheta[:100], dv[:100])
+    before = sd.state
+    other = sd.copy()
+    other.correct(np.full(3, 1e-3), np.ones(3), before.pos + 1e-6)
+    np.testing.assert_array_equal(sd.state.C_nb, before.C_nb)
+    np.testing.assert_array_equal(sd.state.v_n, before.v_n)
+    sd.run(dtheta[100:101], dv[100:101])
+    assert sd.n_pending == 1
+    twin = sd.copy()
+    a, b = sd.run(dtheta[101:], dv[101:]), twin.run(dtheta[101:], dv[101:])
+    for name in ("t", "pos", "v_n", "C_nb"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+
+
 # --- closed-form motions --------------------------------------------------------------------
 
 @pytest.mark.parametrize("coning", list(CONING_SAMPLES))
