@@ -252,3 +252,36 @@ def test_gauss_rule_sizing_integrates_tones_at_the_margin_frequency(w_h):
             assert abs(quad - exact) <= T.GAUSS_TOL + 4e-16 * n * n_sub, (w_h, n, n_sub, frac, p)
     if n > 4:  # and it is the fewest nodes that meet the bound
         assert T._gauss_error_bound(n - 1, T.GAUSS_MARGIN * w_h / n_sub) > T.GAUSS_TOL
+
+
+@pytest.mark.parametrize("w_r, order", [(0.05, 0), (0.47, 1), (0.94, 2), (3.0, 4)])
+def test_tone_taylor_degree_is_the_fewest_meeting_its_bound(w_r, order):
+    """The degree bounds the Lagrange remainder of derivative ``order`` relative to the tone's
+    scale, (w r)^(D+1-order) / (D+1-order)!, by TONE_TAYLOR_TOL, and D - 1 would not."""
+    d = T.tone_taylor_degree(w_r, order)
+    bound = lambda deg: w_r ** (deg + 1 - order) / factorial(deg + 1 - order)
+    assert bound(d) <= T.TONE_TAYLOR_TOL < bound(d - 1)
+    # and the polynomial meets it: Taylor series of sin about 0.3 at offset r = 1 (w = w_r)
+    x = np.linspace(-1.0, 1.0, 9)
+    k = np.arange(d + 1)
+    coef = T._signed_tone_coefficients(np.array([1.0]), np.array([w_r]), d)[0]
+    cyc = np.where(k % 2 == 0, np.sin(0.3), np.cos(0.3))
+    deriv = np.polynomial.polynomial.polyder(coef * cyc, order) if order else coef * cyc
+    exact = w_r**order * np.sin(w_r * x + 0.3 + order * np.pi / 2)
+    assert np.abs(np.polynomial.polynomial.polyval(x, deriv) - exact).max() <= 2e-15 * max(1.0, w_r) ** order
+
+
+@pytest.mark.parametrize("name", ["field-isolator", "sculling-lever-arm", "vibration-sweep"])
+def test_node_tone_polynomials_match_direct_tone_sums(name, monkeypatch):
+    """Quadrature nodes take their tone sums from per-interval Taylor polynomials; with them
+    disabled (direct sums of every tone) the increments agree to round-off."""
+    traj = Trajectory.from_catalogue(name)
+    t0 = 0.55 * traj.duration_s
+    chunk = traj.motion(t0, 40, 0.0025)
+    w_r = 2.0 * np.pi * traj.program.f_max_hz(t0, t0 + 0.1) * 0.0025 / 2.0
+    assert traj._w_h(chunk.t) > T.HERMITE_MAX_WH and T.tone_taylor_degree(w_r, 3) is not None  # polynomials used
+    monkeypatch.setattr(T, "TONE_TAYLOR_MAX_DEGREE", -1)
+    assert T.tone_taylor_degree(0.5, 0) is None
+    direct = traj.motion(t0, 40, 0.0025)
+    for a, b in ((chunk.dtheta_b, direct.dtheta_b), (chunk.dv_b, direct.dv_b)):
+        assert np.abs(a - b).max() <= 4e-15 * np.abs(b).max(), name

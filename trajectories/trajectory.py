@@ -28,7 +28,13 @@ How the truth is made exact and independent of any strapdown discretisation:
    2e-16, on equal sub-intervals only beyond 100 nodes (relative quadrature error below
    2e-16 for content up to ``2 f_max``). Node ``m`` is at ``t_i + h_i u_m`` and the tone
    phases there are ``(w t_i + p) + w h_i u_m`` by angle addition (:func:`.profiles.tones`),
-   the ``(sin, cos)(w t_i + p)`` shared with the grid point. The only inexactness is where a sample interval straddles a knot strictly
+   the ``(sin, cos)(w t_i + p)`` shared with the grid point. Where it costs less
+   (:func:`_taylor_pays`: many tones, e.g. random vibration), each tone group's sum is
+   expanded once per interval in a Taylor polynomial about ``t_i + c0`` (phases by angle
+   addition) of the degree :func:`tone_taylor_degree` whose Lagrange remainder,
+   ``a w^k (w r)^(D+1-k) / (D+1-k)!`` for derivative ``k`` at offsets up to ``r``, is below
+   ``TONE_TAYLOR_TOL = 1e-17`` of the tone's scale, and the nodes evaluate the polynomial.
+   The only inexactness is where a sample interval straddles a knot strictly
    inside it (a jump in the fourth derivative of a C3 profile): a relative error of order
    ``(h/T_ramp)^5``, ~1e-12 for 200 Hz and 1 s ramps.
 
@@ -57,10 +63,10 @@ from ins_sim.rotations import skew
 
 from . import earth_jets as EJ
 from . import jet as J
-from ._kernels import _body_kernel, _hermite_increments, _path_kernel, _rates_kernel, _tone_phases
+from ._kernels import _body_kernel, _hermite_increments, _path_kernel, _rates_kernel, _tone_phases, _tone_taylor
 from .jet import Jet
 from .profiles import RAMP_MAX_ORDER, RAMP_TABLE
-from .program import G0_BANK, AxisRotation, ConingRotation, LinearOffset, Program, compile_spec
+from .program import G0_BANK, AxisRotation, LinearOffset, Program, compile_spec
 from .spec import MotionSpec, load_spec
 
 #: Gauss-Legendre sizing (module docstring, step 4): relative error bound, frequency margin
@@ -68,6 +74,12 @@ from .spec import MotionSpec, load_spec
 GAUSS_TOL = 2e-16
 GAUSS_MARGIN = 2.0
 GAUSS_MAX_NODES = 100
+#: Per-interval Taylor polynomials of the tone sums at quadrature nodes (module docstring,
+#: step 4): truncation bound relative to each tone's scale, and largest degree.
+TONE_TAYLOR_TOL = 1e-17
+TONE_TAYLOR_MAX_DEGREE = 40
+#: Operations per tone and node of a direct tone sum, relative to one Taylor multiply-add.
+TONE_DIRECT_COST = 12
 
 
 def _gauss_error_bound(n: int, wh: float) -> float:
@@ -102,16 +114,70 @@ def _gauss_rule(n: int, n_sub: int) -> tuple[np.ndarray, np.ndarray]:
 class _Phases:
     """Tone phases ``(sin, cos)(w t_base + p)`` of the tone terms active on a chunk
     (:func:`._kernels._tone_phases`), shared between the grid and its quadrature nodes;
-    ``cols[id(term)]`` is the term's column range."""
+    ``cols[id(term)]`` is the term's column range, ``coef`` the transposed coefficients
+    ``(k, j)`` of :func:`_signed_tone_coefficients`."""
 
     cols: dict
     w: np.ndarray
     coef: np.ndarray
     p: np.ndarray
     sc: np.ndarray
+    amp: np.ndarray
 
     def rows(self, idx) -> "_Phases":
-        return _Phases(self.cols, self.w, self.coef, self.p, np.ascontiguousarray(self.sc[idx]))
+        return _Phases(self.cols, self.w, self.coef, self.p, np.ascontiguousarray(self.sc[idx]), self.amp)
+
+    def group(self, term) -> int:
+        """Index of ``term`` among the tone groups (:meth:`groups`)."""
+        return sorted(self.cols.values()).index(self.cols[id(term)])
+
+    def groups(self) -> np.ndarray:
+        """Column ranges ``(lo, hi)`` of the tone terms, in column order."""
+        return np.array(sorted(self.cols.values()), dtype=np.int64).reshape(-1, 2)
+
+    def taylor(self, c0: float, degree: int) -> np.ndarray:
+        """Per base time and tone group, the Taylor coefficients (degree ``degree``) of the
+        group's tone sum about ``t_base + c0`` (:func:`._kernels._tone_taylor`)."""
+        arg = self.w * c0
+        out = np.empty((self.sc.shape[0], len(self.cols), degree + 1))
+        coef_t = np.ascontiguousarray(_signed_tone_coefficients(self.amp, self.w, degree).T)
+        _tone_taylor(self.sc, coef_t, np.cos(arg), np.sin(arg), self.groups(), out)
+        return out
+
+
+def _signed_tone_coefficients(amp: np.ndarray, w: np.ndarray, order: int) -> np.ndarray:
+    """``coef[j, k] = s_k a_j w_j^k / k!``, ``s_k = +1, +1, -1, -1`` for ``k mod 4 = 0..3``:
+    the Taylor coefficient ``k`` of ``a sin(w t + p)`` is ``coef[j, k]`` times the sine
+    (even ``k``) or cosine (odd ``k``) of the phase (:func:`.profiles.tones`)."""
+    k = np.arange(order + 1)
+    mag = np.cumprod(np.concatenate([np.ones((len(w), 1)), w[:, None] / k[None, 1:]], axis=1), axis=1)
+    return np.ascontiguousarray(amp[:, None] * mag * np.where(k % 4 < 2, 1.0, -1.0)[None, :])
+
+
+def _taylor_pays(n_tones: int, n_groups: int, n_nodes: int, degree: int, order: int) -> bool:
+    """Whether per-interval Taylor polynomials (:func:`._kernels._tone_taylor`, one
+    multiply-add per tone and degree, then Horner per node, group and order) cost less than
+    summing every tone at every node (:func:`._kernels._tone_sum`: an angle addition and a
+    multiply-add per order, ~``TONE_DIRECT_COST`` operations)."""
+    taylor = (degree + 1) * (n_tones + n_nodes * n_groups * (order + 1))
+    return taylor < TONE_DIRECT_COST * n_nodes * n_tones
+
+
+def tone_taylor_degree(w_r: float, order: int) -> int | None:
+    """Degree ``D`` of the per-interval Taylor polynomial of a tone sum (module docstring,
+    step 4) for ``w_r = w_max r`` (``r`` the largest node offset from the centre) so that
+    derivative ``order`` is within ``TONE_TAYLOR_TOL`` of the tone's own scale: the Lagrange
+    remainder of the ``k``-th derivative, ``a w^k (w r)^(D+1-k) / (D+1-k)!``, relative to
+    ``a w^k``. ``None`` beyond ``TONE_TAYLOR_MAX_DEGREE`` (tones are then summed directly)."""
+    term, n = 1.0, 0
+    while True:
+        n += 1
+        term *= w_r / n
+        if term <= TONE_TAYLOR_TOL:
+            d = n - 1 + order
+            return d if d <= TONE_TAYLOR_MAX_DEGREE else None
+        if n + order > TONE_TAYLOR_MAX_DEGREE:
+            return None
 
 
 def _hermite_weights(m: int = 4) -> tuple[np.ndarray, np.ndarray]:
@@ -375,14 +441,25 @@ class Trajectory:
                 phases = self._phases(t_base, t_lo, t_hi)
             tau0 = np.ascontiguousarray(tau[0])
             arg = phases.w[:, None] * tau0[None, :]
-            off_i = np.array([phases.cols[id(o)] for o in offs], dtype=np.int64).reshape(-1, 2)
+            c0, degree = 0.0, None
+            if split is not None and len(phases.w):  # nodes: tone sums by per-interval Taylor polynomials
+                c0 = 0.5 * (float(tau.min()) + float(tau.max()))
+                order = max(p_att, q_pos if has_offsets else 0)
+                w_r = float(np.abs(phases.w).max()) * 0.5 * float(tau.max() - tau.min())
+                degree = tone_taylor_degree(w_r, order)
+                if degree is not None and not _taylor_pays(len(phases.w), len(phases.cols), tau.shape[1],
+                                                           degree, order):
+                    degree = None
+            poly = np.zeros((1, 1, 1)) if degree is None else phases.taylor(c0, degree)
+            off_i = np.array([phases.cols[id(o)] + (phases.group(o),) for o in offs], dtype=np.int64).reshape(-1, 3)
             off_f = np.array([(o.window.start, o.window.end, o.ramp_s) for o in offs], dtype=float).reshape(-1, 3)
             off_axis = np.array([o.axis for o in offs], dtype=float).reshape(-1, 3)
             c_nb = np.empty_like(c_out)
             pos_b = np.empty((q_pos + 1, 3, n_s)) if has_offsets else pos_out
             v_b = np.empty((q_v + 1, 3, n_s)) if has_offsets else v_out
             _body_kernel(t, tau.shape[1], np.ascontiguousarray(tau), tau0, phases.sc, phases.w, phases.coef,
-                         np.cos(arg), np.sin(arg), *self._ops_arrays(ops, phases), off_i, off_f, off_axis,
+                         np.cos(arg), np.sin(arg), poly, degree is not None, c0, *self._ops_arrays(ops, phases),
+                         off_i, off_f, off_axis,
                          prog.lever_arm_b.astype(float), bool(np.any(prog.lever_arm_b != 0.0)), RAMP_TABLE,
                          p_att, q_pos, q_v, has_offsets, wgs84, _EARTH_CONSTS, c_out, pos_out, c_nb, pos_b, v_b)
             pos_arr, v_arr = pos_b, v_b
@@ -410,12 +487,11 @@ class Trajectory:
         return [x for x in rots + list(prog.offsets) if x.window.overlaps(t_lo, t_hi)]
 
     @staticmethod
-    def _tone_coefficients(term) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(w, coef, p)`` with ``coef[j, k] = a_j w_j^k / k!`` (:func:`.profiles.tones`)."""
-        amp = term.tone_amplitude_m if isinstance(term, LinearOffset) else term.tone_a
+    def _tone_coefficients(term) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(w, coef, p, a)`` with ``coef`` as :func:`_signed_tone_coefficients`."""
+        amp = np.asarray(term.tone_amplitude_m if isinstance(term, LinearOffset) else term.tone_a, dtype=float)
         w = 2.0 * np.pi * np.asarray(term.tone_f, dtype=float)
-        coef = np.array([[a * wj**k / math.factorial(k) for k in range(RAMP_MAX_ORDER + 2)] for a, wj in zip(amp, w)])
-        return w, coef.reshape(-1, RAMP_MAX_ORDER + 2), np.asarray(term.tone_p, dtype=float)
+        return w, _signed_tone_coefficients(amp, w, RAMP_MAX_ORDER + 1), np.asarray(term.tone_p, dtype=float), amp
 
     def _phases(self, t_base: np.ndarray, t_lo: float, t_hi: float) -> _Phases:
         """Tone phases at ``t_base`` of the tone terms active on ``[t_lo, t_hi]``."""
@@ -426,10 +502,11 @@ class Trajectory:
         w = np.concatenate([d[0] for d in data]) if data else np.zeros(0)
         coef = np.concatenate([d[1] for d in data]) if data else np.zeros((0, RAMP_MAX_ORDER + 2))
         p = np.concatenate([d[2] for d in data]) if data else np.zeros(0)
+        amp = np.concatenate([d[3] for d in data]) if data else np.zeros(0)
         sc = np.empty((len(t_base), len(w), 2))
         if len(w):
             _tone_phases(np.ascontiguousarray(t_base), w, p, sc)
-        return _Phases(cols, w, np.ascontiguousarray(coef), p, sc)
+        return _Phases(cols, w, np.ascontiguousarray(coef.T), p, sc, amp)
 
     def _body_ops(self, t_lo: float, t_hi: float) -> tuple:
         """The rotation chain on ``[t_lo, t_hi]`` as :func:`._kernels._body_kernel` ops, the
@@ -452,7 +529,7 @@ class Trajectory:
     def _ops_arrays(items: list, phases: _Phases) -> tuple[np.ndarray, ...]:
         """Pack :meth:`_body_ops` into ``ops_i, ops_f, ops_m, ops_k, ops_k2, ramp_rows``."""
         n = len(items)
-        ops_i = np.zeros((n, 3), dtype=np.int64)
+        ops_i = np.zeros((n, 4), dtype=np.int64)
         ops_f = np.zeros((n, 5))
         ops_m = np.zeros((n, 3, 3))
         ops_k = np.zeros((n, 3, 3))
@@ -470,10 +547,10 @@ class Trajectory:
             ops_k[r] = skew(x.axis)
             ops_k2[r] = ops_k[r] @ ops_k[r]
             if kind == 1:
-                ops_i[r, 1:] = (len(ramp_rows), len(ramp_rows) + len(x.ramps))
+                ops_i[r, 1:3] = (len(ramp_rows), len(ramp_rows) + len(x.ramps))
                 ramp_rows += [(q.t0, q.duration, q.delta, q.n_int) for q in x.ramps]
             else:
-                ops_i[r, 1:] = phases.cols[id(x)]
+                ops_i[r, 1:] = phases.cols[id(x)] + (phases.group(x),)
                 ops_f[r, :3] = (x.window.start, x.window.end, x.ramp_s)
         return ops_i, ops_f, ops_m, ops_k, ops_k2, np.array(ramp_rows, dtype=float).reshape(-1, 4)
 
