@@ -363,7 +363,7 @@ class AugmentedEkf:
             self._propagate(run, imu, int(epoch))
             x_K = self._update(run, m)
             for _ in range(c.max_relinearizations if snap is not None else 0):
-                if x_K is None or not self._nonlinear(x_K, dt):
+                if x_K is None or not self._nonlinear(run, x_K, dt):
                     break
                 # iterated update (Gauss-Newton): the same interval again, linearised at the new K
                 K_lin = run.K.copy()
@@ -375,12 +375,16 @@ class AugmentedEkf:
         self._propagate(run, imu, k_end)
         return self._result(imu, run, time.perf_counter() - t_start)
 
-    def _nonlinear(self, x_K: np.ndarray, dt: float) -> bool:
-        """Whether a K correction changes the compensated regressors enough to relinearise:
-        ``|dK1| (2 pi f)^2``, the relative change of the compensation kernel at the top of the
-        regressors' band ``f = FIR_PASS / dt``, above ``relinearization_threshold``."""
+    def _nonlinear(self, run: _Run, x_K: np.ndarray, dt: float) -> bool:
+        """Whether a K correction calls for relinearising: it changes the compensated
+        regressors noticeably, ``|dK1| (2 pi f)^2`` (the relative change of the compensation
+        kernel at the top of the regressors' band, ``f = FIR_PASS / dt``) above
+        ``relinearization_threshold``, and it is larger than the posterior sigma of that K1 (the
+        large first corrections, not the steady trickle of later updates)."""
         w = 2.0 * np.pi * FIR_PASS / dt
-        return bool(np.max(np.abs(x_K[:, 0])) * w * w > self.config.relinearization_threshold)
+        sig = np.sqrt(np.diag(run.kf.P)[self.sl_K]).reshape(3, self.p)[:, 0] * STATE_SCALES["K"]
+        big = np.abs(x_K[:, 0]) > sig
+        return bool(np.any(big & (np.abs(x_K[:, 0]) * w * w > self.config.relinearization_threshold)))
 
     def _snapshot(self, run: _Run) -> dict:
         """What an update interval changes in ``run`` (for the iterated update)."""
