@@ -209,12 +209,16 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from . import bench
     from .experiment.report import format_table, table_rows
 
+    from dataclasses import replace
+
     scenarios = bench.resolve(args.scenario, args.quick)
     if args.estimator:
-        from dataclasses import replace
-
         chosen = () if args.estimator == ["none"] else tuple(e for e in args.estimator if e != "none")
         scenarios = [replace(sc, estimators=chosen) for sc in scenarios]
+    if args.sensor_mode:
+        scenarios = [replace(sc, sensor_mode=args.sensor_mode) for sc in scenarios]
+        for sc in scenarios:
+            sc.sensor_config()  # a physics-mode configuration the scenario cannot support: bad input now
     bar = _bar(len(scenarios), "bench", args.quiet or args.json)
 
     def tick(r):
@@ -371,6 +375,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--jobs", "-j", type=_positive_int, default=1, help="scenarios run in parallel processes")
     b.add_argument("--estimator", action="append", choices=["ekf", "smoother", "none"],
                    help="override the scenarios' estimators (repeatable; 'none': raw vs true-K only)")
+    b.add_argument("--sensor-mode", choices=["model", "physics"],
+                   help="override the scenarios' sensor mode (physics: dithered flexure and pulse counting at "
+                        "the counter rate, much slower)")
     _common(b)
     b.set_defaults(func=_cmd_bench)
 

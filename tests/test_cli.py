@@ -123,3 +123,19 @@ def test_bad_files_and_arguments_exit_2(tmp_path, capsys):
         with pytest.raises(SystemExit) as exc:  # argparse's own exit for malformed arguments
             main(argv)
         assert exc.value.code == EXIT_BAD_INPUT
+
+
+def test_bench_sensor_mode_override_runs_the_physics_gyros(tmp_path, capsys):
+    """``bench --sensor-mode physics`` runs a model-mode scenario with the dithered flexure and
+    pulse counting: the recorded sensor configuration says so and the true dynamic error is
+    the flexure's (not the analytic model's), with finite navigation errors."""
+    sc = tmp_path / "tiny.toml"
+    sc.write_text(TINY)
+    assert main(["bench", str(sc), "--sensor-mode", "physics", "--estimator", "none", "--json", "--quiet"]) == EXIT_OK
+    run = json.loads(capsys.readouterr().out)["runs"][0]
+    assert run["sensor_config"]["triad"]["mode"] == "physics"
+    fi = run["metrics"]["free_inertial"]["errors"]
+    assert all(math.isfinite(v) for e in fi.values() for v in e.values())
+    with pytest.raises(SystemExit) as exc:
+        main(["bench", str(sc), "--sensor-mode", "quantum", "--quiet"])
+    assert exc.value.code == EXIT_BAD_INPUT
