@@ -38,8 +38,13 @@ def run_seed(args: tuple[str, bool, int]) -> dict:
     k0, k1 = rn.index_of(imu, sc.calibration_start_s), rn.index_of(imu, sc.calibration_end_s)
     cal = imu.slice(k0, min(imu.n_intervals, k1 + rn.MARGIN_INTERVALS))
     cfg = rn.ekf_config(sc, cal)
+    from compensation.ekf import FilterDivergence
+
     t0 = time.perf_counter()
-    res = rn.run_ekf(sc, cal, ms, rn.true_state(imu, k0), traj.earth)
+    try:
+        res = rn.run_ekf(sc, cal, ms, rn.true_state(imu, k0), traj.earth)
+    except FilterDivergence as exc:  # reported, the other seeds go on
+        return {"seed": seed, "failed": str(exc)}
     wall = time.perf_counter() - t0
     from compensation.ekf import k_prior_sigma
 
@@ -68,9 +73,11 @@ def epoch_test(series: list[list[float]], dof: int) -> dict:
             "fraction_in_band": float(np.mean((avg >= lo) & (avg <= hi)))}
 
 
-def summarise(runs: list[dict]) -> dict:
+def summarise(all_runs: list[dict]) -> dict:
+    failed = [{"seed": r["seed"], "message": r["failed"]} for r in all_runs if "failed" in r]
+    runs = [r for r in all_runs if "failed" not in r]
     n = len(runs)
-    out = {"seeds": n, "wall_s_mean": float(np.mean([r["wall_s"] for r in runs])),
+    out = {"seeds": n, "failed": failed, "wall_s_mean": float(np.mean([r["wall_s"] for r in runs])),
            "samples_per_s": float(np.sum([r["n_samples"] for r in runs]) / np.sum([r["wall_s"] for r in runs])),
            "rejected_total": int(sum(r["rejected"] for r in runs)),
            "nees_attitude": epoch_test([r["nees_attitude"] for r in runs], 3),
@@ -100,7 +107,8 @@ def summarise(runs: list[dict]) -> dict:
 
 
 def report(name: str, s: dict) -> str:
-    lines = [f"{name}: {s['seeds']} seeds, EKF {s['wall_s_mean']:.1f} s per seed "
+    lines = [f"{name}: FAILED seed {f['seed']}: {f['message']}" for f in s["failed"]]
+    lines += [f"{name}: {s['seeds']} seeds, EKF {s['wall_s_mean']:.1f} s per seed "
              f"({s['samples_per_s'] / 1e3:.0f} k IMU samples/s), {s['rejected_total']} measurements gated in all"]
     a = s["nees_attitude"]
     lines.append(f"  attitude NEES (seed average per epoch): mean {a['mean']:.2f}, 95% band "

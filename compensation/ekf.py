@@ -25,6 +25,12 @@ moment match; treating it as white ``q^2/12`` on every axis left the NIS at 2.2 
 on a lab calibration and a first-order Markov state for it was gated out at every pulse.
 Reported attitude sigmas include the remainder's variance ``min(range, q)^2/12``.
 
+Regressor noise: the compensator applies K̂ to regressors estimated from the quantized output,
+injecting ``K̂ n_w1`` into each gyro's angle (bounded: the rigid regressors telescope to
+``w1``); attitude updates add its covariance to ``R`` and the reported attitude sigmas include
+it (:meth:`AugmentedEkf._injected_attitude_cov`). Left out, it put the lab calibration's
+attitude NIS near 5 and let unobservable coefficients wander until the filter diverged.
+
 Sensor states are scaled internally (``STATE_SCALES``) so the covariance stays well
 conditioned (K ~ 1e-7 s^2 next to positions ~ 1 m).
 
@@ -78,7 +84,7 @@ from . import aiding, body_rate
 from ._ekf_jit import sensor_columns
 from .ins_error_model import N_NAV, nav_error_matrix
 from .fixed_point import compensated_regressors
-from .regressors import FIR_HALF_LENGTH, FIR_PASS, gyro_regressors, rate_derivatives
+from .regressors import FIR_HALF_LENGTH, FIR_PASS, gyro_regressors, rate_derivatives, w1_noise_variance
 from .results import EstimationResult
 
 log = logging.getLogger(__name__)
@@ -287,6 +293,7 @@ class AugmentedEkf:
         self._gate = chi2.ppf(config.gate_probability, 3)
         self.axes = np.asarray(config.gyro_axes_b, dtype=float)
         self._B = increment_coefficients(config.coning).B
+        self._w1_var = 0.0  # set per record (depends on its interval): w1_noise_variance
 
     # ----------------------------------------------------------------------------------
     def _initial_covariance(self) -> np.ndarray:
@@ -346,6 +353,7 @@ class AugmentedEkf:
                    np.zeros((3, self.p)), _Nav(initial.t, initial.pos, initial.v_n, initial.C_nb))
         run.imu = imu
         run.R_given = regressors
+        self._w1_var = w1_noise_variance(dt, c.gyro_quantum_rad, c.arw_rad_per_sqrt_s) if regressors is None else 0.0
         if self.p and regressors is None:
             run.R_raw = gyro_regressors(c.dynamic_error, self.axes, *rate_derivatives(imu.dtheta, dt), dt)
         self._record(run)
@@ -495,6 +503,8 @@ class AugmentedEkf:
         H[:, :N_NAV] = H_nav
         H[:, N_NAV:] = J @ D * self.scales[N_NAV:]
         Rm = m.R + var_omega * (J @ J.T)
+        if m.kind == "attitude" and self.p:
+            Rm = Rm + self._injected_attitude_cov(run, st.C_nb)
         if m.kind == "attitude" and c.gyro_quantum_rad > 0.0:
             q = c.gyro_quantum_rad
             p_emit = np.minimum((run.hi_u - run.lo_u) / q, 1.0)  # chance a pulse boundary was crossed
@@ -555,6 +565,15 @@ class AugmentedEkf:
         D = np.concatenate([D[:, :3], np.zeros((3, 3)), D[:, 3:]], axis=1)
         return body_rate.rate(dth, a, dt), D, body_rate.noise_variance(a, dt, c.gyro_quantum_rad, c.arw_rad_per_sqrt_s)
 
+    def _injected_attitude_cov(self, run: _Run, C_nb: np.ndarray) -> np.ndarray:
+        """Attitude covariance of the regressor noise the compensator injects: gyro ``j``'s
+        output gets ``sum_q K_jq n_w1(axis q)`` with ``n_w1`` the noise of the ``w1`` estimate
+        (:func:`~compensation.regressors.w1_noise_variance`; the rigid regressors telescope to
+        ``w1``, so the injected angle is bounded and white-like from update to update). In NED:
+        ``C_nb diag(v) C_nb^T`` with ``v_j = var(n_w1) sum_q K_jq^2``."""
+        v = self._w1_var * np.sum(run.K**2, axis=1)
+        return C_nb @ np.diag(v) @ C_nb.T
+
     def _record(self, run: _Run) -> None:
         st, P = run.state, run.kf.P
         run.idx.append(run.k)
@@ -565,6 +584,8 @@ class AugmentedEkf:
         # over the part of a pulse each gyro's angle has swept since the start
         v = np.minimum(run.hi - run.lo, self.config.gyro_quantum_rad) ** 2 / 12.0
         P_att = P[0:3, 0:3] + st.C_nb @ np.diag(v) @ st.C_nb.T
+        if self.p:
+            P_att = P_att + self._injected_attitude_cov(run, st.C_nb)
         run.P_att.append(P_att)
         run.sigma.append(np.sqrt(np.concatenate([np.diag(P_att), np.diag(P)[3:N_NAV]])))
 

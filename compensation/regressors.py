@@ -114,3 +114,18 @@ def truth_regressors(kind: str, gyro_axes_b: np.ndarray, omega_dot_b: np.ndarray
                      omega_dddot_b: np.ndarray, dt: float) -> np.ndarray:
     """Regressors from exact derivatives at the grid points (ablation only)."""
     return gyro_regressors(kind, gyro_axes_b, omega_dot_b, omega_ddot_b, omega_dddot_b, dt)
+
+
+def w1_noise_variance(dt: float, quantum_rad: float, arw_rad_per_sqrt_s: float) -> float:
+    """Variance (rad/s^2)^2 of the ``w1`` estimate at a grid point from the output's own noise.
+
+    Pulse quantization leaves a remainder ``e`` (uniform over one quantum ``q``; independent
+    from epoch to epoch under vibration: a moment match, as in :mod:`compensation.ekf`) at each
+    epoch, ``dtheta_k = theta_k + e_(k+1) - e_k``, so the FIR gives ``sum_m (c_(m-1) - c_m) e_(k+m) / dt^2``:
+    ``var = q^2/12 sum_m (c_(m-1) - c_m)^2 / dt^4``; angle random walk ``N`` adds
+    ``N^2 dt sum c_i^2 / dt^4``. A compensator applying coefficients ``K`` injects ``K`` times this
+    noise into the attitude (bounded: the rigid regressors telescope to ``w1``), e.g. 0.2" at
+    1 kHz with K1 = 1.75e-7 s^2 and 2.42" pulses, next to a 0.1" attitude reference."""
+    c = np.concatenate([[0.0], _FIR, [0.0]])
+    d = c[:-1] - c[1:]
+    return float((quantum_rad**2 / 12.0 * (d @ d) + arw_rad_per_sqrt_s**2 * dt * (_FIR @ _FIR)) / dt**4)

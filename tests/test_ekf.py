@@ -45,6 +45,23 @@ def _ekf(cfg) -> AugmentedEkf:
                                   sigma_gyro_bias0_rad_per_s=3 * 0.005 * np.pi / 180 / 3600), E.WGS84)
 
 
+def test_w1_noise_variance_matches_monte_carlo():
+    """The noise of the w1 estimate from quantized increments with angle random walk, under
+    vibration (tens of pulses per interval: independent remainders), against its closed form."""
+    from compensation.regressors import w1_noise_variance
+
+    rng = np.random.default_rng(4)
+    dt, q, arw, n = 1e-3, 1.2e-5, 3e-6, 200_000
+    true = np.cumsum(rng.normal(0.0, 30.0 * q, n + 1))
+    angles = true + np.concatenate([[0.0], np.cumsum(rng.normal(0.0, arw * np.sqrt(dt), n))])
+    d_meas = np.diff(np.floor(angles / q) * q)
+    d_true = np.diff(true)
+    w_meas = rate_derivatives(np.stack([d_meas] * 3, axis=1), dt)[0][:, 0]
+    w_true = rate_derivatives(np.stack([d_true] * 3, axis=1), dt)[0][:, 0]
+    err = (w_meas - w_true)[100:-100]
+    assert abs(err.var() / w1_noise_variance(dt, q, arw) - 1.0) < 0.03
+
+
 def test_raw_output_overstates_the_regressor_by_the_transmissibility():
     """The gyro output carries the dynamic error itself: for a tone its rate is
     omega (1 - K1 W^2), so regressors from raw output are too large by -K1 W^2 = (f/f_n)^2."""
