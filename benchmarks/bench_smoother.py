@@ -4,7 +4,7 @@ isolators) extended by a final straight hold to the longest requested length. Pr
 wall time of ``BatchSmoother.run`` (record simulation excluded), IMU samples/s, seconds per
 minute of record and that ratio against the shortest record (linearity).
 
-    python benchmarks/bench_smoother.py [--minutes 10 20 40 60]
+    python benchmarks/bench_smoother.py [--minutes 10 20 40 60] [--gyro-errors scale_factor|full|none]
 """
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ from ins_sim.strapdown import NavState
 from trajectories import Trajectory, catalogue_path
 
 
-def record(traj: Trajectory, minutes: float, seed: int = 0):
+def record(traj: Trajectory, minutes: float, gyro_errors: str, seed: int = 0):
     cfg = load_sensor_config("navigation-grade", overrides={"triad.nav_rate_hz": 200.0})
     tri = SensorTriad(cfg, np.random.default_rng(seed))
     imu = ImuData.concatenate([tri.process(c) for c in traj.iter_motion(200.0, 60.0, 60.0 * minutes)])
@@ -38,13 +38,14 @@ def record(traj: Trajectory, minutes: float, seed: int = 0):
     sc = SmootherConfig(arw_rad_per_sqrt_s=g.arw_rad_per_sqrt_s, vrw_m_per_s_per_sqrt_s=a.vrw_m_per_s_per_sqrt_h / 60.0,
                         gyro_quantum_rad=g.scale_factor_rad_per_pulse, accel_quantum_m_per_s=a.quantum_m_per_s,
                         accel_bias_rw_m_per_s2_per_sqrt_s=a.bias_instability_ug * UG * np.sqrt(2.0 / a.bias_correlation_time_s),
-                        keyframe_interval_s=1.0)
+                        keyframe_interval_s=1.0, gyro_errors=gyro_errors)
     return imu, meas, sc
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, nargs="+", default=[10.0, 20.0, 40.0, 60.0])
+    ap.add_argument("--gyro-errors", default="scale_factor", help="SmootherConfig.gyro_errors")
     args = ap.parse_args()
     text = catalogue_path("field-isolator").read_text()
     extra = max(args.minutes) * 60.0 - Trajectory.from_toml(text).duration_s
@@ -54,7 +55,7 @@ def main() -> None:
     rows = []
     print(f"{'minutes':>8} {'wall s':>8} {'IMU samples/s':>14} {'s per min':>10} {'vs shortest':>11} {'GN iters':>8} {'chi2/dof':>8}")
     for minutes in args.minutes:
-        imu, meas, sc = record(traj, minutes)
+        imu, meas, sc = record(traj, minutes, args.gyro_errors)
         sm = BatchSmoother(sc, E.WGS84)
         init = NavState(imu.t[0], imu.pos[0], imu.v_n[0], imu.C_nb[0])
         t0 = time.perf_counter()

@@ -2,8 +2,8 @@
 
 Tangent space of a keyframe (15): ``[phi_n, dv_n, dr_n, db_g, db_a]`` with the conventions of
 :mod:`compensation.ins_error_model` (``C_nb = exp(-[phi x]) C_nb_ref``, NED velocity, NED
-metres of position, additive biases); of the constant sensor variable: ``[ds_g (3 if on),
-dK (3p)]``. Every function returns whitened Jacobian blocks ``A`` and the whitened residual
+metres of position, additive biases); of the constant sensor variable: ``[dM_ij (the
+estimated entries of the gyro error matrix), dK (3p)]``. Every function returns whitened Jacobian blocks ``A`` and the whitened residual
 ``r`` (so that the linearised cost is ``|A delta + r|^2``).
 
 IMU factor between keyframes ``i`` and ``j`` (interval ``T``), navigation on WGS-84 NED
@@ -88,7 +88,7 @@ def imu_predict(earth, pos_i, v_i, C_i, dR, dV, dP, V1, P1, T):
     return retract_position(earth, pos_i, D), v_j, C_j
 
 
-def imu_factors(earth, pos, v, C, T, pre, sigma_bias_rw, use_sf: bool):
+def imu_factors(earth, pos, v, C, T, pre, sigma_bias_rw):
     """Whitened IMU + bias-random-walk factors of all ``M`` intervals at once.
 
     ``pos, v, C`` (M+1, ...) keyframe states, ``T`` (M,) interval lengths, ``pre`` the kernel
@@ -131,12 +131,12 @@ def imu_factors(earth, pos, v, C, T, pre, sigma_bias_rw, use_sf: bool):
     Ai[:, 6:9, 3:6] = CiT @ (-I3 * Tc[:, :, None] + 0.5 * SW * (Tc**2)[:, :, None])
     Ai[:, 6:9, 6:9] = -CiT
     Aj[:, 6:9, 6:9] = CiT
-    # sensor columns [b_g, b_a, s_g, K] of the preintegration
+    # sensor columns [b_g, b_a, M entries, K] of the preintegration
     Jsens = np.empty_like(J)
     Jsens[:, 0:3] = -Jinv @ np.swapaxes(Mrot, 1, 2) @ J[:, 0:3]
     Jsens[:, 3:9] = -J[:, 3:9]
     Ai[:, :, 9:15] = Jsens[:, :, 0:6]
-    As = Jsens[:, :, 6:] if use_sf else Jsens[:, :, 9:]
+    As = Jsens[:, :, 6:]
     # whitening by the preintegration covariance
     L = np.linalg.cholesky(S)
     Wh = np.linalg.inv(L)
@@ -194,46 +194,48 @@ def predict_batch(kind: str, earth, z, lever_b, pos, v_n, C_nb, omega_b, a_n, ta
     return dz, H, Jw
 
 
-def body_rates(dtheta_w, R_w, taps, dt, bg, sg, K):
+def body_rates(dtheta_w, R_w, taps, dt, bg, gyro_matrix, m_pairs, K):
     """Compensated body rate at many measurement times and its sensor Jacobian.
 
     :mod:`compensation.body_rate` vectorised over ``n`` measurements: ``dtheta_w (n, L, 3)``
     and ``R_w (n, L, 3, p)`` the increments and regressors of each measurement's window,
     ``taps (n, L)`` their interpolation taps, ``bg (n, 3)`` the gyro bias of the keyframe
-    each measurement hangs on, ``sg (3,)``, ``K (3, p)``. With the compensation of
-    :mod:`compensation._smoother_preint`, ``dth_m = (dtheta_m - b_g dt - R_m K) / (1 + s_g)``,
-    the rate is ``w = sum_m a_m dth_m / dt`` and (exactly, the map being linear in ``b_g``
-    and ``K``) ``dw/db_g = -I / (1 + s_g)``, ``dw_j/ds_j = -w_j / (1 + s_j)``,
-    ``dw_j/dK_jq = -(sum_m a_m R_mjq) / dt / (1 + s_j)``: the negative of
-    :func:`body_rate.sensitivity` (which gives the change per unit *residual* sensor error)
-    with the diagonal of ``M`` as the scale factors, to first order in ``s_g``.
+    each measurement hangs on, ``gyro_matrix`` (3, 3) the gyro error matrix ``M`` with its
+    estimated entries ``m_pairs`` (n_m, 2), ``K (3, p)``. With the compensation of
+    :mod:`compensation._smoother_preint`, ``dth_m = N (dtheta_m - b_g dt - R_m K)``,
+    ``N = (I + M)^-1``, the rate is ``w = sum_m a_m dth_m / dt`` and (exactly, the map being
+    linear in ``b_g`` and ``K`` and ``dN/dM_ij = -N e_i e_j^T N``) ``dw/db_g = -N``,
+    ``dw/dM_ij = -N e_i w_j``, ``dw/dK_jq = -N e_j (sum_m a_m R_mjq) / dt``: at ``M = 0`` the
+    negative of :func:`body_rate.sensitivity` (which gives the change per unit *residual*
+    sensor error).
 
-    Returns ``(w (n, 3), G (n, 3, 9 + 3p))``, the columns of ``G`` in the order of the
-    preintegration Jacobian ``[b_g, b_a (zero), s_g, K (gyro-major)]``.
+    Returns ``(w (n, 3), G (n, 3, 6 + n_m + 3p))``, the columns of ``G`` in the order of the
+    preintegration Jacobian ``[b_g, b_a (zero), M entries, K (gyro-major)]``.
     """
-    n, p = len(taps), K.shape[1]
-    inv = 1.0 / (1.0 + sg)
+    n, p, n_m = len(taps), K.shape[1], len(m_pairs)
+    N = np.linalg.inv(np.eye(3) + gyro_matrix)
     dyn = np.einsum("nmjq,jq->nmj", R_w, K) if p else 0.0
-    dth = (dtheta_w - bg[:, None, :] * dt - dyn) * inv
+    dth = (dtheta_w - bg[:, None, :] * dt - dyn) @ N.T
     w = np.einsum("nm,nmj->nj", taps, dth) / dt
-    G = np.zeros((n, 3, 9 + 3 * p))
-    ax = np.arange(3)
-    G[:, ax, ax] = -inv
-    G[:, ax, 6 + ax] = -w * inv
+    G = np.zeros((n, 3, 6 + n_m + 3 * p))
+    G[:, :, 0:3] = -N
+    for c, (i, j) in enumerate(m_pairs):
+        G[:, :, 6 + c] = -N[:, i][None, :] * w[:, j:j + 1]
     if p:
-        r = np.einsum("nm,nmjq->njq", taps, R_w) / dt * inv[None, :, None]
+        r = np.einsum("nm,nmjq->njq", taps, R_w) / dt
+        col = 6 + n_m
         for j in range(3):
-            G[:, j, 9 + j * p:9 + (j + 1) * p] = -r[:, j]
+            G[:, :, col + j * p:col + (j + 1) * p] = -N[None, :, j, None] * r[:, None, j, :]
     return w, G
 
 
 def measurement_factors(kind: str, earth, z, R, lever_b, dt_m, pos_i, v_i, C_i, pre, tau_k, omega_b, G_w, var_w,
-                        f_b, use_sf: bool):
+                        f_b):
     """Whitened rows of ``n`` aiding measurements of one kind, each on its keyframe ``i``
     through a partial preintegration (``pre`` at the measurement's IMU epoch, ``tau_k`` s
     after the keyframe; ``dt_m`` s from that epoch to the measurement time; ``f_b`` the
     compensated specific force there). ``omega_b (n, 3)`` is the compensated body rate at
-    the measurement time, ``G_w (n, 3, 9 + 3p)`` its sensor Jacobian and ``var_w (n,)`` its
+    the measurement time, ``G_w (n, 3, 6 + n_m + 3p)`` its sensor Jacobian and ``var_w (n,)`` its
     noise variance per axis (:func:`body_rates`, :func:`compensation.body_rate.noise_variance`).
     Returns ``(A_x (n, 3, 15), A_s (n, 3, n_s), r (n, 3))``.
 
@@ -260,7 +262,7 @@ def measurement_factors(kind: str, earth, z, R, lever_b, dt_m, pos_i, v_i, C_i, 
     Gam[:, 6:9] = C_i @ J[:, 6:9]
     HG = H @ Gam + Jw @ G_w
     Ax = np.concatenate([H @ Phi, HG[:, :, 0:6]], axis=2)
-    As = HG[:, :, 6:] if use_sf else HG[:, :, 9:]
+    As = HG[:, :, 6:]
     Rm = R + var_w[:, None, None] * (Jw @ np.swapaxes(Jw, 1, 2))
     Wh = np.linalg.inv(np.linalg.cholesky(Rm))
     return Wh @ Ax, Wh @ As, np.einsum("nij,nj->ni", Wh, dz)

@@ -4,12 +4,13 @@ Forster, Carlone, Dellaert, Scaramuzza, "On-Manifold Preintegration for Real-Tim
 Visual-Inertial Odometry", IEEE T-RO 33(1), 2017, eq (33)-(38) (preintegrated rotation,
 velocity, position in the body frame of keyframe ``i``), (59)-(63) (noise propagation) and
 appendix B (bias Jacobians, accumulated sample by sample), written here for increments
-instead of rates and extended to the gyro scale factor and the dynamic-error coefficients.
+instead of rates and extended to the gyro error matrix and the dynamic-error coefficients.
 
 Per IMU sample ``k`` (interval ``dt``) the compensated increments are those of
-:func:`compensation.ekf.compensate`::
+:func:`compensation.ekf.compensate`, with the gyro error matrix ``M`` (diagonal: scale-factor
+errors; off-diagonal: axis misalignments; only the entries listed in ``m_pairs`` vary)::
 
-    dth_k = (dtheta_k - b_g dt - R_k K) / (1 + s_g),   dv_k = dv_k^m - b_a dt
+    dth_k = (I + M)^-1 (dtheta_k - b_g dt - R_k K),   dv_k = dv_k^m - b_a dt
 
 and with ``u_k = dv_k + dth_k x dv_k / 2`` (velocity increment rotated to the middle of the
 sample) and ``w_k = (dv_k / 2 + dth_k x dv_k / 6) dt`` (its double integral)::
@@ -26,7 +27,10 @@ Errors ``e = [dphi (right perturbation of dR), d(dV), d(dP)]`` obey ``e' = A e +
 
 for an input error ``n = [d(dth), d(dv)]``. The sensor Jacobian ``J = de/ds`` follows from
 ``J <- A J + B G_k`` with ``G_k = d[dth_k, dv_k]/ds`` the *time-varying* per-sample sensitivity
-(columns ``[b_g (3), b_a (3), s_g (3), K (3p)]``, ``d dth_j / d K_jq = -R_kjq / (1 + s_j)``):
+(columns ``[b_g (3), b_a (3), M_ij (n_m), K (3p)]``; with ``N = (I + M)^-1`` and
+``dN/dM_ij = -N e_i e_j^T N``: ``d dth/d b_g = -N dt``, ``d dth/d M_ij = -N e_i dth_j``,
+``d dth/d K_jq = -N e_j R_kjq``; for a diagonal ``M`` the scale-factor column of gyro ``j`` is
+``-e_j dth_j / (1 + M_jj)``):
 no mean-over-interval "equivalent bias" is formed, so the first-order model of the K
 error stays exact however long the keyframe interval is compared with the vibration
 period. The noise covariance ``S <- A S A^T + B Q B^T`` with ``Q = diag(q_th I, q_v I)``
@@ -150,23 +154,35 @@ def _skew(x):
 
 
 @njit(cache=True)
-def _compensate(dtheta, dv, dt, R, k, bg, ba, sg, K, m, dth, dvc, G):
-    """Compensated increments of sample ``k`` with interval ``m``'s parameters, and their
-    sensitivity ``G`` (6 x ns) to ``[b_g, b_a, s_g, K]``."""
+def _compensate(dtheta, dv, dt, R, k, bg, ba, N, m_pairs, K, m, dth, dvc, G):
+    """Compensated increments of sample ``k`` with interval ``m``'s parameters (``N = (I + M)^-1``),
+    and their sensitivity ``G`` (6 x ns) to ``[b_g, b_a, M entries (m_pairs), K]``."""
     p = R.shape[2]
+    n_m = m_pairs.shape[0]
     G[:, :] = 0.0
     for j in range(3):
         dyn = 0.0
         for q in range(p):
             dyn += R[k, j, q] * K[j, q]
-        inv = 1.0 / (1.0 + sg[j])
-        dth[j] = (dtheta[k, j] - bg[m, j] * dt - dyn) * inv
+        dvc[j] = dtheta[k, j] - bg[m, j] * dt - dyn  # uncompensated for M (dvc as scratch)
+    r0, r1, r2 = dvc[0], dvc[1], dvc[2]
+    for j in range(3):
         dvc[j] = dv[k, j] - ba[m, j] * dt
-        G[j, j] = -dt * inv
         G[3 + j, 3 + j] = -dt
-        G[j, 6 + j] = -dth[j] * inv
+    for a in range(3):
+        dth[a] = N[a, 0] * r0 + N[a, 1] * r1 + N[a, 2] * r2
+        for j in range(3):
+            G[a, j] = -dt * N[a, j]
+    for c in range(n_m):
+        i, j = m_pairs[c, 0], m_pairs[c, 1]
+        for a in range(3):
+            G[a, 6 + c] = -N[a, i] * dth[j]
+    col = 6 + n_m
+    for j in range(3):
         for q in range(p):
-            G[j, 9 + j * p + q] = -R[k, j, q] * inv
+            r = R[k, j, q]
+            for a in range(3):
+                G[a, col + j * p + q] = -N[a, j] * r
 
 
 @njit(cache=True)
@@ -197,16 +213,19 @@ def _update_jacobian(J, E, Mu, Mw, Bth, Bvth, Bvv, Bpth, Bpv, Pth, Pvth, Pvv, G,
 
 
 @njit(cache=True)
-def preintegrate(dtheta, dv, dt, R, kf, bg, ba, sg, K, q_idx, q_int, q_th, q_v, with_cov, higher_order):
+def preintegrate(dtheta, dv, dt, R, kf, bg, ba, gyro_matrix, m_pairs, K, q_idx, q_int, q_th, q_v, with_cov,
+                 higher_order):
     """Preintegrate every keyframe interval and record at the query samples.
 
-    ``kf`` (M+1,) keyframe sample indices; ``bg, ba`` (M, 3) per-interval biases; ``sg`` (3,);
-    ``K`` (3, p); ``R`` (N, 3, p). Query ``n`` reads interval ``q_int[n]`` after the samples
+    ``kf`` (M+1,) keyframe sample indices; ``bg, ba`` (M, 3) per-interval biases;
+    ``gyro_matrix`` (3, 3) the gyro error matrix ``M`` and ``m_pairs`` (n_m, 2) int64 its
+    estimated entries ``(i, j)`` (the Jacobian columns); ``K`` (3, p); ``R`` (N, 3, p). Query ``n`` reads interval ``q_int[n]`` after the samples
     ``kf[q_int[n]] .. q_idx[n] - 1`` (queries sorted by interval, then sample). Returns
     ``dR (Q,3,3), dV, dP, V1, P1 (Q,3), J (Q,9,ns), S (Q,9,9)`` (``S`` zero unless ``with_cov``).
     """
     p = R.shape[2]
-    ns = 9 + 3 * p
+    ns = 6 + m_pairs.shape[0] + 3 * p
+    N = np.linalg.inv(np.eye(3) + gyro_matrix)
     Q = q_idx.shape[0]
     o_R = np.zeros((Q, 3, 3))
     o_V = np.zeros((Q, 3))
@@ -247,7 +266,7 @@ def preintegrate(dtheta, dv, dt, R, kf, bg, ba, sg, K, q_idx, q_int, q_th, q_v, 
         pr_G = np.zeros((n_prev, 6, ns))
         if higher_order:
             for j in range(min(n_prev, k0)):
-                _compensate(dtheta, dv, dt, R, k0 - 1 - j, bg, ba, sg, K, m, pr_th[j], pr_dv[j], pr_G[j])
+                _compensate(dtheta, dv, dt, R, k0 - 1 - j, bg, ba, N, m_pairs, K, m, pr_th[j], pr_dv[j], pr_G[j])
         for k in range(k0, k1 + 1):
             while n < Q and q_int[n] == m and q_idx[n] == k:
                 o_R[n] = dR
@@ -260,7 +279,7 @@ def preintegrate(dtheta, dv, dt, R, kf, bg, ba, sg, K, q_idx, q_int, q_th, q_v, 
                 n += 1
             if k == k1:
                 break
-            _compensate(dtheta, dv, dt, R, k, bg, ba, sg, K, m, dth, dvc, G)
+            _compensate(dtheta, dv, dt, R, k, bg, ba, N, m_pairs, K, m, dth, dvc, G)
             # rotation vector and velocity terms (coning/sculling with the two previous
             # samples, module docstring), all into preallocated buffers
             # the previous samples' weighted sums sum_j c_j x_{k-j}

@@ -1,10 +1,15 @@
-"""Batch smoother (gtsam): navigation states, IMU biases, gyro scale factors and the
-dynamic-error coefficients K over a whole record — the reference estimate for the EKF.
+"""Batch smoother (gtsam): navigation states, IMU biases, the gyro error matrix (scale factors,
+axis misalignments) and the dynamic-error coefficients K over a whole record — the reference
+estimate for the EKF.
 
 Variables: one 15-dim keyframe variable ``X(i) = [C_nb, v_n, pos, b_g, b_a]`` every
 ``keyframe_interval_s`` (tangent ``[phi_n, dv_n, dr_n, db_g, db_a]``, conventions of
-:mod:`compensation.ins_error_model`), and one constant sensor variable ``S = [s_g (3, if
-scale_factor), K (3p)]`` (identifiable set of the configured dynamic-error model).
+:mod:`compensation.ins_error_model`), and one constant sensor variable ``S = [M_ij, K (3p)]``:
+the entries of the gyro error matrix ``M`` that ``gyro_errors`` selects (as the EKF's,
+:data:`compensation.ekf.GYRO_ERRORS`: ``"scale_factor"`` the diagonal, ``"full"`` plus the six
+axis misalignments, ``"none"``; compensator ``(I + M)^-1 (dtheta - b_g dt - R K)``,
+:func:`compensation.ekf.compensate`) and the identifiable set of the configured
+dynamic-error model.
 
 Factors (:mod:`compensation._smoother_factors`):
 
@@ -18,7 +23,7 @@ Factors (:mod:`compensation._smoother_factors`):
   :func:`aiding.predict`. The body rate those models use (lever-arm velocity, the carry
   from the epoch to the measurement time) is the compensated rate *at the measurement
   time*, interpolated from the window of increments around it (:mod:`compensation.body_rate`)
-  with the current ``b_g, s_g, K``; its sensor Jacobian (the gyro output carries the dynamic
+  with the current ``b_g, M, K``; its sensor Jacobian (the gyro output carries the dynamic
   error ``K1 omega''``, a source of K information through a lever arm) enters the rows as
   ``J_w G_w`` (:func:`aiding.rate_jacobian`, :func:`_smoother_factors.body_rates`) and its
   quantization and angle-random-walk noise as ``var_w J_w J_w^T`` in ``R``;
@@ -33,14 +38,15 @@ noise, and each attitude measurement carries ``q_g^2/12`` and each velocity meas
 The reported attitude/velocity sigmas against truth include the same terms.
 
 Solver. Gauss-Newton driven from Python: every iteration re-preintegrates the whole record
-with the current biases, scale factors and K (numba, linear in the record length), linearises
+with the current biases, gyro error matrix and K (numba, linear in the record length), linearises
 every factor in numpy, builds a ``gtsam.GaussianFactorGraph`` of whitened
 ``gtsam.JacobianFactor`` s and solves it by sequential QR elimination (``gtsam.EliminateQR``;
 Cholesky fails on these stiff graphs) in the chain ordering ``X(0) .. X(M), S`` (each
 conditional holds one keyframe and its parents ``{X(i+1), S}``: linear cost). A step that
-raises the cost is halved. The preintegration noise covariance is computed once, at the
-initial estimate (it depends on the estimate only through small changes of ``dR`` and of the
-compensated increments). Marginal covariances of ``S`` and of each keyframe come from the
+raises the cost is halved; the iterations stop when the cost falls by less than
+``rel_tolerance`` or the linearised cost at the Gauss-Newton step predicts no more than that.
+The preintegration noise covariance is computed once, at the initial estimate (it depends
+on the estimate only through small changes of ``dR`` and of the compensated increments). Marginal covariances of ``S`` and of each keyframe come from the
 same QR factors (:mod:`compensation._smoother_marginals`; gtsam's ``marginalCovariance``
 re-eliminates with Cholesky and fails on these graphs). Variables are scaled internally
 (:data:`SCALES`) so that the whitened Jacobian columns are of similar size.
@@ -89,7 +95,7 @@ from . import aiding, body_rate
 from ._smoother_marginals import chain_marginals
 from ._smoother_factors import body_rates, imu_factors, imu_predict, measurement_factors, retract_position
 from ._smoother_preint import preintegrate
-from .ekf import EkfConfig
+from .ekf import GYRO_ERRORS, EkfConfig, k_prior_sigma
 from .fixed_point import compensated_regressors
 from .regressors import measured_regressors
 from .results import EstimationResult
@@ -98,7 +104,7 @@ from .results import EstimationResult
 MAX_REGRESSOR_PASSES = 4
 
 #: Internal scale of each tangent component (variable = physical value / scale).
-SCALES = {"phi": 1e-6, "v": 1e-4, "r": 1e-2, "b_g": 1e-9, "b_a": 1e-5, "s_g": 1e-6, "K": 1e-9}
+SCALES = {"phi": 1e-6, "v": 1e-4, "r": 1e-2, "b_g": 1e-9, "b_a": 1e-5, "M": 1e-6, "K": 1e-9}
 
 _NOMINAL_AXES = ((( 1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
                  ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0)),
@@ -108,10 +114,13 @@ _NOMINAL_AXES = ((( 1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
 @dataclass(frozen=True)
 class SmootherConfig:
     """Smoother design (SI units). ``dynamic_error``: ``None`` (no K) or a model kind; its
-    identifiable set is estimated. Prior sigmas mirror :class:`compensation.ekf.EkfConfig`."""
+    identifiable set is estimated. ``gyro_errors``: the estimated entries of the gyro error
+    matrix, as :class:`compensation.ekf.EkfConfig` (prior ``sigma_gyro_matrix0`` each). Prior
+    sigmas mirror :class:`compensation.ekf.EkfConfig`, the K prior included
+    (:func:`compensation.ekf.k_prior_sigma`: ``sigma_K0_cross_s2`` for the rigid model's K2, K3)."""
 
     dynamic_error: str | None = "rigid"
-    scale_factor: bool = True
+    gyro_errors: str = "scale_factor"
     keyframe_interval_s: float = 1.0
     coning: bool = True
     sigma_attitude0_rad: float = 1e-4
@@ -119,8 +128,9 @@ class SmootherConfig:
     sigma_position0_m: float = 0.1
     sigma_gyro_bias0_rad_per_s: float = 1e-7
     sigma_accel_bias0_m_per_s2: float = 1e-3
-    sigma_scale_factor0: float = 1e-4
+    sigma_gyro_matrix0: float = 1e-4
     sigma_K0_s2: float = 1e-6
+    sigma_K0_cross_s2: float | None = None
     arw_rad_per_sqrt_s: float = 1e-6
     vrw_m_per_s_per_sqrt_s: float = 1e-4
     gyro_bias_rw_rad_per_s_per_sqrt_s: float = 1e-11
@@ -135,14 +145,18 @@ class SmootherConfig:
         if self.dynamic_error is not None and self.dynamic_error not in IDENTIFIABLE_NAMES:
             raise ValueError(f"SmootherConfig.dynamic_error = {self.dynamic_error!r}: allowed None or "
                              f"{', '.join(IDENTIFIABLE_NAMES)}")
+        if self.gyro_errors not in GYRO_ERRORS:
+            raise ValueError(f"SmootherConfig.gyro_errors = {self.gyro_errors!r}: allowed {', '.join(GYRO_ERRORS)}")
         if not (np.isfinite(self.keyframe_interval_s) and 0.0 < self.keyframe_interval_s <= 10.0):
             raise ValueError(f"SmootherConfig.keyframe_interval_s = {self.keyframe_interval_s!r}: must be in (0, 10] s")
         for name in ("sigma_attitude0_rad", "sigma_velocity0_m_per_s", "sigma_position0_m", "sigma_gyro_bias0_rad_per_s",
-                     "sigma_accel_bias0_m_per_s2", "sigma_scale_factor0", "sigma_K0_s2", "arw_rad_per_sqrt_s",
+                     "sigma_accel_bias0_m_per_s2", "sigma_gyro_matrix0", "sigma_K0_s2", "arw_rad_per_sqrt_s",
                      "vrw_m_per_s_per_sqrt_s", "gyro_bias_rw_rad_per_s_per_sqrt_s", "accel_bias_rw_m_per_s2_per_sqrt_s"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0.0):
                 raise ValueError(f"SmootherConfig.{name} = {v!r}: must be finite and > 0 (the factors are whitened by it)")
+        if self.sigma_K0_cross_s2 is not None and not (np.isfinite(self.sigma_K0_cross_s2) and self.sigma_K0_cross_s2 > 0.0):
+            raise ValueError(f"SmootherConfig.sigma_K0_cross_s2 = {self.sigma_K0_cross_s2!r}: must be finite and > 0, or None")
         for name in ("gyro_quantum_rad", "accel_quantum_m_per_s"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0.0):
@@ -155,31 +169,29 @@ class SmootherConfig:
     @classmethod
     def from_ekf(cls, ekf: EkfConfig, **overrides) -> "SmootherConfig":
         """The same priors, noise densities, model and gyro axes as an EKF design."""
-        names = ("dynamic_error", "sigma_attitude0_rad", "sigma_velocity0_m_per_s", "sigma_position0_m",
-                 "sigma_gyro_bias0_rad_per_s", "sigma_accel_bias0_m_per_s2", "sigma_K0_s2",
-                 "arw_rad_per_sqrt_s", "vrw_m_per_s_per_sqrt_s", "gyro_bias_rw_rad_per_s_per_sqrt_s",
-                 "accel_bias_rw_m_per_s2_per_sqrt_s", "gyro_quantum_rad", "gyro_axes_b")
-        base = {n: getattr(ekf, n) for n in names}
-        # the smoother estimates the diagonal of the EKF's gyro error matrix (scale factors) only
-        base["scale_factor"] = ekf.gyro_errors != "none"
-        base["sigma_scale_factor0"] = ekf.sigma_gyro_matrix0
-        return cls(**{**base, **overrides})
+        names = ("dynamic_error", "gyro_errors", "sigma_attitude0_rad", "sigma_velocity0_m_per_s",
+                 "sigma_position0_m", "sigma_gyro_bias0_rad_per_s", "sigma_accel_bias0_m_per_s2",
+                 "sigma_gyro_matrix0", "sigma_K0_s2", "sigma_K0_cross_s2", "arw_rad_per_sqrt_s", "vrw_m_per_s_per_sqrt_s",
+                 "gyro_bias_rw_rad_per_s_per_sqrt_s", "accel_bias_rw_m_per_s2_per_sqrt_s", "gyro_quantum_rad",
+                 "gyro_axes_b")
+        return cls(**{**{n: getattr(ekf, n) for n in names}, **overrides})
 
 
 @dataclass
 class _State:
-    """The current estimate: keyframes (M+1) and the constant sensor parameters."""
+    """The current estimate: keyframes (M+1) and the constant sensor parameters (``m`` the
+    estimated entries of the gyro error matrix, in the order of ``m_pairs``)."""
 
     pos: np.ndarray
     v: np.ndarray
     C: np.ndarray
     bg: np.ndarray
     ba: np.ndarray
-    sg: np.ndarray
+    m: np.ndarray
     K: np.ndarray
 
     def copy(self) -> "_State":
-        return _State(*(x.copy() for x in (self.pos, self.v, self.C, self.bg, self.ba, self.sg, self.K)))
+        return _State(*(x.copy() for x in (self.pos, self.v, self.C, self.bg, self.ba, self.m, self.K)))
 
 
 @dataclass
@@ -208,12 +220,13 @@ class BatchSmoother:
         self.earth = earth
         self.kind = config.dynamic_error
         self.p = 0 if self.kind is None else len(IDENTIFIABLE_NAMES[self.kind])
-        self.n_s = (3 if config.scale_factor else 0) + 3 * self.p
+        self.m_pairs = np.array(GYRO_ERRORS[config.gyro_errors], dtype=np.int64).reshape(-1, 2)
+        self.n_m = len(self.m_pairs)
+        self.n_s = self.n_m + 3 * self.p
         self.axes = np.asarray(config.gyro_axes_b, dtype=float)
         self.x_scale = np.repeat([SCALES["phi"], SCALES["v"], SCALES["r"], SCALES["b_g"], SCALES["b_a"]], 3)
-        self.s_scale = np.concatenate([np.full(3 if config.scale_factor else 0, SCALES["s_g"]),
-                                       np.full(3 * self.p, SCALES["K"])])
-        names = [f"s_g_{a}" for a in "xyz"] if config.scale_factor else []
+        self.s_scale = np.concatenate([np.full(self.n_m, SCALES["M"]), np.full(3 * self.p, SCALES["K"])])
+        names = [f"M_{'xyz'[i]}{'xyz'[j]}" for i, j in self.m_pairs]
         if self.p:
             names += [f"{k}_{a}" for a in "xyz" for k in IDENTIFIABLE_NAMES[self.kind]]
         self.sensor_names = tuple(names)
@@ -238,13 +251,20 @@ class BatchSmoother:
         return q_idx[order], q_int[order], where[:M], where[M:], k_m, i_m
 
     # ------------------------------------------------------------------ one linearisation
+    def gyro_matrix(self, m: np.ndarray) -> np.ndarray:
+        """The 3x3 gyro error matrix with the estimated entries ``m`` (order of ``m_pairs``)."""
+        out = np.zeros((3, 3))
+        if self.n_m:
+            out[self.m_pairs[:, 0], self.m_pairs[:, 1]] = m
+        return out
+
     def _preintegrate(self, st: _State, with_cov: bool):
         c = self.config
         dt = self._dt
         K = st.K if self.p else np.zeros((3, 0))
-        return preintegrate(self._dtheta, self._dv, dt, self._R, self._kf, st.bg[:-1], st.ba[:-1], st.sg, K,
-                            self._q_idx, self._q_int, c.arw_rad_per_sqrt_s**2 * dt, c.vrw_m_per_s_per_sqrt_s**2 * dt,
-                            with_cov, c.coning)
+        return preintegrate(self._dtheta, self._dv, dt, self._R, self._kf, st.bg[:-1], st.ba[:-1],
+                            self.gyro_matrix(st.m), self.m_pairs, K, self._q_idx, self._q_int,
+                            c.arw_rad_per_sqrt_s**2 * dt, c.vrw_m_per_s_per_sqrt_s**2 * dt, with_cov, c.coning)
 
     def _linearise(self, st: _State, pre) -> _Linear:
         c = self.config
@@ -254,7 +274,7 @@ class BatchSmoother:
             self._S_cov = S[e].copy()
         imu_pre = (dR[e], dV[e], dP[e], V1[e], P1[e], J[e], self._S_cov)
         sig_rw = np.concatenate([np.full(3, c.gyro_bias_rw_rad_per_s_per_sqrt_s), np.full(3, c.accel_bias_rw_m_per_s2_per_sqrt_s)])
-        Ai, Aj, As, r, Bi, Bj = imu_factors(self.earth, st.pos, st.v, st.C, self._T, imu_pre, sig_rw, c.scale_factor)
+        Ai, Aj, As, r, Bi, Bj = imu_factors(self.earth, st.pos, st.v, st.C, self._T, imu_pre, sig_rw)
         b = np.concatenate([st.bg, st.ba], axis=1)
         rb = (b[1:] - b[:-1]) / (sig_rw[None, :] * np.sqrt(self._T)[:, None])
         xs, ss = self.x_scale, self.s_scale
@@ -279,15 +299,16 @@ class BatchSmoother:
             Ax = np.empty((n_meas, 3, 15))
             Am = np.empty((n_meas, 3, self.n_s))
             rm = np.empty((n_meas, 3))
+            Mg = self.gyro_matrix(st.m)
             for kind, g in self._by_kind.items():
                 q, i, k = self._meas_q[g["idx"]], self._i_m[g["idx"]], np.minimum(self._k_m[g["idx"]], self._N - 1)
                 K = st.K if self.p else np.zeros((3, 0))
                 w = g["window"]
-                w_b, G_w = body_rates(self._dtheta[w], self._R[w], g["taps"], self._dt, st.bg[i], st.sg, K)
+                w_b, G_w = body_rates(self._dtheta[w], self._R[w], g["taps"], self._dt, st.bg[i], Mg, self.m_pairs, K)
                 f_b = self._dv[k] / self._dt - st.ba[i]
                 ax, am, r_ = measurement_factors(kind, self.earth, g["z"], g["R"], g["lever"], g["dt_m"], st.pos[i],
                                                  st.v[i], st.C[i], (dR[q], dV[q], dP[q], V1[q], P1[q], J[q]),
-                                                 g["tau"], w_b, G_w, g["var_w"], f_b, c.scale_factor)
+                                                 g["tau"], w_b, G_w, g["var_w"], f_b)
                 Ax[g["idx"]], Am[g["idx"]], rm[g["idx"]] = ax, am, r_
             cost += float(np.sum(rm**2))
             rows += 3 * n_meas
@@ -309,7 +330,7 @@ class BatchSmoother:
         cost += float(r0 @ r0)
         rows += 15
         if self.n_s:
-            s_now = np.concatenate([st.sg if c.scale_factor else np.zeros(0), st.K.ravel()])
+            s_now = np.concatenate([st.m, st.K.ravel()])
             rs = s_now / self._sig_s0
             graph.add(gtsam.JacobianFactor(_S, np.diag(ss / self._sig_s0), -rs, self._unit[self.n_s]))
             cost += float(rs @ rs)
@@ -333,21 +354,24 @@ class BatchSmoother:
         out.ba = st.ba + d[:, 12:15]
         if self.n_s:
             ds = delta.at(_S) * self.s_scale * step
-            i = 3 if self.config.scale_factor else 0
-            if self.config.scale_factor:
-                out.sg = st.sg + ds[:3]
+            out.m = st.m + ds[:self.n_m]
             if self.p:
-                out.K = st.K + ds[i:].reshape(3, self.p)
+                out.K = st.K + ds[self.n_m:].reshape(3, self.p)
         return out
 
     def _gauss_newton(self, st: _State) -> tuple[_State, "_Linear", list[float]]:
         """Gauss-Newton with step halving from ``st`` to convergence (``rel_tolerance``)."""
         c = self.config
-        pre = self._preintegrate(st, with_cov=True)
+        pre = self._preintegrate(st, with_cov=self._S_cov is None)
         lin = self._linearise(st, pre)
         history = [lin.cost]
         for _ in range(c.max_iterations):
             bt, delta = self._solve(lin)
+            # converged when the linear model itself predicts no decrease worth a step (gtsam's
+            # error is half the squared whitened residual); a line search there only halves
+            # down to numerical noise
+            if lin.cost - 2.0 * lin.graph.error(delta) <= c.rel_tolerance * max(lin.cost, 1.0):
+                break
             step = 1.0
             while True:
                 cand = self._retract(st, delta, step)
@@ -423,8 +447,8 @@ class BatchSmoother:
         self._unit = {n: gtsam.noiseModel.Unit.Create(n) for n in (15, self.n_s) if n}
         self._sig_x0 = np.repeat([c.sigma_attitude0_rad, c.sigma_velocity0_m_per_s, c.sigma_position0_m,
                                   c.sigma_gyro_bias0_rad_per_s, c.sigma_accel_bias0_m_per_s2], 3)
-        self._sig_s0 = np.concatenate([np.full(3 if c.scale_factor else 0, c.sigma_scale_factor0),
-                                       np.full(3 * self.p, c.sigma_K0_s2)])
+        self._sig_s0 = np.concatenate([np.full(self.n_m, c.sigma_gyro_matrix0),
+                                       np.tile(k_prior_sigma(self.kind, c.sigma_K0_s2, c.sigma_K0_cross_s2), 3)])
         self._init = initial
         self._S_cov = None
         ordering = gtsam.Ordering()
@@ -472,7 +496,7 @@ class BatchSmoother:
         """Dead reckoning through the preintegrated intervals with zero sensor corrections."""
         z3 = np.zeros((M + 1, 3))
         st = _State(np.tile(np.asarray(initial.pos, float), (M + 1, 1)), np.tile(np.asarray(initial.v_n, float), (M + 1, 1)),
-                    np.tile(np.asarray(initial.C_nb, float), (M + 1, 1, 1)), z3.copy(), z3.copy(), np.zeros(3),
+                    np.tile(np.asarray(initial.C_nb, float), (M + 1, 1, 1)), z3.copy(), z3.copy(), np.zeros(self.n_m),
                     np.zeros((3, self.p)))
         dR, dV, dP, V1, P1, _, _ = self._preintegrate(st, with_cov=False)
         e = self._imu_q
@@ -497,8 +521,9 @@ class BatchSmoother:
         P_nav = P_x[:, :9, :9] + np.diag(quant)
         P_last = P_x[-1]
         nees = np.einsum("ni,nij,nj->n", errs.phi_n, np.linalg.inv(P_nav[:, 0:3, 0:3]), errs.phi_n)
-        i = 3 if c.scale_factor else 0
-        K_cov = P_s[i:, i:]
+        K_cov = P_s[self.n_m:, self.n_m:]
+        M_hat = self.gyro_matrix(st.m)
+        M_sigma = self.gyro_matrix(np.sqrt(np.diag(P_s))[:self.n_m])
         K_true = np.asarray(imu.K_true, dtype=float)
         if K_true.shape != (3, self.p):
             K_true = np.full((3, self.p), np.nan)
@@ -518,9 +543,9 @@ class BatchSmoother:
             K_history=st.K.copy()[None],
             K_history_sigma=np.sqrt(np.diag(K_cov)).reshape(1, 3, self.p) if self.p else np.zeros((1, 3, 0)),
             sensor_hat={"gyro_bias_rad_s": st.bg[-1].copy(), "accel_bias_m_s2": st.ba[-1].copy(),
-                        "gyro_scale_factor": st.sg.copy()},
+                        "gyro_scale_factor": np.diag(M_hat).copy(), "gyro_matrix": M_hat},
             sensor_sigma={"gyro_bias_rad_s": sig_last[9:12], "accel_bias_m_s2": sig_last[12:15],
-                          "gyro_scale_factor": np.sqrt(np.diag(P_s))[:3] if c.scale_factor else np.zeros(3)},
+                          "gyro_scale_factor": np.diag(M_sigma).copy(), "gyro_matrix": M_sigma},
             nis={kind: np.sum(lin.meas_r[g["idx"]] ** 2, axis=1) for kind, g in self._by_kind.items()},
             nees_attitude=nees,
             rejected=[],

@@ -2,7 +2,9 @@
 marginals, and the statistics of K over seeds (slow; INS_SIM_FULL=1 runs the full size)."""
 from __future__ import annotations
 
+import functools
 import os
+from types import MappingProxyType
 
 import gtsam
 import numpy as np
@@ -12,6 +14,7 @@ from compensation import aiding
 from compensation._smoother_factors import imu_factors, predict_batch
 from compensation._smoother_marginals import chain_marginals
 from compensation._smoother_preint import preintegrate
+from compensation.ekf import GYRO_ERRORS, compensate
 from compensation.regressors import truth_regressors
 from lab_data import lab_record
 from compensation.smoother import BatchSmoother, SmootherConfig
@@ -38,12 +41,26 @@ def _synthetic(n=400, dt=0.005, p=3, seed=0):
     return dtheta, dv, dt, R
 
 
-def _run_pre(dtheta, dv, dt, R, kf, bg, ba, sg, K, higher):
+#: every entry of the gyro error matrix (EKF's ``gyro_errors="full"``), and a matrix with
+#: scale factors of 1e-4 and misalignments of 1-5e-5 rad (the preset's 3-5 arcsec)
+FULL_PAIRS = np.array(GYRO_ERRORS["full"], dtype=np.int64)
+M_TEST = np.array([[1e-4, 2e-5, -5e-5], [-3e-5, -2e-4, 1e-5], [4e-5, -2.5e-5, 3e-4]])
+NO_PAIRS = np.zeros((0, 2), dtype=np.int64)
+
+
+def _matrix(m, pairs=FULL_PAIRS):
+    out = np.zeros((3, 3))
+    out[pairs[:, 0], pairs[:, 1]] = m
+    return out
+
+
+def _run_pre(dtheta, dv, dt, R, kf, bg, ba, m, K, higher):
     M = len(kf) - 1
     q_idx = np.concatenate([kf[1:], [kf[0] + 77, kf[1] + 33]]).astype(np.int64)
     q_int = np.concatenate([np.arange(M), [0, 1]]).astype(np.int64)
     o = np.lexsort((q_idx, q_int))
-    return preintegrate(dtheta, dv, dt, R, kf, bg, ba, sg, K, q_idx[o], q_int[o], 1e-12, 1e-8, True, higher), o
+    return preintegrate(dtheta, dv, dt, R, kf, bg, ba, _matrix(m), FULL_PAIRS, K, q_idx[o], q_int[o], 1e-12, 1e-8,
+                        True, higher), o
 
 
 def _nav_grade(rate_hz, amplified=False, sf_ppm=None):
@@ -92,33 +109,36 @@ def _record(name, cfg, seed, t_end, sources):
 # ----------------------------------------------------------------------------- preintegration
 @pytest.mark.parametrize("higher", [False, True])
 def test_preintegration_jacobians_match_finite_differences(higher):
-    """d(dR, dV, dP)/d(b_g, b_a, s_g, K) accumulated sample by sample equals central differences
-    of re-preintegration, with keyframe intervals (0.75 s, 1.25 s) spanning many vibration
-    periods and time-varying regressors. Exact without the coning/sculling terms; with them
-    the coning/sculling terms too. Relative to each block's size, below 1e-7 (the central
-    differences' own truncation error with these steps is ~1e-8)."""
+    """d(dR, dV, dP)/d(b_g, b_a, M_ij, K) accumulated sample by sample equals central
+    differences of re-preintegration, for all nine entries of the gyro error matrix (scale
+    factors and misalignments, compensator ``(I + M)^-1 (...)`` at a non-zero ``M``), with
+    keyframe intervals (0.75 s, 1.25 s) spanning many vibration periods and time-varying
+    regressors. Exact without the coning/sculling terms; with them the coning/sculling terms
+    too. Relative to each block's size, below 1e-7 (the central differences' own truncation
+    error with these steps is ~1e-8)."""
     dtheta, dv, dt, R = _synthetic()
     kf = np.array([0, 150, 400], dtype=np.int64)
     bg = np.array([[1e-6, -2e-6, 3e-6], [2e-6, 1e-6, -1e-6]])
     ba = np.array([[1e-3, -2e-3, 5e-4], [-1e-3, 2e-3, 1e-3]])
-    sg = np.array([1e-4, -2e-4, 3e-4])
+    m_ij = M_TEST[FULL_PAIRS[:, 0], FULL_PAIRS[:, 1]]
     K = np.array([[-1e-5, 2e-7, 1e-7], [-2e-5, 1e-7, -3e-7], [-1.5e-5, 5e-8, 2e-7]])
-    (dR, dV, dP, _, _, J, _), _ = _run_pre(dtheta, dv, dt, R, kf, bg, ba, sg, K, higher)
-    steps = {"bg": 1e-5, "ba": 1e-3, "sg": 1e-5, "K": 1e-8}
+    (dR, dV, dP, _, _, J, _), _ = _run_pre(dtheta, dv, dt, R, kf, bg, ba, m_ij, K, higher)
+    assert J.shape[2] == 6 + 9 + 9
+    steps = {"bg": 1e-5, "ba": 1e-3, "M": 1e-5, "K": 1e-8}
     worst = 0.0
-    for col in range(9 + 9):
+    for col in range(6 + 9 + 9):
         def perturbed(h):
-            bg2, ba2, sg2, K2 = bg.copy(), ba.copy(), sg.copy(), K.copy()
+            bg2, ba2, m2, K2 = bg.copy(), ba.copy(), m_ij.copy(), K.copy()
             if col < 3:
                 bg2[:, col] += h * steps["bg"]
             elif col < 6:
                 ba2[:, col - 3] += h * steps["ba"]
-            elif col < 9:
-                sg2[col - 6] += h * steps["sg"]
+            elif col < 15:
+                m2[col - 6] += h * steps["M"]
             else:
-                K2.ravel()[col - 9] += h * steps["K"]
-            return _run_pre(dtheta, dv, dt, R, kf, bg2, ba2, sg2, K2, higher)[0]
-        step = steps["bg" if col < 3 else "ba" if col < 6 else "sg" if col < 9 else "K"]
+                K2.ravel()[col - 15] += h * steps["K"]
+            return _run_pre(dtheta, dv, dt, R, kf, bg2, ba2, m2, K2, higher)[0]
+        step = steps["bg" if col < 3 else "ba" if col < 6 else "M" if col < 15 else "K"]
         p, m = perturbed(1.0), perturbed(-1.0)
         for q in range(len(dR)):
             d_phi = (dcm_to_rotvec(dR[q].T @ p[0][q]) - dcm_to_rotvec(dR[q].T @ m[0][q])) / (2 * step)
@@ -142,9 +162,9 @@ def _truth_residuals(traj, t0, duration, rate, keyframe_s, arw, vrw):
     M = len(kf) - 1
     dt = 1.0 / rate
     pre = preintegrate(ch.dtheta_b, ch.dv_b, dt, np.zeros((n, 3, 0)), kf, np.zeros((M, 3)), np.zeros((M, 3)),
-                       np.zeros(3), np.zeros((3, 0)), kf[1:].copy(), np.arange(M, dtype=np.int64), arw**2 * dt,
-                       vrw**2 * dt, True, True)
-    _, _, _, r, _, _ = imu_factors(E.WGS84, ch.pos[kf], ch.v_n[kf], ch.C_nb[kf], np.diff(kf) * dt, pre, np.ones(6), True)
+                       np.zeros((3, 3)), NO_PAIRS, np.zeros((3, 0)), kf[1:].copy(), np.arange(M, dtype=np.int64),
+                       arw**2 * dt, vrw**2 * dt, True, True)
+    _, _, _, r, _, _ = imu_factors(E.WGS84, ch.pos[kf], ch.v_n[kf], ch.C_nb[kf], np.diff(kf) * dt, pre, np.ones(6))
     return r
 
 
@@ -203,10 +223,11 @@ def test_batched_measurement_models_equal_aiding_predict():
 
 
 def test_body_rates_match_body_rate_module_and_finite_differences():
-    """The vectorised compensated rate and its sensor Jacobian: with ``s_g = 0`` the rate is
+    """The vectorised compensated rate and its sensor Jacobian: with ``M = 0`` the rate is
     :func:`body_rate.rate` of the compensated window and ``G`` is minus
-    :func:`body_rate.sensitivity` (diagonal M entries as scale factors); with ``s_g != 0``
-    every column equals central differences of the rate (the map is exactly as written)."""
+    :func:`body_rate.sensitivity` (all nine entries of ``M``); with ``M != 0`` the rate is
+    that of :func:`compensation.ekf.compensate`'s increments and every column equals central
+    differences of the rate (the map is exactly as written)."""
     from compensation import body_rate
     from compensation._smoother_factors import body_rates
 
@@ -218,26 +239,28 @@ def test_body_rates_match_body_rate_module_and_finite_differences():
     win = np.array([f for f, _ in loc])[:, None] + np.arange(taps.shape[1])
     bg = rng.normal(0, 1e-5, (4, 3))
     K = rng.normal(0, 1e-5, (3, 3))
-    w, G = body_rates(dtheta[win], R[win], taps, dt, bg, np.zeros(3), K)
-    pairs = np.array([(0, 0), (1, 1), (2, 2)])
+    w, G = body_rates(dtheta[win], R[win], taps, dt, bg, np.zeros((3, 3)), FULL_PAIRS, K)
     for k in range(4):
         dth = dtheta[win[k]] - bg[k] * dt - np.einsum("mjq,jq->mj", R[win[k]], K)
         np.testing.assert_allclose(w[k], body_rate.rate(dth, taps[k], dt), rtol=1e-13, atol=1e-15)
-        D = body_rate.sensitivity(dth, R[win[k]], taps[k], dt, pairs, np.eye(3))
-        np.testing.assert_allclose(G[k][:, [0, 1, 2, 6, 7, 8] + list(range(9, 18))], -D, rtol=1e-13, atol=1e-15)
+        D = body_rate.sensitivity(dth, R[win[k]], taps[k], dt, FULL_PAIRS, np.eye(3))
+        np.testing.assert_allclose(G[k][:, [0, 1, 2] + list(range(6, 24))], -D, rtol=1e-13, atol=1e-15)
         assert np.all(G[k][:, 3:6] == 0.0)
-    sg = np.array([2e-4, -1e-4, 3e-4])
-    w, G = body_rates(dtheta[win], R[win], taps, dt, bg, sg, K)
-    for col, h in [(c, 1e-6) for c in range(3)] + [(c, 1e-6) for c in range(6, 9)] + [(c, 1e-8) for c in range(9, 18)]:
+    m = M_TEST[FULL_PAIRS[:, 0], FULL_PAIRS[:, 1]]
+    w, G = body_rates(dtheta[win], R[win], taps, dt, bg, M_TEST, FULL_PAIRS, K)
+    for k in range(4):
+        dth, _ = compensate(dtheta[win[k]], np.zeros((len(win[k]), 3)), dt, bg[k], np.zeros(3), M_TEST, K, R[win[k]])
+        np.testing.assert_allclose(w[k], body_rate.rate(dth, taps[k], dt), rtol=1e-13, atol=1e-15)
+    for col, h in [(c, 1e-6) for c in range(3)] + [(c, 1e-6) for c in range(6, 15)] + [(c, 1e-8) for c in range(15, 24)]:
         def f(sign):
-            bg2, sg2, K2 = bg.copy(), sg.copy(), K.copy()
+            bg2, m2, K2 = bg.copy(), m.copy(), K.copy()
             if col < 3:
                 bg2[:, col] += sign * h
-            elif col < 9:
-                sg2[col - 6] += sign * h
+            elif col < 15:
+                m2[col - 6] += sign * h
             else:
-                K2.ravel()[col - 9] += sign * h
-            return body_rates(dtheta[win], R[win], taps, dt, bg2, sg2, K2)[0]
+                K2.ravel()[col - 15] += sign * h
+            return body_rates(dtheta[win], R[win], taps, dt, bg2, _matrix(m2), FULL_PAIRS, K2)[0]
         fd = (f(1.0) - f(-1.0)) / (2 * h)
         np.testing.assert_allclose(G[:, :, col], fd, rtol=1e-6, atol=1e-9 * np.abs(G[:, :, col]).max())
 
@@ -247,8 +270,9 @@ def test_measurement_sensor_jacobian_matches_finite_differences(kind):
     """The whitened rows of an aiding measurement 33 samples after its keyframe, on a 1.8 m
     lever arm, against central differences of the whole chain (partial preintegration from
     the keyframe, compensated body rate at the measurement time from its window, model of
-    :func:`aiding.predict`): the keyframe's gyro-bias columns and every scale-factor and K
-    column agree to 1e-5 of the largest block entry (the rate noise term, which only
+    :func:`aiding.predict`): the keyframe's gyro-bias columns and every gyro-error-matrix
+    (scale factors and misalignments, at a non-zero ``M``) and K column agree to 1e-5 of the
+    largest block entry (the rate noise term, which only
     re-weights, is zero here). The measurement is on an IMU epoch: between epochs
     :func:`aiding.predict`'s ``H`` leaves out the attitude dependence of the carry ``a_n tau``
     (first order in ``tau``; 0.7% of the bias columns of a velocity row at 0.3 samples here)."""
@@ -271,43 +295,45 @@ def test_measurement_sensor_jacobian_matches_finite_differences(kind):
     lever = np.array([[0.3, -0.5, 1.8]])
     Rm = np.eye(3)[None] * 1e-4
 
-    def partial(bg, sg, K):
+    def partial(bg, m, K):
         bgs, bas = np.tile(bg, (2, 1)), np.zeros((2, 3))
-        pre = preintegrate(dtheta, dv, dt, R, kf, bgs, bas, sg, K, q_idx, q_int, 1e-12, 1e-8, False, True)
+        pre = preintegrate(dtheta, dv, dt, R, kf, bgs, bas, _matrix(m), FULL_PAIRS, K, q_idx, q_int, 1e-12, 1e-8,
+                           False, True)
         return tuple(a[1:2] for a in pre[:6])
 
-    def rows(bg, sg, K):
-        pm = partial(bg, sg, K)
-        w, G = body_rates(dtheta[win], R[win], taps, dt, bg[None], sg, K)
+    def rows(bg, m, K):
+        pm = partial(bg, m, K)
+        w, G = body_rates(dtheta[win], R[win], taps, dt, bg[None], _matrix(m), FULL_PAIRS, K)
         return measurement_factors(kind, earth, z, Rm, lever, np.array([t_m - k_m * dt]), pos, v, C, pm,
-                                   np.array([(k_m - 150) * dt]), w, G, np.zeros(1), dv[k_m:k_m + 1] / dt, True)
+                                   np.array([(k_m - 150) * dt]), w, G, np.zeros(1), dv[k_m:k_m + 1] / dt)
 
-    bg, sg = np.array([1e-6, -2e-6, 3e-6]), np.array([1e-4, -2e-4, 3e-4])
+    bg, m = np.array([1e-6, -2e-6, 3e-6]), M_TEST[FULL_PAIRS[:, 0], FULL_PAIRS[:, 1]]
     K = np.array([[-1e-5, 2e-7, 1e-7], [-2e-5, 1e-7, -3e-7], [-1.5e-5, 5e-8, 2e-7]])
     # a measurement near the prediction (the residual models are linearised at small errors)
-    pos_k, v_k, C_k = imu_predict(earth, pos, v, C, *partial(bg, sg, K)[:5], np.array([(k_m - 150) * dt]))
+    pos_k, v_k, C_k = imu_predict(earth, pos, v, C, *partial(bg, m, K)[:5], np.array([(k_m - 150) * dt]))
     if kind == "gnss_position":
         z = pos_k + C_k[0] @ lever[0] + np.array([0.01, -0.02, 0.01])
     elif kind == "attitude":
         z = rotvec_to_dcm(np.array([[1e-6, -2e-6, 5e-7]])) @ C_k
     else:
         z = v_k + np.array([[0.01, -0.02, 0.01]])
-    Ax, As, _ = rows(bg, sg, K)
+    Ax, As, _ = rows(bg, m, K)
     an = np.concatenate([Ax[0][:, 9:12], As[0]], axis=1)
     fd = np.empty_like(an)
     for col in range(an.shape[1]):
-        h = 1e-6 if col < 6 else 1e-8
+        h = 1e-6 if col < 12 else 1e-8
         def r(sign):
-            bg2, sg2, K2 = bg.copy(), sg.copy(), K.copy()
+            bg2, m2, K2 = bg.copy(), m.copy(), K.copy()
             if col < 3:
                 bg2[col] += sign * h
-            elif col < 6:
-                sg2[col - 3] += sign * h
+            elif col < 12:
+                m2[col - 3] += sign * h
             else:
-                K2.ravel()[col - 6] += sign * h
-            return rows(bg2, sg2, K2)[2][0]
+                K2.ravel()[col - 12] += sign * h
+            return rows(bg2, m2, K2)[2][0]
         fd[:, col] = (r(1.0) - r(-1.0)) / (2 * h)
-    for blk in (slice(0, 3), slice(3, 6), slice(6, 15)):
+    assert an.shape[1] == 3 + 9 + 9
+    for blk in (slice(0, 3), slice(3, 6), slice(6, 12), slice(12, 21)):
         scale = np.abs(an[:, blk]).max()
         assert scale > 0.0
         assert np.abs(fd[:, blk] - an[:, blk]).max() < 1e-5 * scale, (blk, fd[:, blk], an[:, blk])
@@ -315,14 +341,63 @@ def test_measurement_sensor_jacobian_matches_finite_differences(kind):
 
 # ----------------------------------------------------------------------------- solver pieces
 @pytest.fixture(scope="module")
-def short_gnss_run():
+def short_gnss_record():
     cfg = _nav_grade(200.0, amplified=True)
     srcs = [aiding.AidingSource("gnss_position", 1.0, 0.3), aiding.AidingSource("gnss_velocity", 1.0, 0.01)]
     imu, meas, R_truth = _record("sculling-lever-arm", cfg, 0, 12.0, srcs)
+    return cfg, imu, meas, R_truth
+
+
+@pytest.fixture(scope="module")
+def short_gnss_run(short_gnss_record):
+    cfg, imu, meas, R_truth = short_gnss_record
     sm = BatchSmoother(_smoother_config(cfg, sigma_K0_s2=1e-4), E.WGS84)
     init = NavState(imu.t[0], imu.pos[0], imu.v_n[0], imu.C_nb[0])
     res = sm.run(imu, meas, init, regressors=R_truth)
     return sm, res
+
+
+def test_gyro_error_options_are_nested_models(short_gnss_record):
+    """``gyro_errors`` "none" < "scale_factor" < "full" are nested least-squares models with the
+    same priors on their shared variables (an extra entry at zero costs nothing), so the final
+    cost cannot rise with the larger model; the variables and the reported matrix follow the
+    option (entries not estimated are exactly zero, with zero sigma)."""
+    cfg, imu, meas, R_truth = short_gnss_record
+    init = NavState(imu.t[0], imu.pos[0], imu.v_n[0], imu.C_nb[0])
+    cost = []
+    for option in ("none", "scale_factor", "full"):
+        sm = BatchSmoother(_smoother_config(cfg, sigma_K0_s2=1e-4, gyro_errors=option), E.WGS84)
+        res = sm.run(imu, meas, init, regressors=R_truth)
+        pairs = GYRO_ERRORS[option]
+        assert [n for n in res.state_names if n.startswith("M_")] == [f"M_{'xyz'[i]}{'xyz'[j]}" for i, j in pairs]
+        mask = np.zeros((3, 3), dtype=bool)
+        for i, j in pairs:
+            mask[i, j] = True
+        assert np.all(res.sensor_hat["gyro_matrix"][~mask] == 0.0) and np.all(res.sensor_sigma["gyro_matrix"][~mask] == 0.0)
+        assert np.all(res.sensor_sigma["gyro_matrix"][mask] > 0.0)
+        np.testing.assert_array_equal(res.sensor_hat["gyro_scale_factor"], np.diag(res.sensor_hat["gyro_matrix"]))
+        cost.append(res.chi2)
+    # no misalignments in this record: the costs agree to the convergence tolerance
+    assert cost[2] <= cost[1] * (1 + 1e-6) and cost[1] <= cost[0] * (1 + 1e-6), cost
+
+
+@pytest.mark.slow
+def test_lab_calibration_misalignments_lower_chi2_far_beyond_their_dof():
+    """On lab-calibration (the runner's cases) the 0.1" attitude reference resolves the
+    preset's 3-5" gyro axis misalignments: the six extra entries of ``gyro_errors="full"``
+    lower the final chi2 by more than 6 + 5 sqrt(12) (the chi-square(6) mean plus five of its
+    sigmas, what six parameters without signal would take) on every seed."""
+    from dataclasses import replace
+
+    from ins_sim.experiment import runner
+
+    for sc, *rest in _scenario_cases("lab-calibration"):
+        chi2 = {}
+        for option in ("scale_factor", "full"):
+            opts = MappingProxyType({**sc.ekf_options, "gyro_errors": option})
+            opts = MappingProxyType({k: v for k, v in opts.items() if k in _SHARED_EKF_KEYS})
+            chi2[option] = runner.run_smoother(replace(sc, smoother_options=opts), *rest).chi2
+        assert chi2["scale_factor"] - chi2["full"] > 6.0 + 5.0 * np.sqrt(12.0), chi2
 
 
 def test_chain_marginals_equal_dense_inverse(short_gnss_run):
@@ -364,6 +439,10 @@ def test_config_validation():
         SmootherConfig(arw_rad_per_sqrt_s=0.0)
     with pytest.raises(ValueError, match="dynamic_error"):
         SmootherConfig(dynamic_error="elastic")
+    with pytest.raises(ValueError, match="gyro_errors"):
+        SmootherConfig(gyro_errors="diagonal")
+    with pytest.raises(ValueError, match="sigma_gyro_matrix0"):
+        SmootherConfig(sigma_gyro_matrix0=0.0)
 
 
 # ----------------------------------------------------------------------------- statistics over seeds
@@ -388,7 +467,7 @@ def _gnss_runs(keyframe_s=1.0, dynamic_error="rigid"):
         imu, meas, R_truth = _record("sculling-lever-arm", cfg, seed, GNSS_T, srcs)
         a = cfg.accels[0]
         sc = _smoother_config(cfg, sigma_K0_s2=1e-4, keyframe_interval_s=keyframe_s, dynamic_error=dynamic_error,
-                              sigma_scale_factor0=SF_PRIOR, sigma_attitude0_rad=ATT0, sigma_velocity0_m_per_s=VEL0,
+                              sigma_gyro_matrix0=SF_PRIOR, sigma_attitude0_rad=ATT0, sigma_velocity0_m_per_s=VEL0,
                               sigma_position0_m=POS0,
                               sigma_gyro_bias0_rad_per_s=cfg.gyros[0].bias_repeatability_deg_per_h * np.pi / 180 / 3600,
                               sigma_accel_bias0_m_per_s2=np.hypot(a.bias_repeatability_ug, a.bias_instability_ug) * UG)
@@ -474,9 +553,10 @@ def test_config_from_ekf_maps_the_shared_design():
 
     ekf = EkfConfig(gyro_errors="full", sigma_gyro_matrix0=3e-5, sigma_K0_s2=2e-6, gyro_quantum_rad=1e-5)
     sm = SmootherConfig.from_ekf(ekf, keyframe_interval_s=0.5)
-    assert sm.scale_factor and sm.sigma_scale_factor0 == 3e-5 and sm.sigma_K0_s2 == 2e-6
+    assert sm.gyro_errors == "full" and sm.sigma_gyro_matrix0 == 3e-5 and sm.sigma_K0_s2 == 2e-6
     assert sm.gyro_quantum_rad == 1e-5 and sm.keyframe_interval_s == 0.5
-    assert not SmootherConfig.from_ekf(EkfConfig(gyro_errors="none")).scale_factor
+    for option in GYRO_ERRORS:
+        assert SmootherConfig.from_ekf(EkfConfig(gyro_errors=option)).gyro_errors == option
 
 
 def test_lab_calibration_K1_from_measured_regressors():
@@ -504,10 +584,12 @@ def test_lab_calibration_K1_from_measured_regressors():
 SCENARIO_SEEDS = list(range(10)) if FULL else [0, 1]
 
 
-def _scenario_runs(name):
-    """The smoother as the runner runs it (``ins_sim.experiment.runner``: tuning, measured
-    regressors with the fixed-point pass) on ``name`` with the scenario seed replaced per run;
-    reduced: ``[quick]`` windows at the scenario's own nav rate."""
+@functools.lru_cache(maxsize=None)
+def _scenario_cases(name):
+    """The calibration windows of ``name`` as the runner's stages make them
+    (``ins_sim.experiment.runner``: ``simulate``, ``simulate_aiding``, the window with its
+    margin, the true initial state), the scenario seed replaced per run: ``[(sc, cal, meas,
+    initial, earth)]``; reduced: ``[quick]`` windows at the scenario's own nav rate."""
     from dataclasses import replace
 
     from ins_sim.experiment import runner
@@ -523,25 +605,31 @@ def _scenario_runs(name):
         meas = runner.simulate_aiding(sc, traj, traj.earth)
         k0, k1 = (runner.index_of(imu, t) for t in (sc.calibration_start_s, sc.calibration_end_s))
         cal = imu.slice(k0, min(imu.n_intervals, k1 + runner.MARGIN_INTERVALS))
-        out.append(runner.run_smoother(sc, cal, meas, runner.true_state(imu, k0), traj.earth))
-    return out
+        out.append((sc, cal, meas, runner.true_state(imu, k0), traj.earth))
+    return tuple(out)
 
 
-def _lab_runs():
-    """lab-calibration (tests/lab_data.py): attitude reference 100 Hz, zero velocity 10 Hz,
-    measured regressors; reduced: the first 20 s (x vibration), full: the 180 s calibration."""
-    from compensation.ekf import EkfConfig
-    from ins_sim.sensors.config import DEG_PER_SQRT_H
+#: the EKF's gyro error model, which the smoother takes from ``[ekf]`` too (lab-calibration:
+#: the full matrix); a no-op once the runner passes these keys to both estimators
+_SHARED_EKF_KEYS = ("gyro_errors", "sigma_gyro_matrix0")
+
+
+@functools.lru_cache(maxsize=None)
+def _scenario_runs(name, estimator="smoother"):
+    """``estimator`` as the runner runs it (:data:`ins_sim.experiment.runner.ESTIMATORS`: tuning,
+    measured regressors with the fixed-point pass) on :func:`_scenario_cases`; the smoother
+    with the scenario's ``[ekf]`` gyro error model (:data:`_SHARED_EKF_KEYS`)."""
+    from dataclasses import replace
+
+    from ins_sim.experiment import runner
 
     out = []
-    for seed in SCENARIO_SEEDS:
-        imu, ms, _, cfg = lab_record(seed, 180.0 if FULL else 20.0)
-        g = cfg.gyros[0]
-        sm = BatchSmoother(SmootherConfig.from_ekf(EkfConfig(
-            arw_rad_per_sqrt_s=g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H, gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC,
-            sigma_gyro_bias0_rad_per_s=3 * 0.005 * np.pi / 180 / 3600)), E.WGS84)
-        out.append(sm.run(imu, ms, NavState(0.0, imu.pos[0], imu.v_n[0], imu.C_nb[0])))
-    return out
+    for sc, *rest in _scenario_cases(name):
+        if estimator == "smoother":
+            shared = {k: v for k, v in sc.ekf_options.items() if k in _SHARED_EKF_KEYS}
+            sc = replace(sc, smoother_options=MappingProxyType({**shared, **sc.smoother_options}))
+        out.append(runner.ESTIMATORS[estimator](sc, *rest))
+    return tuple(out)
 
 
 def _seed_statistics(runs):
@@ -561,20 +649,30 @@ def _post_fit_nis_below_dim(runs):
         assert 3.0 - 0.5 < q.mean() < 3.0 + 3.0 * np.sqrt(6.0 / len(q)), (kind, q.mean(), len(q))
 
 
-_LAB_OPEN = pytest.mark.xfail(strict=True, reason="open (issue 5): the smoother estimates gyro scale factors but not "
-                              "the preset's 3-5 arcsec axis misalignments, which the 0.1 arcsec reference resolves: full "
-                              "size 38% of the pairs within 2 sigma, cross coefficients at 5-10 sigma; with the "
-                              "misalignments zeroed 89% (4 seeds); reduced 7/9")
+_LAB_OPEN = pytest.mark.xfail(strict=True, reason="open (issue 5): with the full gyro error matrix (the 3-5 arcsec "
+                              "misalignments resolved) full size 94% of the pairs within 2 sigma (38% with scale factors "
+                              "only), but spread/sigma of K1 x, y, z 0.39, 1.51, 0.45 (K1y biased, mean z +1.6) and "
+                              "chi2/dof 0.89: the uniform q^2/12 on every attitude measurement overstates the remainder "
+                              "noise of a still gyro (the EKF's moment match does not carry over to the batch: the "
+                              "remainders of the measurements on one keyframe are correlated); reduced 17/18 within, "
+                              "chi2/dof 0.80, attitude NIS 2.38")
+
+
+_SCULLING_FULL_OPEN = pytest.mark.xfail(FULL, strict=True, reason="open (issue 5): full size (10 seeds, 60 s) all pairs "
+                                        "within 2 sigma, but K1x is off by +1.4 to +2.7e-7 s^2 (0.8-1.5%, 1.4 sigma) on "
+                                        "every seed, the EKF by as much (median 2.0e-7), so its spread is 0.30 of sigma "
+                                        "(0.28 before the gyro error matrix and the cross-term prior)")
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", [pytest.param("lab-calibration", marks=_LAB_OPEN), "sculling-lever-arm-amplified"])
+@pytest.mark.parametrize("name", [pytest.param("lab-calibration", marks=_LAB_OPEN),
+                                  pytest.param("sculling-lever-arm-amplified", marks=_SCULLING_FULL_OPEN)])
 def test_scenario_K_within_2_sigma_over_seeds(name):
     """Issue-5 acceptance on the shipped scenarios, estimated regressors: K within 2 sigma for
     >= 90% of the coefficient-seed pairs; with >= 10 seeds (INS_SIM_FULL=1) the spread of the
     data-determined coefficients across seeds within 30% of the reported sigma; chi2/dof and
     the post-fit NIS per kind consistent with the model."""
-    runs = _lab_runs() if name == "lab-calibration" else _scenario_runs(name)
+    runs = _scenario_runs(name)
     z, ratio = _seed_statistics(runs)
     assert np.mean(np.abs(z) < 2.0) >= 0.9, z
     chi2, dof = sum(r.chi2 for r in runs), sum(r.dof for r in runs)
@@ -584,3 +682,42 @@ def test_scenario_K_within_2_sigma_over_seeds(name):
         det = np.all([r.K_sigma < 0.1 * np.abs(r.K_true) for r in runs], axis=0)  # determined to 10%
         assert np.any(det)
         assert np.all(np.abs(ratio[det] - 1.0) < 0.3), ratio
+
+
+def _rms_at_common_epochs(ekf, sm, dt):
+    """RMS of the 3-D attitude (rad) and position (m) errors of the smoothed keyframes and of
+    the EKF's filtered solution at the same epochs (the keyframes the EKF also reports)."""
+    te, ts = ekf.nav_errors.t, sm.nav_errors.t
+    idx = np.clip(np.searchsorted(te, ts - 0.5 * dt), 0, len(te) - 1)
+    common = np.abs(te[idx] - ts) < 0.5 * dt
+    assert common.sum() >= 0.8 * len(ts), (common.sum(), len(ts))
+    i = idx[common]
+
+    def rms(x):
+        return float(np.sqrt(np.mean(np.sum(x**2, axis=1))))
+
+    return (rms(ekf.nav_errors.phi_n[i]), rms(sm.nav_errors.phi_n[common]),
+            rms(ekf.nav_errors.dpos_n[i]), rms(sm.nav_errors.dpos_n[common]))
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(FULL, strict=True, reason="open (issue 5): full size (10 seeds, 60 s) the smoothed attitude RMS is "
+                   "1.5e-4 rad against the EKF's 1.0e-4 (K1x and position hold: median |dK1x| 1.94e-7 vs 2.02e-7 s^2, "
+                   "position RMS 2.9 vs 6.8 mm): the regressors are held over the record's first 16 samples, so the "
+                   "compensated attitude carries the uncompensated K1 dOmega' of those 40 ms (-466 urad on seed 4) "
+                   "from the first keyframe on, and the first keyframe's prior at the truth pulls the roll of all "
+                   "the others (+140 urad, 2.7 sigma)")
+def test_smoother_beats_ekf_on_sculling_lever_arm_amplified():
+    """Issue-5 comparison on the same data (the runner's stages, :func:`_scenario_cases`):
+    the median over seeds of the smoother's ``|K1x_hat - K1x|`` is no larger than the EKF's,
+    and the RMS over seeds and epochs of its smoothed attitude and position errors is below
+    that of the EKF's filtered solution at the same epochs."""
+    name = "sculling-lever-arm-amplified"
+    ekf, sm = _scenario_runs(name, "ekf"), _scenario_runs(name)
+    dt = _scenario_cases(name)[0][1].dt
+    k_err = np.array([[abs(r.K_hat[0, 0] - r.K_true[0, 0]) for r in runs] for runs in (ekf, sm)])
+    assert np.median(k_err[1]) <= np.median(k_err[0]), k_err
+    figs = np.array([_rms_at_common_epochs(e, s, dt) for e, s in zip(ekf, sm)])  # (seeds, 4)
+    pooled = np.sqrt(np.mean(figs**2, axis=0))
+    assert pooled[1] < pooled[0], ("attitude", figs[:, :2])
+    assert pooled[3] < pooled[2], ("position", figs[:, 2:])

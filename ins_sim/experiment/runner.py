@@ -201,7 +201,6 @@ def tuning(sc: Scenario, imu: ImuData) -> dict:
         sigma_gyro_bias0_rad_per_s=max(max(x.bias_repeatability_deg_per_h for x in cfg.gyros), 1e-4) * DEG_PER_H,
         sigma_accel_bias0_m_per_s2=max(max(_accel_bias_like_ug(x) for x in cfg.accels), 1.0) * UG,
         sigma_gyro_matrix0=sf,
-        sigma_scale_factor0=sf,
         sigma_K0_s2=sigma_k1,
         sigma_K0_cross_s2=1e-3 * sigma_k1,
     )
@@ -236,7 +235,9 @@ def run_smoother(sc: Scenario, imu: ImuData, measurements: list, initial: NavSta
     :func:`tuning` and ``[smoother]``."""
     from compensation import smoother as sm
 
-    cfg = _config(sm.SmootherConfig, tuning(sc, imu), sc.smoother_options)
+    # the gyro error model is one design choice for both estimators: [ekf] sets it for both
+    shared = {k: v for k, v in sc.ekf_options.items() if k in ("gyro_errors", "sigma_gyro_matrix0")}
+    cfg = _config(sm.SmootherConfig, {**tuning(sc, imu), **shared}, sc.smoother_options)
     return sm.BatchSmoother(cfg, earth).run(imu, measurements, initial)
 
 
