@@ -40,13 +40,15 @@ def run_bench(scenarios: list[Scenario], out_dir: str | Path | None = None, jobs
         if on_done:
             on_done(r)
 
+    # longest first, so that the pool does not end on one long run (the results keep the order given)
+    order = sorted(range(len(scenarios)), key=lambda i: -expected_cost(scenarios[i]))
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         specs = [({**sc.to_dict(), "_source": sc.source}, sc.seed, str(out / sc.name), True) for sc in scenarios]
         if jobs > 1:
             with ProcessPoolExecutor(max_workers=jobs, mp_context=_SPAWN) as pool:
-                futs = {pool.submit(one_run, *a): i for i, a in enumerate(specs)}
+                futs = {pool.submit(one_run, *specs[i]): i for i in order}
                 for f in as_completed(futs):
                     done(futs[f], _load(out / scenarios[futs[f]].name, f.result(), scenarios[futs[f]].name))
         else:
@@ -58,13 +60,21 @@ def run_bench(scenarios: list[Scenario], out_dir: str | Path | None = None, jobs
     else:
         if jobs > 1:
             with ProcessPoolExecutor(max_workers=jobs, mp_context=_SPAWN) as pool:
-                futs = {pool.submit(_summary_only, sc.to_dict(), sc.source): i for i, sc in enumerate(scenarios)}
+                futs = {pool.submit(_summary_only, scenarios[i].to_dict(), scenarios[i].source): i for i in order}
                 for f in as_completed(futs):
                     done(futs[f], f.result())
         else:
             for i, sc in enumerate(scenarios):
                 done(i, _safe(run_scenario, sc))
     return [results[i] for i in range(len(scenarios))]
+
+
+def expected_cost(sc: Scenario) -> float:
+    """A relative run cost for scheduling: IMU samples simulated (nav or counter grid) times
+    one plus the number of estimators (each processes the calibration window)."""
+    cfg = sc.sensor_config()
+    rate = cfg.nav_rate_hz if cfg.mode == "model" else cfg.counter_rate_hz
+    return sc.end_s * rate + len(sc.estimators) * sc.calibration_duration_s * cfg.nav_rate_hz
 
 
 def _safe(fn, sc: Scenario) -> dict:
