@@ -91,6 +91,8 @@ log = logging.getLogger(__name__)
 
 #: Relative move of K (to the largest |K1|) that recomputes the fixed-point regressors.
 REGRESSOR_K_STEP = 1e-4
+#: Intervals of fixed-point regressors computed ahead and reused while their K stands.
+REGRESSOR_BLOCK = 1000
 #: Internal scaling of the sensor states (state = physical value / scale).
 STATE_SCALES = {"b_g": 1e-7, "b_a": 1e-4, "M": 1e-6, "K": 1e-7}
 #: Gyro error matrix entries estimated for each ``gyro_errors`` option.
@@ -237,6 +239,7 @@ class _Run:
     imu: ImuData | None = None
     R_given: np.ndarray | None = None
     K_regressors: np.ndarray | None = None
+    R_cache: tuple | None = None
     R_raw: np.ndarray | None = None
     angle: np.ndarray = field(default_factory=lambda: np.zeros(3))
     lo: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -258,7 +261,7 @@ class _Run:
 
 #: ``_Run`` fields an update interval changes: lists (truncated on restore) and small values (copied)
 _RUN_LISTS = ("idx", "pos", "v", "C", "P_att", "sigma", "K_t", "K_hist", "K_sigma", "rejected")
-_RUN_SMALL = ("b_g", "b_a", "M", "K", "K_regressors", "state", "k", "last_acc", "consecutive", "angle", "lo", "hi", "lo_u", "hi_u")
+_RUN_SMALL = ("b_g", "b_a", "M", "K", "K_regressors", "R_cache", "state", "k", "last_acc", "consecutive", "angle", "lo", "hi", "lo_u", "hi_u")
 
 
 class AugmentedEkf:
@@ -440,14 +443,21 @@ class AugmentedEkf:
                 np.max(np.abs(K - run.K_regressors)) > REGRESSOR_K_STEP * np.max(np.abs(K[:, 0])):
             run.K_regressors = K
         K = run.K_regressors
-        pad = 2 * FIR_HALF_LENGTH + 2
-        lo, hi = max(0, start - pad), min(imu.n_intervals, stop + pad)
+        c = run.R_cache  # (K, first interval, R, R_eff) of a block computed ahead
+        if c is not None and c[0] is K and c[1] <= start and stop <= c[1] + len(c[2]):
+            return c[2][start - c[1]:stop - c[1]], c[3][start - c[1]:stop - c[1]]
+        # margins for the differentiator and 64 kernel taps either side (K x100 at 400 Hz
+        # needs 27), so that the block's regressors are interior ones
+        pad = 2 * FIR_HALF_LENGTH + 2 + 64
+        end = min(imu.n_intervals, max(stop, start + REGRESSOR_BLOCK))
+        lo, hi = max(0, start - pad), min(imu.n_intervals, end + pad)
         try:
             R, R_eff = compensated_regressors(kind, self.axes, imu.dtheta[lo:hi], dt, K)
         except ValueError as exc:  # a rigid K1 of the unphysical sign has no inverse: raw regressors
             log.warning("EKF: %s; regressors from the raw output", exc)
             R = run.R_raw[start:stop]
             return R, R
+        run.R_cache = (K, start, R[start - lo:end - lo], R_eff[start - lo:end - lo])
         return R[start - lo:stop - lo], R_eff[start - lo:stop - lo]
 
     def _propagate(self, run: _Run, imu: ImuData, target: int) -> None:
