@@ -345,10 +345,6 @@ def summarise(cfg: TriadConfig, sweep: dict, refine: bool = True) -> dict:
 # ------------------------------------------------------------------------------ output
 
 
-def _pct(x):
-    return f"{100.0 * x:+.3f}%"
-
-
 def markdown(cfg: TriadConfig, s: dict, command: str) -> str:
     f = s["f_hz"]
     lines = [

@@ -65,16 +65,6 @@ CONING_C = np.array([113.0 / 840.0, -13.0 / 420.0, 1.0 / 280.0])
 
 
 @njit(cache=True)
-def _mm3(a, b):
-    """3x3 product written out (numba's ``@`` calls BLAS, slow at this size)."""
-    out = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
-    return out
-
-
-@njit(cache=True)
 def _mm3_into(a, b, out):
     for i in range(3):
         for j in range(3):
@@ -90,7 +80,8 @@ def _skew_into(x, S):
 
 @njit(cache=True)
 def _exp_jr_into(x, E, Jr, S, S2):
-    """``Exp(x)`` and ``Jr(x)`` into ``E``, ``Jr`` (scratch ``S``, ``S2``), as :func:`_exp_jr`."""
+    """``Exp(x)`` and ``Jr(x)`` of a rotation vector (Forster eq (1), (8)) into ``E``, ``Jr``
+    (scratch ``S``, ``S2``)."""
     a2 = x[0] * x[0] + x[1] * x[1] + x[2] * x[2]
     a = np.sqrt(a2)
     _skew_into(x, S)
@@ -106,51 +97,6 @@ def _exp_jr_into(x, E, Jr, S, S2):
             d = 1.0 if i == j else 0.0
             E[i, j] = d + c1 * S[i, j] + c2 * S2[i, j]
             Jr[i, j] = d - c2 * S[i, j] + c3 * S2[i, j]
-
-
-@njit(cache=True)
-def _cross(a, b):
-    out = np.empty(3)
-    out[0] = a[1] * b[2] - a[2] * b[1]
-    out[1] = a[2] * b[0] - a[0] * b[2]
-    out[2] = a[0] * b[1] - a[1] * b[0]
-    return out
-
-
-@njit(cache=True)
-def _mv3(a, x):
-    out = np.empty(3)
-    for i in range(3):
-        out[i] = a[i, 0] * x[0] + a[i, 1] * x[1] + a[i, 2] * x[2]
-    return out
-
-
-@njit(cache=True)
-def _exp_jr(x):
-    """``(Exp(x), Jr(x))`` of a rotation vector (Forster eq (1), (8))."""
-    a2 = x[0] * x[0] + x[1] * x[1] + x[2] * x[2]
-    a = np.sqrt(a2)
-    S = np.zeros((3, 3))
-    S[0, 1], S[0, 2], S[1, 2] = -x[2], x[1], -x[0]
-    S[1, 0], S[2, 0], S[2, 1] = x[2], -x[1], x[0]
-    S2 = _mm3(S, S)
-    if a < 1e-6:
-        c1, c2, c3 = 1.0 - a2 / 6.0, 0.5 - a2 / 24.0, 1.0 / 6.0 - a2 / 120.0
-    else:
-        c1 = np.sin(a) / a
-        c2 = (1.0 - np.cos(a)) / a2
-        c3 = (a - np.sin(a)) / (a2 * a)
-    E = np.eye(3) + c1 * S + c2 * S2
-    Jr = np.eye(3) - c2 * S + c3 * S2
-    return E, Jr
-
-
-@njit(cache=True)
-def _skew(x):
-    S = np.zeros((3, 3))
-    S[0, 1], S[0, 2], S[1, 2] = -x[2], x[1], -x[0]
-    S[1, 0], S[2, 0], S[2, 1] = x[2], -x[1], x[0]
-    return S
 
 
 @njit(cache=True)

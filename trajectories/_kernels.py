@@ -79,12 +79,6 @@ def _mul(a, b, out, p):
 
 
 @njit(cache=True, error_model="numpy")
-def _div(u, v, out, p):
-    for k in range(p + 1):
-        out[k] = _div_k(u[k], v, out, k)
-
-
-@njit(cache=True, error_model="numpy")
 def _sin_cos(u, s, c, p):
     for k in range(p + 1):
         _sin_cos_k(u, s, c, k)
