@@ -365,58 +365,52 @@ def count_pulses(inc, g, b, h, state):
             at2 = max(acc2 * abs(s), bw2)
             if a_min * a_min >= at2 and not inside:
                 e = -half_b2 * _inv_rate_interval(a0, a1, h)
-                dl = e * inv_twopi
-                lock[k] = dl
-                r += inc[k] + dl
-                nk = math.floor(r)
-                r -= nk
-                out[k] = np.int64(nk)
-                continue
-            if a_min * a_min >= at2:
-                lo = h
-                hi = h
             else:
-                at = math.sqrt(at2)
-                # in-window sub-interval {tau in [0, h]: |a0 + s tau| < at}
-                if s == 0.0:
-                    lo = 0.0 if abs(a0) < at else h
+                if a_min * a_min >= at2:
+                    lo = h
                     hi = h
                 else:
-                    t1 = (-at - a0) / s
-                    t2 = (at - a0) / s
-                    lo = max(0.0, min(t1, t2))
-                    hi = min(h, max(t1, t2))
-            phi0 = twopi * r
-            empty = lo >= hi
-            # second-order averaged pull outside the window, delta_slow' = -b^2 / (2 a)
-            if empty:
-                e -= half_b2 * _inv_rate_interval(a0, a1, h)
-            else:
-                if lo > 0.0:
-                    e -= 0.5 * b * b * _inv_rate_integral(a0, s, 0.0, lo)
-                if hi < h:
-                    e -= 0.5 * b * b * _inv_rate_integral(a0, s, hi, h)
-            if inside and (empty or lo > 0.0):
-                e -= _near_identity(math.cos(phi0 + e), math.sin(phi0 + e), a0, s, b)
-                inside = False
-            if not empty:
-                p0 = phi0 + a0 * lo + 0.5 * s * lo * lo
-                ur = math.cos(p0 + e)
-                ui = math.sin(p0 + e)
-                if not inside:
-                    jump = _near_identity(ur, ui, a0 + s * lo, s, b)
-                    e += jump
-                    c_j, s_j = _cis_small(jump)
-                    ur, ui = ur * c_j - ui * s_j, ur * s_j + ui * c_j
-                    inside = True
-                amax = max(abs(a0 + s * lo), abs(a0 + s * hi), b)
-                n = int(math.ceil((hi - lo) * amax / LOCKIN_PHASE_STEP))
-                if n < 1:
-                    n = 1
-                e, ur, ui = _rk4_window(ur, ui, a0 + s * lo, s, b, e, (hi - lo) / n, n)
-                if hi < h:
-                    e -= _near_identity(ur, ui, a0 + s * hi, s, b)
+                    at = math.sqrt(at2)
+                    # in-window sub-interval {tau in [0, h]: |a0 + s tau| < at}
+                    if s == 0.0:
+                        lo = 0.0 if abs(a0) < at else h
+                        hi = h
+                    else:
+                        t1 = (-at - a0) / s
+                        t2 = (at - a0) / s
+                        lo = max(0.0, min(t1, t2))
+                        hi = min(h, max(t1, t2))
+                phi0 = twopi * r
+                empty = lo >= hi
+                # second-order averaged pull outside the window, delta_slow' = -b^2 / (2 a)
+                if empty:
+                    e -= half_b2 * _inv_rate_interval(a0, a1, h)
+                else:
+                    if lo > 0.0:
+                        e -= 0.5 * b * b * _inv_rate_integral(a0, s, 0.0, lo)
+                    if hi < h:
+                        e -= 0.5 * b * b * _inv_rate_integral(a0, s, hi, h)
+                if inside and (empty or lo > 0.0):
+                    e -= _near_identity(math.cos(phi0 + e), math.sin(phi0 + e), a0, s, b)
                     inside = False
+                if not empty:
+                    p0 = phi0 + a0 * lo + 0.5 * s * lo * lo
+                    ur = math.cos(p0 + e)
+                    ui = math.sin(p0 + e)
+                    if not inside:
+                        jump = _near_identity(ur, ui, a0 + s * lo, s, b)
+                        e += jump
+                        c_j, s_j = _cis_small(jump)
+                        ur, ui = ur * c_j - ui * s_j, ur * s_j + ui * c_j
+                        inside = True
+                    amax = max(abs(a0 + s * lo), abs(a0 + s * hi), b)
+                    n = int(math.ceil((hi - lo) * amax / LOCKIN_PHASE_STEP))
+                    if n < 1:
+                        n = 1
+                    e, ur, ui = _rk4_window(ur, ui, a0 + s * lo, s, b, e, (hi - lo) / n, n)
+                    if hi < h:
+                        e -= _near_identity(ur, ui, a0 + s * hi, s, b)
+                        inside = False
         dl = e * inv_twopi
         lock[k] = dl
         r += inc[k] + dl
