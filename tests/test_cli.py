@@ -8,23 +8,9 @@ import pytest
 from ins_sim.cli import EXIT_BAD_INPUT, EXIT_OK, main
 from ins_sim.bench import QUICK
 
-TINY = """
-name = "tiny-cli"
-trajectory = "sculling-lever-arm"
-seed = 3
-estimators = ["ekf"]
-[sensors]
-preset = "navigation-grade"
-nav_rate_hz = 200.0
-[calibration]
-duration_s = 2.0
-[[calibration.aiding]]
-kind = "gnss_velocity"
-rate_hz = 5.0
-sigma_m_per_s = 0.01
-[free_inertial]
-duration_s = 1.0
-"""
+from tiny_scenario import tiny_scenario
+
+TINY = tiny_scenario("tiny-cli", 3, aiding=("gnss_velocity",))
 
 
 def test_quick_bench_runs_end_to_end_and_prints_the_table(capsys):

@@ -8,24 +8,9 @@ import pytest
 from ins_sim.experiment import montecarlo as MC
 from ins_sim.experiment.scenario import load_scenario
 
-TINY = """
-name = "tiny"
-description = "3 s of sculling: 2 s GNSS-aided, 1 s free"
-trajectory = "sculling-lever-arm"
-seed = 5
-estimators = ["ekf"]
-[sensors]
-preset = "navigation-grade"
-nav_rate_hz = 200.0
-[calibration]
-duration_s = 2.0
-[[calibration.aiding]]
-kind = "gnss_position"
-rate_hz = 5.0
-sigma_m = 0.05
-[free_inertial]
-duration_s = 1.0
-"""
+from tiny_scenario import tiny_scenario
+
+TINY = tiny_scenario("tiny", 5)
 
 
 @pytest.fixture(scope="module")

@@ -8,28 +8,9 @@ from ins_sim import bench
 from ins_sim.experiment.report import write_report
 from ins_sim.experiment.scenario import load_scenario
 
-TINY = """
-name = "tiny-report"
-description = "3 s of sculling: 2 s GNSS-aided, 1 s free"
-trajectory = "sculling-lever-arm"
-seed = 4
-estimators = ["ekf", "smoother"]
-[sensors]
-preset = "navigation-grade"
-nav_rate_hz = 200.0
-[calibration]
-duration_s = 2.0
-[[calibration.aiding]]
-kind = "gnss_position"
-rate_hz = 5.0
-sigma_m = 0.05
-[[calibration.aiding]]
-kind = "gnss_velocity"
-rate_hz = 5.0
-sigma_m_per_s = 0.01
-[free_inertial]
-duration_s = 1.0
-"""
+from tiny_scenario import tiny_scenario
+
+TINY = tiny_scenario("tiny-report", 4, ("ekf", "smoother"), ("gnss_position", "gnss_velocity"))
 
 
 def test_bench_writes_runs_and_a_report_with_embedded_plots(tmp_path):
