@@ -1,4 +1,5 @@
-"""numba kernel: the sensor-error columns of the EKF transition over one propagation step.
+"""numba kernels of the EKF propagation: the sensor-error columns of the transition over one
+propagation step, and the whole step (:func:`propagate_step`).
 
 Over the samples ``k`` of a step (interval ``dt``, attitude ``C_k`` at the start of the
 sample's coning group, specific force ``f_k`` in NED, compensated increments ``dtheta_k``,
@@ -26,6 +27,10 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+from ins_sim._strapdown_jit import EARTH_FLAT, _quat_dcm, run_groups
+
+from .ins_error_model import N_NAV, nav_error_kernel
 
 
 @njit(cache=True)
@@ -84,3 +89,82 @@ def sensor_columns(C, f_n, dtheta, R, dt, m_pairs, use_k, B):
                 for c in range(n_s):
                     A_phi[a, c] += u_phi[i, a, c]
     return A_phi, A_dv, A_dr
+
+
+@njit(cache=True)
+def propagate_step(dtheta, dv, R, R_eff, K, K_lin, b_g, b_a, M, dt,
+                   n_group, B, P, w, earth_kind, g_flat, q, v, pos,
+                   m_pairs, use_k, scales, track, angle, lo, hi, lo_u, hi_u):
+    """One propagation step of the augmented EKF (:mod:`compensation.ekf`) over the samples of
+    ``dtheta``, ``dv`` (whole update intervals of ``n_group``):
+
+    1. the compensator, ``dtheta_c = (I + M)^-1 (dtheta - b_g dt - dyn)``, ``dv_c = dv - b_a dt``
+       with ``dyn = R K + (R_eff - R)(K - K_lin)`` (:func:`compensation.ekf.compensate`);
+    2. the strapdown (:func:`ins_sim._strapdown_jit.run_groups`; ``q``, ``v``, ``pos`` are the
+       integrator's live state, updated in place);
+    3. the transition ``Phi``: navigation block ``I + F T + (F T)^2 / 2`` with ``F``
+       (:func:`~compensation.ins_error_model.nav_error_kernel`) at the step's middle epoch
+       and mean specific force, sensor columns from :func:`sensor_columns` (times ``scales``);
+    4. with ``track``: each gyro's integrated compensated angle ``angle`` and the ranges it swept
+       (``lo``, ``hi`` since the start; ``lo_u``, ``hi_u`` since the last attitude update), in place.
+
+    Returns ``(Phi, pos, v_n, C_nb, a_n)`` at the step's end, ``a_n`` its mean acceleration.
+    """
+    m = dtheta.shape[0]
+    p = R.shape[2]
+    n_state = scales.shape[0]
+    Minv = np.linalg.inv(np.eye(3) + M)
+    dth = np.empty((m, 3))
+    dvc = np.empty((m, 3))
+    d = np.empty(3)
+    for k in range(m):
+        for j in range(3):
+            dyn = 0.0
+            for c in range(p):
+                dyn += R[k, j, c] * K[j, c] + (R_eff[k, j, c] - R[k, j, c]) * (K[j, c] - K_lin[j, c])
+            d[j] = dtheta[k, j] - b_g[j] * dt - dyn
+            dvc[k, j] = dv[k, j] - b_a[j] * dt
+        for a in range(3):
+            dth[k, a] = Minv[a, 0] * d[0] + Minv[a, 1] * d[1] + Minv[a, 2] * d[2]
+    C0 = np.empty((3, 3))
+    _quat_dcm(q, C0)
+    v0 = v.copy()
+    ng = m // n_group
+    out_pos = np.empty((ng, 3))
+    out_v = np.empty((ng, 3))
+    out_C = np.empty((ng, 3, 3))
+    run_groups(dth, dvc, n_group, dt, B, P, w, earth_kind, g_flat, q, v, pos, out_pos, out_v, out_C)
+    Cs = np.empty((m, 3, 3))
+    f_n = np.empty((m, 3))
+    f_mean = np.zeros(3)
+    for g in range(ng):
+        Cg = C0 if g == 0 else out_C[g - 1]
+        for i in range(n_group):
+            k = g * n_group + i
+            Cs[k] = Cg
+            for a in range(3):
+                f_n[k, a] = (Cg[a, 0] * dvc[k, 0] + Cg[a, 1] * dvc[k, 1] + Cg[a, 2] * dvc[k, 2]) / dt
+                f_mean[a] += f_n[k, a] / m
+    A_phi, A_dv, A_dr = sensor_columns(Cs, f_n, dth, R_eff, dt, m_pairs, use_k, B)
+    mid = ng // 2
+    F = nav_error_kernel(earth_kind == EARTH_FLAT, out_pos[mid], out_v[mid], out_C[mid], out_C[mid].T @ f_mean)
+    T = m * dt
+    FT = F * T
+    Phi = np.eye(n_state)
+    Phi[:N_NAV, :N_NAV] += FT + 0.5 * (FT @ FT)
+    for c in range(n_state - N_NAV):
+        s = scales[N_NAV + c]
+        for a in range(3):
+            Phi[a, N_NAV + c] = A_phi[a, c] * s
+            Phi[3 + a, N_NAV + c] = A_dv[a, c] * s
+            Phi[6 + a, N_NAV + c] = A_dr[a, c] * s
+    if track:
+        for k in range(m):
+            for a in range(3):
+                angle[a] += dth[k, a]
+                lo[a] = min(lo[a], angle[a])
+                hi[a] = max(hi[a], angle[a])
+                lo_u[a] = min(lo_u[a], angle[a])
+                hi_u[a] = max(hi_u[a], angle[a])
+    a_n = (out_v[ng - 1] - v0) / T
+    return Phi, out_pos[ng - 1].copy(), out_v[ng - 1].copy(), out_C[ng - 1].copy(), a_n

@@ -27,7 +27,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ins_sim import earth as E
-from ins_sim.metrics import position_error_n
 from ins_sim.rotations import attitude_error_n, rotvec_to_dcm, rotvec_to_dcm3, skew3
 
 from .ins_error_model import DR, DV, N_NAV, PHI
@@ -124,6 +123,21 @@ def simulate(sources: list[AidingSource], truth: TruthFn, t_end: float, earth: E
     return out
 
 
+def _attitude_at(C_nb: np.ndarray, omega_nb_b: np.ndarray, tau: float) -> np.ndarray:
+    """``C_nb exp([omega_nb_b tau x])``: the attitude carried over ``tau``."""
+    return C_nb @ rotvec_to_dcm3(omega_nb_b * tau) if tau and np.any(omega_nb_b) else C_nb
+
+
+def _offset_residual(pos: np.ndarray, d_n: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """``(pos moved by the NED vector d_n) - z`` in NED metres at ``z`` (lla, exact through ECEF:
+    ``C_en(z)^T (r_e(pos) + C_en(pos) d_n - r_e(z))``, :func:`ins_sim.earth.ned_to_lla` and
+    :func:`ins_sim.metrics.position_error_n` in one pass without the inverse ``ecef_to_lla``)."""
+    both = np.stack([pos, z])
+    r_e = E.lla_to_ecef(both)
+    C = E.C_en(both[:, 0], both[:, 1])
+    return C[1].T @ (r_e[0] + C[0] @ d_n - r_e[1])
+
+
 def predict(m: Measurement, earth: E.EarthModel, pos: np.ndarray, v_n: np.ndarray, C_nb: np.ndarray,
             omega_nb_b: np.ndarray, a_n: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray]:
     """Residual ``dz = h(x_est) - z`` and Jacobian ``H`` (3x9) for the state at ``t_k = m.t - tau``.
@@ -132,13 +146,13 @@ def predict(m: Measurement, earth: E.EarthModel, pos: np.ndarray, v_n: np.ndarra
     ``omega_nb_b``.
     """
     H = np.zeros((3, N_NAV))
-    C_t = C_nb @ rotvec_to_dcm3(omega_nb_b * tau)
+    C_t = _attitude_at(C_nb, omega_nb_b, tau)
     v_t = v_n + a_n * tau
     if m.kind == "gnss_position":
         l_n = C_t @ m.lever_arm_b
         d_n = v_n * tau + 0.5 * a_n * tau**2 + l_n
         if isinstance(earth, E.Wgs84):
-            dz = -position_error_n(m.z, E.ned_to_lla(d_n, pos), earth)
+            dz = _offset_residual(pos, d_n, m.z)
         else:
             dz = pos + d_n - m.z
         H[:, DR] = np.eye(3)
@@ -170,11 +184,11 @@ def rate_jacobian(m: Measurement, C_nb: np.ndarray, omega_nb_b: np.ndarray, tau:
     The rate errors that matter are the sensor errors in the gyro output (the dynamic error
     ``K1 omega''`` under vibration): see :mod:`compensation.body_rate`.
     """
-    C_t = C_nb @ rotvec_to_dcm3(omega_nb_b * tau)
+    if m.kind == "zupt" or (m.kind != "attitude" and not np.any(m.lever_arm_b)):
+        return np.zeros((3, 3))
+    C_t = _attitude_at(C_nb, omega_nb_b, tau)
     if m.kind == "gnss_velocity":
         return -C_t @ skew3(m.lever_arm_b)
     if m.kind == "gnss_position":
         return -tau * C_t @ skew3(m.lever_arm_b)
-    if m.kind == "attitude":
-        return -tau * C_t
-    return np.zeros((3, 3))
+    return -tau * C_t  # attitude

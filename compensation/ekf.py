@@ -78,21 +78,27 @@ from ins_sim import earth as E
 from ins_sim.imu_data import ImuData
 from ins_sim.metrics import NavErrors, nav_errors
 from ins_sim.rotations import rotvec_to_dcm3
-from ins_sim.strapdown import CONING_SAMPLES, NavState, Strapdown, increment_coefficients
+from ins_sim.strapdown import CONING_SAMPLES, NavState, Strapdown
 
 from . import aiding, body_rate
-from ._ekf_jit import sensor_columns
-from .ins_error_model import N_NAV, nav_error_matrix
+from ._ekf_jit import propagate_step
+from .ins_error_model import N_NAV
 from .fixed_point import compensated_regressors
 from .regressors import FIR_HALF_LENGTH, FIR_PASS, gyro_regressors, rate_derivatives, w1_noise_variance
 from .results import EstimationResult
 
 log = logging.getLogger(__name__)
 
-#: Relative move of K (to the largest |K1|) that recomputes the fixed-point regressors.
-REGRESSOR_K_STEP = 1e-4
-#: Intervals of fixed-point regressors computed ahead and reused while their K stands.
-REGRESSOR_BLOCK = 1000
+#: The fixed-point regressors' linearisation point ``K_lin`` moves to K̂ once the remainder of
+#: the first-order expansion of :func:`compensate` could reach this fraction of the output
+#: change one sigma of K makes. For a tone at ``w`` the compensated output is
+#: ``dtheta / (1 + |K| w^2)``: the expansion's remainder is below ``w^4 dK^2`` and one sigma
+#: moves it by ``w^2 sigma`` (both times ``dtheta / (1 + |K| w^2)^2``), so the test is
+#: ``w^2 dK^2 / sigma_K > REGRESSOR_LINEARISATION_TOL`` with ``w`` at the top of the
+#: regressors' band.
+REGRESSOR_LINEARISATION_TOL = 1e-2
+#: Intervals of fixed-point regressors computed ahead and reused while their ``K_lin`` stands.
+REGRESSOR_BLOCK = 4000
 #: Internal scaling of the sensor states (state = physical value / scale).
 STATE_SCALES = {"b_g": 1e-7, "b_a": 1e-4, "M": 1e-6, "K": 1e-7}
 #: Gyro error matrix entries estimated for each ``gyro_errors`` option.
@@ -203,12 +209,20 @@ def k_prior_sigma(kind: str | None, sigma_K1: float, sigma_cross: float | None) 
 
 
 def compensate(dtheta: np.ndarray, dv: np.ndarray, dt: float, b_g: np.ndarray, b_a: np.ndarray,
-               M: np.ndarray, K: np.ndarray, R: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+               M: np.ndarray, K: np.ndarray, R: np.ndarray | None, R_eff: np.ndarray | None = None,
+               K_lin: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The compensator: ``((I + M)^-1 (dtheta - b_g dt - R K), dv - b_a dt)`` (module docstring).
 
     ``M`` is the 3x3 gyro error matrix, ``R`` ``(N, 3, p)`` and ``K`` ``(3, p)``; R/K may be empty.
+    With ``R_eff`` and ``K_lin``: ``R`` are the fixed-point regressors for ``K_lin`` and
+    ``R_eff`` their sensitivity form (:func:`~compensation.fixed_point.compensated_regressors`);
+    the dynamic term is then the first-order expansion of ``R(K) K`` about ``K_lin``,
+    ``R K_lin + R_eff (K - K_lin) = R K + (R_eff - R)(K - K_lin)`` (``d(R(K) K)/dK = R_eff``), the
+    fixed point for ``K`` up to ``(|K - K_lin| (2 pi f)^2)^2``.
     """
     dyn = np.einsum("njp,jp->nj", R, K) if R is not None and K.size else 0.0
+    if R_eff is not None and K.size:
+        dyn = dyn + np.einsum("njp,jp->nj", R_eff - R, K - K_lin)
     return (dtheta - b_g * dt - dyn) @ np.linalg.inv(np.eye(3) + M).T, dv - b_a * dt
 
 
@@ -250,8 +264,8 @@ class _Run:
     pos: list = field(default_factory=list)
     v: list = field(default_factory=list)
     C: list = field(default_factory=list)
-    P_att: list = field(default_factory=list)
-    sigma: list = field(default_factory=list)
+    P_nav: list = field(default_factory=list)
+    v_extra: list = field(default_factory=list)
     K_t: list = field(default_factory=list)
     K_hist: list = field(default_factory=list)
     K_sigma: list = field(default_factory=list)
@@ -260,7 +274,7 @@ class _Run:
 
 
 #: ``_Run`` fields an update interval changes: lists (truncated on restore) and small values (copied)
-_RUN_LISTS = ("idx", "pos", "v", "C", "P_att", "sigma", "K_t", "K_hist", "K_sigma", "rejected")
+_RUN_LISTS = ("idx", "pos", "v", "C", "P_nav", "v_extra", "K_t", "K_hist", "K_sigma", "rejected")
 _RUN_SMALL = ("b_g", "b_a", "M", "K", "K_regressors", "R_cache", "state", "k", "last_acc", "consecutive", "angle", "lo", "hi", "lo_u", "hi_u")
 
 
@@ -295,8 +309,8 @@ class AugmentedEkf:
         self.scales = scales
         self._gate = chi2.ppf(config.gate_probability, 3)
         self.axes = np.asarray(config.gyro_axes_b, dtype=float)
-        self._B = increment_coefficients(config.coning).B
         self._w1_var = 0.0  # set per record (depends on its interval): w1_noise_variance
+        self._Q: dict[float, np.ndarray] = {}
 
     # ----------------------------------------------------------------------------------
     def _initial_covariance(self) -> np.ndarray:
@@ -310,18 +324,25 @@ class AugmentedEkf:
         return np.diag(sig**2)
 
     def _process_noise(self, T: float) -> np.ndarray:
+        """``Q = diag(q) T`` (module docstring), memoised on ``T`` (one or two step lengths a run)."""
+        Q = self._Q.get(T)
+        if Q is None:
+            Q = self._Q[T] = self._process_noise_density() * T
+        return Q
+
+    def _process_noise_density(self) -> np.ndarray:
         c = self.config
         q = np.zeros(self.n)
         q[0:3] = c.arw_rad_per_sqrt_s**2
         q[3:6] = c.vrw_m_per_s_per_sqrt_s**2
         q[self.sl_bg] = c.gyro_bias_rw_rad_per_s_per_sqrt_s**2
         q[self.sl_ba] = c.accel_bias_rw_m_per_s2_per_sqrt_s**2
-        return np.diag(q * T / self.scales**2)
+        return np.diag(q / self.scales**2)
 
     def _check(self, kf: KalmanFilter, t: float) -> None:
-        d = np.diag(kf.P)
-        if not np.all(np.isfinite(kf.P)) or np.any(d <= 0.0):
-            bad = [self.state_names[i] for i in np.nonzero(~np.isfinite(d) | (d <= 0.0))[0]]
+        d = kf.P.diagonal()
+        if not (np.isfinite(kf.P).all() and d.min() > 0.0):
+            bad = [self.state_names[i] for i in np.nonzero(~np.isfinite(d) | (d <= 0.0))[0]] or ["off-diagonal entries"]
             raise FilterDivergence(f"EKF diverged at t = {t:.3f} s: covariance of {', '.join(bad)} is not positive/finite")
 
     # ----------------------------------------------------------------------------------
@@ -370,7 +391,7 @@ class AugmentedEkf:
                 log.warning("EKF: %s measurement at t = %.4f s is after the last epoch the regressor look-ahead "
                             "allows (t = %.4f s); not used", m.kind, m.t, imu.t[0] + k_end * dt)
                 continue
-            snap = self._snapshot(run) if self.p and c.max_relinearizations else None
+            snap = self._snapshot(run) if self.p and c.max_relinearizations and self._may_relinearize(run, dt) else None
             self._propagate(run, imu, int(epoch))
             x_K = self._update(run, m)
             for _ in range(c.max_relinearizations if snap is not None else 0):
@@ -397,6 +418,15 @@ class AugmentedEkf:
         big = np.abs(x_K[:, 0]) > sig
         return bool(np.any(big & (np.abs(x_K[:, 0]) * w * w > self.config.relinearization_threshold)))
 
+    def _may_relinearize(self, run: _Run, dt: float) -> bool:
+        """Whether the next update can pass the kernel-change test of :meth:`_nonlinear` (else no
+        snapshot is needed). An accepted update's K correction ``x = P H^T S^-1 dz`` obeys
+        ``x_i^2 <= NIS (sigma_i^2 - sigma_i,post^2) < gate sigma_i^2`` (Cauchy-Schwarz), and K
+        has no process noise, so the current sigma bounds it."""
+        w = 2.0 * np.pi * FIR_PASS / dt
+        sig = np.sqrt(np.diag(run.kf.P)[self.sl_K]).reshape(3, self.p)[:, 0] * STATE_SCALES["K"]
+        return bool(np.any(np.sqrt(self._gate) * sig * w * w > self.config.relinearization_threshold))
+
     def _snapshot(self, run: _Run) -> dict:
         """What an update interval changes in ``run`` (for the iterated update)."""
         lists = {k: len(getattr(run, k)) for k in _RUN_LISTS}
@@ -414,18 +444,22 @@ class AugmentedEkf:
         for k, n in snap["nis"].items():
             del run.nis[k][n:]
 
-    def _regressors(self, run: _Run, imu: ImuData, start: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
-        """``(R, R_eff)`` of intervals ``start..stop-1`` (:func:`~compensation.fixed_point.compensated_regressors`):
-        regressors of the increments compensated for the current K̂, which give the compensated
-        output ``dtheta - R K̂``, and their sensitivity to the residual K, which the transition
-        and the measurement Jacobians use. Rigid: the exact fixed point for every K̂, with each
-        gyro's K1 taken as ``min(K1, 0)`` (the inverse filter needs K1 <= 0; the regressors
+    def _regressors(self, run: _Run, imu: ImuData, start: int, stop: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(R, R_eff, K_lin)`` of intervals ``start..stop-1``
+        (:func:`~compensation.fixed_point.compensated_regressors`): the regressors of the
+        increments compensated for ``K_lin``, a linearisation point near the current K̂, and
+        their sensitivity to K, which the transition and the measurement Jacobians use and
+        :func:`compensate` expands the fixed point with. Rigid: the exact fixed point, with
+        each gyro's K1 taken as ``min(K1, 0)`` (the inverse filter needs K1 <= 0; the regressors
         then stay continuous in K̂ while an undetermined gyro's estimate wanders about 0);
-        flexible: one fixed-point step, once K1 is known to 10% (the step is not well
-        conditioned for a K far from the truth)."""
+        ``K_lin`` moves to K̂ once the expansion's remainder could matter
+        (``REGRESSOR_LINEARISATION_TOL``).
+        Flexible: one fixed-point step, once K1 is known to 10% (the step is not well
+        conditioned for a K far from the truth), with ``R_eff = R``."""
+        zero = np.zeros((3, self.p))
         if run.R_given is not None:
             R = run.R_given[start:stop]
-            return R, R
+            return R, R, zero
         kind, dt, K = self.config.dynamic_error, imu.dt, run.K.copy()
         if kind == "rigid":
             # the compensation filter exists for K1 <= 0 only (the flexure lags): an undetermined
@@ -436,16 +470,16 @@ class AugmentedEkf:
             K = np.where(sig[:, :1] < 0.1 * np.abs(K[:, :1]), K, 0.0)
         if not np.any(K):
             R = run.R_raw[start:stop]
-            return R, R
-        # the regressors' linearisation point moves only when K has moved by REGRESSOR_K_STEP
-        # of the largest |K1| (a kernel change of REGRESSOR_K_STEP |K1| (2 pi f)^2 < 3e-5 at K x100)
+            return R, R, zero
+        w2 = (2.0 * np.pi * FIR_PASS / dt) ** 2
+        sig = np.sqrt(np.diag(run.kf.P)[self.sl_K]).reshape(3, self.p) * STATE_SCALES["K"]
         if run.K_regressors is None or run.K_regressors.shape != K.shape or \
-                np.max(np.abs(K - run.K_regressors)) > REGRESSOR_K_STEP * np.max(np.abs(K[:, 0])):
+                np.max(w2 * (K - run.K_regressors) ** 2 / sig) > REGRESSOR_LINEARISATION_TOL:
             run.K_regressors = K
         K = run.K_regressors
-        c = run.R_cache  # (K, first interval, R, R_eff) of a block computed ahead
+        c = run.R_cache  # (K_lin, first interval, R, R_eff) of a block computed ahead
         if c is not None and c[0] is K and c[1] <= start and stop <= c[1] + len(c[2]):
-            return c[2][start - c[1]:stop - c[1]], c[3][start - c[1]:stop - c[1]]
+            return c[2][start - c[1]:stop - c[1]], c[3][start - c[1]:stop - c[1]], K
         # margins for the differentiator and 64 kernel taps either side (K x100 at 400 Hz
         # needs 27), so that the block's regressors are interior ones
         pad = 2 * FIR_HALF_LENGTH + 2 + 64
@@ -456,46 +490,33 @@ class AugmentedEkf:
         except ValueError as exc:  # a rigid K1 of the unphysical sign has no inverse: raw regressors
             log.warning("EKF: %s; regressors from the raw output", exc)
             R = run.R_raw[start:stop]
-            return R, R
+            return R, R, zero
         run.R_cache = (K, start, R[start - lo:end - lo], R_eff[start - lo:end - lo])
-        return R[start - lo:stop - lo], R_eff[start - lo:stop - lo]
+        return R[start - lo:stop - lo], R_eff[start - lo:stop - lo], K
 
     def _propagate(self, run: _Run, imu: ImuData, target: int) -> None:
-        """Strapdown and covariance propagation from ``run.k`` to the IMU epoch ``target``."""
-        c, dt, group = self.config, imu.dt, CONING_SAMPLES[self.config.coning]
-        cols = np.arange(N_NAV, N_NAV + self.n_sensor_cols)
+        """Strapdown and covariance propagation from ``run.k`` to the IMU epoch ``target``
+        (:func:`~compensation._ekf_jit.propagate_step`, then filterpy's ``predict``)."""
+        c, dt = self.config, imu.dt
+        track = c.gyro_quantum_rad > 0.0
         while run.k < target:
             m_end = min(run.k + c.propagation_samples, target)
             sl = slice(run.k, m_end)
-            if not self.p:
-                R = R_eff = np.zeros((m_end - run.k, 3, 0))
+            if self.p:
+                R, R_eff, K_lin = self._regressors(run, imu, run.k, m_end)
             else:
-                R, R_eff = self._regressors(run, imu, run.k, m_end)
-            dth, dvc = compensate(imu.dtheta[sl], imu.dv[sl], dt, run.b_g, run.b_a, run.M, run.K, R)
-            before = run.state
-            sol = run.sd.run(dth, dvc)
-            Cs = np.repeat(np.concatenate([before.C_nb[None], sol.C_nb[:-1]]), group, axis=0)
-            f_n = np.einsum("nij,nj->ni", Cs, dvc / dt)
-            A_phi, A_dv, A_dr = sensor_columns(Cs, f_n, dth, R_eff, dt, self.m_pairs, self.p > 0, self._B)
+                R = R_eff = np.zeros((m_end - run.k, 3, 0))
+                K_lin = run.K
+            Phi, pos, v_n, C_nb, run.last_acc = propagate_step(
+                imu.dtheta[sl], imu.dv[sl], R, R_eff, run.K, K_lin, run.b_g, run.b_a, run.M, dt,
+                *run.sd.kernel_state(), self.m_pairs, self.p > 0, self.scales, track,
+                run.angle, run.lo, run.hi, run.lo_u, run.hi_u)
+            run.sd.advanced(m_end - run.k)
             T = (m_end - run.k) * dt
-            mid = len(sol) // 2
-            F = nav_error_matrix(self.earth, sol.pos[mid], sol.v_n[mid], sol.C_nb[mid],
-                                 sol.C_nb[mid].T @ np.mean(f_n, axis=0))
-            FT = F * T
-            Phi = np.eye(self.n)
-            Phi[:N_NAV, :N_NAV] += FT + 0.5 * FT @ FT
-            Phi[0:3, cols] = A_phi * self.scales[cols]
-            Phi[3:6, cols] = A_dv * self.scales[cols]
-            Phi[6:9, cols] = A_dr * self.scales[cols]
-            if c.gyro_quantum_rad > 0.0:
-                cum = run.angle + np.cumsum(dth, axis=0)  # each gyro's integrated angle
-                run.angle = cum[-1]
-                run.lo_u, run.hi_u = np.minimum(run.lo_u, cum.min(axis=0)), np.maximum(run.hi_u, cum.max(axis=0))
-                run.lo, run.hi = np.minimum(run.lo, cum.min(axis=0)), np.maximum(run.hi, cum.max(axis=0))
             run.kf.predict(F=Phi, Q=self._process_noise(T))
-            self._check(run.kf, float(sol.t[-1]))
-            run.last_acc = (sol.v_n[-1] - before.v_n) / T
-            run.state = _Nav(float(sol.t[-1]), sol.pos[-1], sol.v_n[-1], sol.C_nb[-1])
+            t_end = imu.t[0] + m_end * dt
+            self._check(run.kf, t_end)
+            run.state = _Nav(t_end, pos, v_n, C_nb)
             run.k = m_end
             self._record(run)
 
@@ -520,7 +541,7 @@ class AugmentedEkf:
             p_emit = np.minimum((run.hi_u - run.lo_u) / q, 1.0)  # chance a pulse boundary was crossed
             v = q**2 * np.where(p_emit < _P_UNIFORM, p_emit * (1.0 - p_emit), 1.0 / 12.0)
             Rm = Rm + st.C_nb @ np.diag(v) @ st.C_nb.T
-            run.lo_u = run.hi_u = run.angle.copy()
+            run.lo_u, run.hi_u = run.angle.copy(), run.angle.copy()
         S = H @ kf.P @ H.T + Rm
         q = float(dz @ np.linalg.solve(S, dz))
         if q > self._gate:
@@ -552,7 +573,7 @@ class AugmentedEkf:
             run.K_hist.append(run.K.copy())
             run.K_sigma.append(np.sqrt(np.diag(kf.P)[self.sl_K]).reshape(3, self.p) * STATE_SCALES["K"])
         kf.x = np.zeros((self.n, 1))
-        for lst in (run.idx, run.pos, run.v, run.C, run.P_att, run.sigma):
+        for lst in (run.idx, run.pos, run.v, run.C, run.P_nav, run.v_extra):
             lst.pop()
         self._record(run)
         return x[self.sl_K].reshape(3, self.p) if self.p else None
@@ -568,9 +589,12 @@ class AugmentedEkf:
         first, x = body_rate.locate(t, imu.t[0], dt, imu.n_intervals)
         a = body_rate.weights(x)
         sl = slice(first, first + len(a))
-        R, R_eff = self._regressors(run, imu, sl.start, sl.stop) if self.p else (None, None)
-        dth, _ = compensate(imu.dtheta[sl], imu.dv[sl], dt, run.b_g, run.b_a, run.M, run.K,
-                            R if R is not None else np.zeros((len(a), 3, 0)))
+        if self.p:
+            R, R_eff, K_lin = self._regressors(run, imu, sl.start, sl.stop)
+        else:
+            R = R_eff = np.zeros((len(a), 3, 0))
+            K_lin = run.K
+        dth, _ = compensate(imu.dtheta[sl], imu.dv[sl], dt, run.b_g, run.b_a, run.M, run.K, R, R_eff, K_lin)
         D = body_rate.sensitivity(dth, R_eff, a, dt, self.m_pairs, self.axes[:, 0])
         D = np.concatenate([D[:, :3], np.zeros((3, 3)), D[:, 3:]], axis=1)
         return body_rate.rate(dth, a, dt), D, body_rate.noise_variance(a, dt, c.gyro_quantum_rad, c.arw_rad_per_sqrt_s)
@@ -585,25 +609,37 @@ class AugmentedEkf:
         return C_nb @ np.diag(v) @ C_nb.T
 
     def _record(self, run: _Run) -> None:
-        st, P = run.state, run.kf.P
+        """Append the state at the current epoch and what its reported attitude covariance needs
+        (:meth:`_attitude_covariance`)."""
+        st = run.state
         run.idx.append(run.k)
         run.pos.append(st.pos)
         run.v.append(st.v_n)
         run.C.append(st.C_nb)
+        run.P_nav.append(run.kf.P[:N_NAV, :N_NAV].copy())
         # the actual attitude error also holds the gyros' current quantization remainders: uniform
         # over the part of a pulse each gyro's angle has swept since the start
         v = np.minimum(run.hi - run.lo, self.config.gyro_quantum_rad) ** 2 / 12.0
-        P_att = P[0:3, 0:3] + st.C_nb @ np.diag(v) @ st.C_nb.T
         if self.p:
-            P_att = P_att + self._injected_attitude_cov(run, st.C_nb)
-        run.P_att.append(P_att)
-        run.sigma.append(np.sqrt(np.concatenate([np.diag(P_att), np.diag(P)[3:N_NAV]])))
+            v = v + self._w1_var * np.sum(run.K**2, axis=1)
+        run.v_extra.append(v)
+
+    def _attitude_covariance(self, run: _Run) -> np.ndarray:
+        """``(n, 3, 3)``: the reported attitude covariance at each recorded epoch, the filter's
+        ``P_phi`` plus ``C_nb diag(v) C_nb^T`` with ``v`` the per-gyro variance of the
+        quantization remainders and of the regressor noise the compensator injects
+        (:meth:`_injected_attitude_cov`)."""
+        C = np.array(run.C)
+        return np.array(run.P_nav)[:, 0:3, 0:3] + np.einsum("nij,nj,nkj->nik", C, np.array(run.v_extra), C)
 
     def _result(self, imu: ImuData, run: _Run, wall: float) -> EstimationResult:
         idx = np.array(run.idx)
         errs: NavErrors = nav_errors(imu.t[idx], np.array(run.pos), np.array(run.v), np.array(run.C),
                                      imu.pos[idx], imu.v_n[idx], imu.C_nb[idx], self.earth)
-        nees = np.einsum("ni,nij,nj->n", errs.phi_n, np.linalg.inv(np.array(run.P_att)), errs.phi_n)
+        P_att = self._attitude_covariance(run)
+        nees = np.einsum("ni,nij,nj->n", errs.phi_n, np.linalg.inv(P_att), errs.phi_n)
+        nav_sigma = np.sqrt(np.concatenate([np.einsum("nii->ni", P_att),
+                                            np.einsum("nii->ni", np.array(run.P_nav))[:, 3:N_NAV]], axis=1))
         P = run.kf.P * np.outer(self.scales, self.scales)
         sig = np.sqrt(np.diag(P))
         K_true = np.asarray(imu.K_true, dtype=float)
@@ -616,7 +652,7 @@ class AugmentedEkf:
             method="ekf",
             state_names=self.state_names,
             nav_errors=errs,
-            nav_sigma=np.array(run.sigma),
+            nav_sigma=nav_sigma,
             K_hat=run.K,
             K_true=K_true,
             K_cov=P[self.sl_K, self.sl_K],

@@ -25,66 +25,90 @@ the tests against finite differences of the full nonlinear mechanization equatio
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from ins_sim import earth as E
-from ins_sim.rotations import skew3 as skew
 
 #: Indices of the navigation error blocks.
 PHI, DV, DR = slice(0, 3), slice(3, 6), slice(6, 9)
 N_NAV = 9
 
 
-def _rate_jacobians(earth: E.EarthModel, pos: np.ndarray, v_n: np.ndarray):
-    """``omega_ie``, ``omega_en`` and their Jacobians w.r.t. ``dv_n`` and ``dr_n``."""
-    z3 = np.zeros((3, 3))
-    if isinstance(earth, E.FlatEarth):
-        return np.zeros(3), np.zeros(3), z3, z3, z3
+#: normal gravity's gradient, compiled from :func:`ins_sim.earth.normal_gravity_gradient` itself
+_gravity_gradient = njit(cache=True)(E.normal_gravity_gradient)
+
+
+@njit(cache=True)
+def _skew_into(F, r0, c0, x0, x1, x2, sign):
+    F[r0, c0 + 1] += -sign * x2
+    F[r0, c0 + 2] += sign * x1
+    F[r0 + 1, c0] += sign * x2
+    F[r0 + 1, c0 + 2] += -sign * x0
+    F[r0 + 2, c0] += -sign * x1
+    F[r0 + 2, c0 + 1] += sign * x0
+
+
+@njit(cache=True)
+def nav_error_kernel(flat, pos, v_n, C_nb, f_b):
+    """:func:`nav_error_matrix` compiled: ``flat`` selects the flat non-rotating Earth (no Earth or
+    transport rate, constant gravity), else WGS-84 with ``pos`` = lla."""
+    F = np.zeros((N_NAV, N_NAV))
+    f_n = C_nb @ f_b
+    _skew_into(F, 3, 0, f_n[0], f_n[1], f_n[2], 1.0)  # dv' = [f_n x] phi
+    for i in range(3):
+        F[6 + i, 3 + i] = 1.0  # dr' = dv
+    if flat:
+        return F
     lat, h = pos[0], pos[2]
-    r_m, r_n = E.principal_radii(lat)
+    sl, cl = np.sin(lat), np.cos(lat)
+    tl = sl / cl
+    w = 1.0 - E.E2 * sl * sl
+    r_n = E.A / np.sqrt(w)
+    r_m = r_n * (1.0 - E.E2) / w
     rm, rn = r_m + h, r_n + h
-    sl, cl, tl = np.sin(lat), np.cos(lat), np.tan(lat)
-    vn, ve = v_n[0], v_n[1]
-    w_ie = earth.omega_ie_n(pos)
-    w_en = earth.omega_en_n(pos, v_n)
+    vn, ve, vd = v_n[0], v_n[1], v_n[2]
+    w_ie = np.array([E.RATE * cl, 0.0, -E.RATE * sl])
+    w_en = np.array([ve / rn, -vn / rm, -ve * tl / rn])
     # d(position)/d(dr_n): dlat = dr_N / rm, dh = -dr_D
-    dlat = np.array([1.0 / rm, 0.0, 0.0])
-    dh = np.array([0.0, 0.0, -1.0])
-    # omega_ie = Omega [cos lat, 0, -sin lat]
-    J_ie_r = np.outer([-E.RATE * sl, 0.0, -E.RATE * cl], dlat)
+    # omega_ie = Omega [cos lat, 0, -sin lat]: J_ie_r = d omega_ie / d dr (column N only)
+    J_ie_r = np.zeros((3, 3))
+    J_ie_r[0, 0] = -E.RATE * sl / rm
+    J_ie_r[2, 0] = -E.RATE * cl / rm
     # omega_en = [ve/rn, -vn/rm, -ve tan/rn]
-    J_en_v = np.array([[0.0, 1.0 / rn, 0.0], [-1.0 / rm, 0.0, 0.0], [0.0, -tl / rn, 0.0]])
-    J_en_lat = np.array([0.0, 0.0, -ve / (cl**2 * rn)])
-    J_en_h = np.array([-ve / rn**2, vn / rm**2, ve * tl / rn**2])
-    J_en_r = np.outer(J_en_lat, dlat) + np.outer(J_en_h, dh)
-    return w_ie, w_en, J_ie_r, J_en_v, J_en_r
+    J_en_v = np.zeros((3, 3))
+    J_en_v[0, 1] = 1.0 / rn
+    J_en_v[1, 0] = -1.0 / rm
+    J_en_v[2, 1] = -tl / rn
+    J_en_r = np.zeros((3, 3))
+    J_en_r[2, 0] = -ve / (cl * cl * rn) / rm  # through lat
+    J_en_r[0, 2] = ve / rn**2  # through h = -dr_D
+    J_en_r[1, 2] = -vn / rm**2
+    J_en_r[2, 2] = -ve * tl / rn**2
+    w_in = w_ie + w_en
+    _skew_into(F, 0, 0, w_in[0], w_in[1], w_in[2], -1.0)
+    V = np.zeros((3, 3))
+    _skew_into(V, 0, 0, vn, ve, vd, 1.0)
+    F[0:3, 3:6] = J_en_v
+    F[0:3, 6:9] = J_ie_r + J_en_r
+    _skew_into(F, 3, 3, 2.0 * w_ie[0] + w_en[0], 2.0 * w_ie[1] + w_en[1], 2.0 * w_ie[2] + w_en[2], -1.0)
+    F[3:6, 3:6] += V @ J_en_v
+    F[3:6, 6:9] = V @ (2.0 * J_ie_r + J_en_r)
+    # normal gravity changes with latitude and height: dlat = dr_N/(R_M+h), dh = -dr_D
+    dg_dlat, dg_dh = _gravity_gradient(lat, h)
+    F[5, 6] += dg_dlat / rm
+    F[5, 8] -= dg_dh
+    # the NED frames at the estimated and true positions differ by J_en_v dr (same structure
+    # as the transport rate), and the true frame turns at omega_en
+    _skew_into(F, 6, 6, w_en[0], w_en[1], w_en[2], -1.0)
+    F[6:9, 6:9] -= V @ J_en_v
+    return F
 
 
 def nav_error_matrix(earth: E.EarthModel, pos: np.ndarray, v_n: np.ndarray, C_nb: np.ndarray,
                      f_b: np.ndarray) -> np.ndarray:
     """The 9x9 continuous-time matrix ``F`` of the navigation error state (module docstring)."""
-    pos = np.asarray(pos, dtype=float)
-    v_n = np.asarray(v_n, dtype=float)
-    w_ie, w_en, J_ie_r, J_en_v, J_en_r = _rate_jacobians(earth, pos, v_n)
-    w_in = w_ie + w_en
-    f_n = C_nb @ np.asarray(f_b, dtype=float)
-    F = np.zeros((N_NAV, N_NAV))
-    F[PHI, PHI] = -skew(w_in)
-    F[PHI, DV] = J_en_v
-    F[PHI, DR] = J_ie_r + J_en_r
-    F[DV, PHI] = skew(f_n)
-    F[DV, DV] = -skew(2.0 * w_ie + w_en) + skew(v_n) @ J_en_v
-    F[DV, DR] = skew(v_n) @ (2.0 * J_ie_r + J_en_r)
-    if not isinstance(earth, E.FlatEarth):
-        # normal gravity changes with latitude and height: dlat = dr_N/(R_M+h), dh = -dr_D
-        r_m, _ = E.principal_radii(pos[0])
-        dg_dlat, dg_dh = E.normal_gravity_gradient(pos[0], pos[2])
-        F[5, 6] += dg_dlat / (r_m + pos[2])
-        F[5, 8] -= dg_dh
-    F[DR, DV] = np.eye(3)
-    # the NED frames at the estimated and true positions differ by J_en_v dr (same structure
-    # as the transport rate), and the true frame turns at omega_en
-    F[DR, DR] = -skew(w_en) - skew(v_n) @ J_en_v
-    return F
+    return nav_error_kernel(isinstance(earth, E.FlatEarth), np.asarray(pos, dtype=float), np.asarray(v_n, dtype=float),
+                            np.ascontiguousarray(C_nb, dtype=float), np.asarray(f_b, dtype=float))
 
 
 def sensor_input_matrices(C_nb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -276,6 +276,26 @@ class Strapdown:
             setattr(out, name, getattr(self, name).copy())
         return out
 
+    def kernel_state(self) -> tuple:
+        """``(n, B, P, w, earth_kind, g_flat, q, v, pos)``: what
+        :func:`ins_sim._strapdown_jit.run_groups` needs to integrate whole update intervals
+        from within another numba kernel (with ``dt``), with the live state arrays ``q``, ``v``, ``pos`` (it
+        updates them in place). The caller then reports the samples it used with
+        :meth:`advanced`. Only with no samples pending (raises ValueError otherwise)."""
+        if len(self._pending_dtheta):
+            raise ValueError(f"Strapdown.kernel_state: {len(self._pending_dtheta)} samples are pending")
+        c = self.coefficients
+        flat = isinstance(self.earth, FlatEarth)
+        return (c.n, c.B, c.P, c.w, jit.EARTH_FLAT if flat else jit.EARTH_WGS84,
+                self.earth.gravity_m_per_s2 if flat else 0.0, self._q, self._v, self._pos)
+
+    def advanced(self, n_samples: int) -> None:
+        """Account for ``n_samples`` (whole update intervals) integrated through :meth:`kernel_state`."""
+        if n_samples % self.coefficients.n:
+            raise ValueError(f"Strapdown.advanced: n_samples = {n_samples} is not a multiple of "
+                             f"{self.coefficients.n} samples per update")
+        self._n_used += n_samples
+
     def correct(self, phi_n: np.ndarray, dv_n: np.ndarray, pos: np.ndarray) -> None:
         """Closed-loop feedback at the current epoch: remove an estimated attitude error
         ``phi_n`` (``C_nb <- exp([phi_n x]) C_nb``, the phi convention of

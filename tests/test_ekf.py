@@ -239,6 +239,41 @@ def test_rigid_compensation_kernel_recovers_the_true_increments():
         rigid_compensation_kernel(-K * 1e3, axes, dt)
 
 
+def test_compensator_expands_the_fixed_point_to_second_order():
+    """Between regressor recomputations the compensator expands the fixed point about its
+    linearisation point, ``R K_lin + R_eff (K - K_lin)``: its error against the exact fixed point
+    at K is second order in ``K - K_lin`` (quarters when the step halves) and below the
+    ``w^4 dK^2 |dtheta|`` bound of the EKF's recompute rule at the strongest tone, while
+    using the stale regressors as they are (``R(K_lin) K``) leaves a first-order error."""
+    from compensation.ekf import NOMINAL_GYRO_AXES
+    from compensation.fixed_point import compensated_regressors
+
+    axes, dt, N = np.array(NOMINAL_GYRO_AXES), 1 / 400.0, 2000
+    t = dt * np.arange(N + 1)
+    W, amp = 2 * np.pi * np.array([20.0, 7.0, 33.0]), np.array([0.02, 0.05, 0.01])
+    d_meas = np.diff(np.sin(np.outer(t, W)) * amp, axis=0)
+    K = np.array([[-1.75e-5, 2e-7, -3e-7], [-1.3e-5, 1e-7, 0.0], [-9e-6, 0.0, 1e-7]])
+    sl = slice(200, N - 200)
+    R, _ = compensated_regressors("rigid", axes, d_meas, dt, K)
+    exact = (d_meas - np.einsum("njp,jp->nj", R, K))[sl]
+    z3, errs_lin, errs_old = np.zeros(3), [], []
+    for step in (4e-7, 2e-7, 1e-7):
+        K_lin = K.copy()
+        K_lin[0, 0] -= step
+        K_lin[1, 0] += 0.5 * step
+        R0, R0_eff = compensated_regressors("rigid", axes, d_meas, dt, K_lin)
+        lin = compensate(d_meas, d_meas, dt, z3, z3, np.zeros((3, 3)), K, R0, R0_eff, K_lin)[0][sl]
+        old = compensate(d_meas, d_meas, dt, z3, z3, np.zeros((3, 3)), K, R0)[0][sl]
+        errs_lin.append(np.abs(lin - exact).max())
+        errs_old.append(np.abs(old - exact).max())
+        assert errs_lin[-1] < W.max() ** 4 * step**2 * np.abs(d_meas).max(), (step, errs_lin[-1])
+        assert errs_lin[-1] < 0.05 * errs_old[-1], (step, errs_lin[-1], errs_old[-1])
+    for a, b in zip(errs_lin, errs_lin[1:]):
+        assert 3.0 < a / b < 5.0, errs_lin  # second order
+    for a, b in zip(errs_old, errs_old[1:]):
+        assert 1.7 < a / b < 2.3, errs_old  # first order
+
+
 def test_gnss_aided_amplified_sculling_recovers_K1_of_the_excited_gyro():
     """sculling-lever-arm-amplified (K x100: the output 28% too large at 20 Hz; GNSS position +
     velocity at 10 Hz, 60 s at 400 Hz), the scenario's own EKF: K1 of the x gyro (the one the
