@@ -1,10 +1,13 @@
 """Throughput of the augmented EKF: IMU samples/s for a GNSS-aided record.
 
     python benchmarks/bench_ekf.py [--seconds 600] [--rate-hz 200] [--gnss-hz 1] [--steps 20 40 100]
+                                   [--lever-arm-m X Y Z]
 
 Simulates ``field-isolator`` with the navigation-grade preset in model mode (not timed), then
 times the filter (rigid K: 27 states with scale factors, 33 with the full gyro matrix) for
-each propagation step length. Prints samples/s and the ratio to the 100 k/s target.
+each propagation step length. Prints samples/s and the ratio to the 100 k/s target. With a
+GNSS lever arm the updates also interpolate the compensated body rate and its Jacobian
+(:mod:`compensation.body_rate`).
 """
 from __future__ import annotations
 
@@ -29,6 +32,8 @@ def main() -> None:
     ap.add_argument("--rate-hz", type=float, default=200.0)
     ap.add_argument("--gnss-hz", type=float, default=1.0)
     ap.add_argument("--steps", type=int, nargs="+", default=[20, 40, 100])
+    ap.add_argument("--lever-arm-m", type=float, nargs=3, default=[0.0, 0.0, 0.0], metavar=("X", "Y", "Z"),
+                    help="GNSS antenna lever arm in the body frame, m")
     args = ap.parse_args()
     cfg = load_sensor_config("navigation-grade", overrides={"triad.nav_rate_hz": args.rate_hz})
     traj = Trajectory.from_catalogue("field-isolator")
@@ -39,12 +44,14 @@ def main() -> None:
         tr = traj.evaluate(np.asarray(t), 0)
         return tr.pos, tr.v_n, tr.C_nb, tr.omega[0]
 
-    sources = [aiding.AidingSource("gnss_position", args.gnss_hz, 0.5, offset_s=0.37 / args.gnss_hz),
-               aiding.AidingSource("gnss_velocity", args.gnss_hz, 0.02, offset_s=0.37 / args.gnss_hz)]
+    arm = tuple(args.lever_arm_m)
+    sources = [aiding.AidingSource("gnss_position", args.gnss_hz, 0.5, offset_s=0.37 / args.gnss_hz, lever_arm_b=arm),
+               aiding.AidingSource("gnss_velocity", args.gnss_hz, 0.02, offset_s=0.37 / args.gnss_hz, lever_arm_b=arm)]
     ms = aiding.simulate(sources, truth, args.seconds, E.WGS84, np.random.default_rng(1))
     g = cfg.gyros[0]
     init = NavState(0.0, imu.pos[0], imu.v_n[0], imu.C_nb[0])
-    print(f"record: {imu.n_intervals} IMU samples at {args.rate_hz:g} Hz, {len(ms)} GNSS measurements")
+    print(f"record: {imu.n_intervals} IMU samples at {args.rate_hz:g} Hz, {len(ms)} GNSS measurements, "
+          f"lever arm {arm} m")
     for gyro_errors in ("scale_factor", "full"):
         for steps in args.steps:
             ekf = AugmentedEkf(EkfConfig(dynamic_error="rigid", gyro_errors=gyro_errors, propagation_samples=steps,
