@@ -49,7 +49,7 @@ from ins_sim.imu_data import ImuData
 from ins_sim.metrics import NavErrors, nav_errors
 from ins_sim.sensors.config import ARCSEC, DEG_PER_H, DEG_PER_SQRT_H, M_PER_S_PER_SQRT_H, UG
 from ins_sim.sensors.triad import SensorTriad
-from ins_sim.strapdown import NavState, Strapdown
+from ins_sim.strapdown import CONING_SAMPLES, NavState, Strapdown
 
 from .scenario import Scenario, ScenarioError
 
@@ -58,6 +58,8 @@ from .scenario import Scenario, ScenarioError
 #: differentiator of compensation.regressors needs FIR_HALF_LENGTH samples either side and
 #: repeats the nearest interior value at a record's ends.
 MARGIN_INTERVALS = 64
+#: EKF propagation step, IMU samples (rounded up to whole coning groups)
+EKF_STEP_SAMPLES = 20
 #: regime thresholds on the median over the three gyros of sigma(K1) / |K1_true|
 REGIME_STRONG, REGIME_WEAK = 0.1, 1.0
 
@@ -184,7 +186,8 @@ def tuning(sc: Scenario, imu: ImuData) -> dict:
     K, prior mean 0: K1 sigma 3 x the largest nominal
     ``1/omega_n^2`` of the triad's flexures (PHYSICS.md §2.1; times the scenario's
     amplification), the rigid cross terms K2, K3 (``~ theta K1``, dither-axis misalignment
-    ``theta`` ~20") 1e-3 of that. Shared by the EKF and the smoother so both see the same
+    ``theta`` ~20") 1e-3 of that. EKF propagation steps of ``EKF_STEP_SAMPLES`` rounded up
+    to whole coning groups. Shared by the EKF and the smoother so both see the same
     priors; each takes the keys it knows."""
     cfg = sc.sensor_config()
     g = max(cfg.gyros, key=lambda x: x.arw_deg_per_sqrt_h)
@@ -192,9 +195,11 @@ def tuning(sc: Scenario, imu: ImuData) -> dict:
     kind = imu.metadata.get("dynamic_error_model", "none")
     sigma_k1 = 3.0 * sc.amplification * max(1.0 / (2.0 * math.pi * x.natural_frequency_hz) ** 2 for x in cfg.gyros)
     sf = max(max(abs(x.scale_factor_error_ppm) for x in cfg.gyros), 1.0) * 1e-6
+    group = CONING_SAMPLES[sc.coning]
     return dict(
         dynamic_error=None if kind == "none" else kind,
         coning=sc.coning,
+        propagation_samples=group * -(-EKF_STEP_SAMPLES // group),
         arw_rad_per_sqrt_s=max(g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H, 1e-9),
         vrw_m_per_s_per_sqrt_s=max(a.vrw_m_per_s_per_sqrt_h * M_PER_S_PER_SQRT_H, 1e-6),
         gyro_quantum_rad=max(x.scale_factor_arcsec_per_pulse for x in cfg.gyros) * ARCSEC,
