@@ -59,6 +59,57 @@ def _taps(x_micro: int) -> np.ndarray:
     return a
 
 
+@lru_cache(maxsize=4096)
+def _partial_taps(x_micro: int) -> np.ndarray:
+    x = x_micro * 1e-6
+    m = np.arange(-HALF, HALF + 1)
+    W = np.linspace(1e-9, 2.0 * np.pi * PASS, 256)
+    A = np.exp(1j * np.outer(W, m)) * np.sinc(W / (2.0 * np.pi))[:, None]
+    b = (np.exp(1j * W * x) - np.exp(-0.5j * W)) / (1j * W)
+    Ar = np.concatenate([A.real, A.imag])
+    br = np.concatenate([b.real, b.imag])
+    c = np.linalg.solve(Ar.T @ Ar + _RIDGE * np.eye(len(m)), Ar.T @ br)
+    c.setflags(write=False)
+    return c
+
+
+def partial_angle_weights(x: float) -> np.ndarray:
+    """Taps ``c (2 HALF + 1,)`` of the angle turned from the start of the interval holding a time
+    to the time itself (``x`` as for :func:`weights`): ``sum_m c_m dtheta_m``. For a tone the
+    target is ``int_(-1/2)^x e^(i W s) ds = (e^(i W x) - e^(-i W / 2)) / (i W)``, designed like
+    :func:`weights` (:func:`partial_angle_error`)."""
+    return _partial_taps(int(round(float(x) * 1e6)))
+
+
+def partial_angle_error(x: float, f_over_fs: np.ndarray) -> np.ndarray:
+    """Error of :func:`partial_angle_weights` for unit-amplitude tones (rate ``e^(i W t)``, W
+    rad/sample), in samples of angle (the design check)."""
+    W = 2.0 * np.pi * np.asarray(f_over_fs, dtype=float)
+    m = np.arange(-HALF, HALF + 1)
+    H = (np.exp(1j * np.outer(W, m)) * np.sinc(W / (2.0 * np.pi))[:, None]) @ partial_angle_weights(x)
+    Ws = np.where(W == 0.0, 1.0, W)
+    target = np.where(W == 0.0, x + 0.5, (np.exp(1j * Ws * x) - np.exp(-0.5j * Ws)) / (1j * Ws))
+    return np.abs(H - target)
+
+
+def mean_rate_weights(n_full: int, x: float, dt: float) -> np.ndarray:
+    """Taps ``a`` (as for :func:`weights`, same window) of the mean rate from an epoch ``n_full``
+    whole intervals before the interval holding a time (offset ``x`` from its middle) to that
+    time, ``tau = (n_full + x + 1/2) dt``: the exact increments of the whole intervals plus the
+    partial angle, over ``tau``. The attitude at the time is the epoch's carried by ``a @ w tau``
+    (the rotation vector; the coning within ``tau`` is left out). Zeros for ``tau = 0``. Near a
+    record's start the window is not centred (``x`` beyond ``[-1/2, 1/2)``, see :func:`locate`):
+    the partial angle then runs back from the interval's start, less accurately."""
+    tau = (n_full + x + 0.5) * dt
+    if tau <= 1e-9 * dt:
+        return np.zeros(2 * HALF + 1)
+    if not 0 <= n_full <= HALF:
+        raise ValueError(f"n_full = {n_full}: must be in [0, {HALF}]")
+    c = partial_angle_weights(x).copy()
+    c[HALF - n_full:HALF] += 1.0
+    return c * dt / tau
+
+
 def weights(x: float) -> np.ndarray:
     """Taps ``a (2 HALF + 1,)`` for the offset ``x`` (samples from the middle of the interval
     holding the time; cached per micro-sample of offset)."""
@@ -108,8 +159,13 @@ def sensitivity(dtheta_window: np.ndarray, R_window: np.ndarray | None, a: np.nd
     return D
 
 
-def noise_variance(a: np.ndarray, dt: float, quantum_rad: float, arw_rad_per_sqrt_s: float) -> float:
+def noise_variance(a: np.ndarray, dt: float, quantum_rad: float, arw_rad_per_sqrt_s: float,
+                   skip_boundary: int | None = None) -> float:
     """Variance (rad/s)^2 of each axis of the interpolated rate from pulse quantization and
-    angle random walk (module docstring)."""
+    angle random walk (module docstring). ``skip_boundary``: a sample boundary of the window
+    (``0 .. 2 HALF + 1``) whose remainder the caller accounts for elsewhere (the epoch a mean
+    rate starts from: its remainder is in the integrated attitude too, and cancels)."""
     c = np.diff(np.concatenate([[0.0], a, [0.0]]))
+    if skip_boundary is not None:
+        c[skip_boundary] = 0.0
     return float(quantum_rad**2 / 12.0 * (c @ c) / dt**2 + arw_rad_per_sqrt_s**2 * (a @ a) / dt)

@@ -524,7 +524,9 @@ class AugmentedEkf:
         """Gate, update, feed back (module docstring); the K correction applied (None if gated)."""
         c, kf, st = self.config, run.kf, run.state
         tau = m.t - st.t
-        if m.kind == "attitude" or (m.kind != "zupt" and np.any(m.lever_arm_b)):
+        if m.kind == "attitude":  # carried from the epoch by the mean rate over tau
+            omega_b, D, var_omega = self._rate_at(run, m.t, since=st.t)
+        elif m.kind != "zupt" and np.any(m.lever_arm_b):
             omega_b, D, var_omega = self._rate_at(run, m.t)
         else:  # the model does not use the rate (no lever arm): rate_jacobian is zero
             omega_b, D, var_omega = np.zeros(3), np.zeros((3, self.n - N_NAV)), 0.0
@@ -578,16 +580,24 @@ class AugmentedEkf:
         self._record(run)
         return x[self.sl_K].reshape(3, self.p) if self.p else None
 
-    def _rate_at(self, run: _Run, t: float) -> tuple[np.ndarray, np.ndarray, float]:
+    def _rate_at(self, run: _Run, t: float, since: float | None = None) -> tuple[np.ndarray, np.ndarray, float]:
         """Compensated body rate at ``t`` (:mod:`compensation.body_rate`: band-limited interpolation
-        of the compensated increments around ``t``), its sensitivity ``D``
+        of the compensated increments around ``t``), or with ``since`` (an epoch) the mean rate
+        from ``since`` to ``t`` (:func:`~compensation.body_rate.mean_rate_weights`: an attitude
+        measurement between epochs is predicted with the angle turned, not the rate at its
+        time times ``tau``, which is off by ``omega_dot tau^2 / 2``: 580" at 100 rad/s^2 over
+        7.5 ms), its sensitivity ``D``
         to the sensor states (columns of ``b_g, b_a, M, K``; ``b_a`` zero) and the variance of
         each axis from quantization and angle random walk. The lever-arm velocity needs it:
         under vibration the rate changes by ``omega_dot dt`` within an interval and carries
         the dynamic error ``K1 omega''``."""
         imu, dt, c = run.imu, run.sd.dt, self.config
         first, x = body_rate.locate(t, imu.t[0], dt, imu.n_intervals)
-        a = body_rate.weights(x)
+        if since is None:
+            a, skip = body_rate.weights(x), None
+        else:
+            n_full = first + body_rate.HALF - int(round((since - imu.t[0]) / dt))
+            a, skip = body_rate.mean_rate_weights(n_full, x, dt), body_rate.HALF - n_full
         sl = slice(first, first + len(a))
         if self.p:
             R, R_eff, K_lin = self._regressors(run, imu, sl.start, sl.stop)
@@ -597,7 +607,7 @@ class AugmentedEkf:
         dth, _ = compensate(imu.dtheta[sl], imu.dv[sl], dt, run.b_g, run.b_a, run.M, run.K, R, R_eff, K_lin)
         D = body_rate.sensitivity(dth, R_eff, a, dt, self.m_pairs, self.axes[:, 0])
         D = np.concatenate([D[:, :3], np.zeros((3, 3)), D[:, 3:]], axis=1)
-        return body_rate.rate(dth, a, dt), D, body_rate.noise_variance(a, dt, c.gyro_quantum_rad, c.arw_rad_per_sqrt_s)
+        return body_rate.rate(dth, a, dt), D, body_rate.noise_variance(a, dt, c.gyro_quantum_rad, c.arw_rad_per_sqrt_s, skip)
 
     def _injected_attitude_cov(self, run: _Run, C_nb: np.ndarray) -> np.ndarray:
         """Attitude covariance of the regressor noise the compensator injects: gyro ``j``'s

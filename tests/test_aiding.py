@@ -95,6 +95,53 @@ def test_rate_interpolation_reproduces_in_band_tones_and_its_noise_matches_monte
     assert abs(err.var() / want - 1.0) < 0.02, (err.var(), want)
 
 
+def test_mean_rate_since_an_epoch_reproduces_the_angle_turned():
+    """The mean rate from an epoch to an off-grid time (0-2 whole intervals plus a partial one)
+    times tau is the angle the tones turned over it (closed form) to 1e-4 of an interval's
+    angle; a rate times tau, the extrapolation it replaces, is off by ``omega_dot tau^2 / 2``.
+    Its quantization variance without the epoch's own remainder matches a Monte Carlo of
+    counted angles once that remainder is put back into the count (the strapdown carries it)."""
+    dt, t0 = 0.0025, 0.0
+    rng = np.random.default_rng(4)
+    f = np.array([20.0, 47.0, 90.0, 120.0])  # Hz, at 400 Hz: up to 0.3 fs
+    amp, ph = rng.uniform(0.5, 1.5, (3, 4)), rng.uniform(0, 2 * np.pi, (3, 4))
+    W = 2 * np.pi * f
+
+    def angle(t):
+        return (amp / W * (np.sin(W * np.asarray(t)[..., None, None] + ph) - np.sin(ph))).sum(axis=-1)
+
+    dth = np.diff(angle(t0 + dt * np.arange(401)), axis=0)
+    worst_old = 0.0
+    for n_full in (0, 1, 2):
+        for u in rng.uniform(0.0, 1.0, 8):
+            e = int(rng.integers(100, 300))
+            t = t0 + (e + n_full + u) * dt
+            first, x = body_rate.locate(t, t0, dt, len(dth))
+            assert first + body_rate.HALF == e + n_full
+            a = body_rate.mean_rate_weights(n_full, x, dt)
+            tau = t - (t0 + e * dt)
+            turned = body_rate.rate(dth[first:first + len(a)], a, dt) * tau
+            want = angle(t) - angle(t0 + e * dt)
+            assert np.abs(turned - want).max() < 1e-4 * (amp.sum(axis=1) * dt).max(), (n_full, u)
+            rate_at_t = (amp * np.cos(W * t + ph)).sum(axis=1)
+            worst_old = max(worst_old, np.abs(rate_at_t * tau - want).max())
+    assert worst_old > 100 * 1e-4 * (amp.sum(axis=1) * dt).max()
+    assert not body_rate.mean_rate_weights(0, -0.5, dt).any()  # tau = 0
+    # quantization: counted angles (independent remainders under vibration), the epoch's remainder
+    # kept (it is in the integrated attitude), the others are the noise of the turned angle
+    q, n_full, x = 1.2e-5, 1, 0.2
+    a = body_rate.mean_rate_weights(n_full, x, dt)
+    tau = (n_full + x + 0.5) * dt
+    skip = body_rate.HALF - n_full
+    n, k = 100_000, len(a) + 1
+    true = rng.uniform(0.0, 50.0 * q, (n, 1)) + np.cumsum(rng.normal(0.0, 30.0 * q, (n, k)), axis=1)
+    counted = np.floor(true / q) * q
+    err = (np.diff(counted, axis=1) - np.diff(true, axis=1)) / dt @ a * tau  # turned-angle error
+    err += (counted - true)[:, skip]  # plus the epoch's remainder, as in the integrated attitude
+    want = body_rate.noise_variance(a, dt, q, 0.0, skip) * tau**2
+    assert abs(err.var() / want - 1.0) < 0.03, (err.var(), want)
+
+
 def test_time_offset_extrapolation():
     """A measurement 3 ms after the IMU epoch is predicted by carrying the state forward."""
     m = simulate([AidingSource("gnss_position", 1.0, 1e-9)], _truth, 0.5, E.WGS84, np.random.default_rng(0))[0]
