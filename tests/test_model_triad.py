@@ -345,17 +345,41 @@ def test_physics_mode_triad_agrees_with_the_analytic_model():
 
 
 @pytest.mark.parametrize("method", ["whole_period", "fir", "pickoff_subtraction"])
-def test_physics_mode_output_is_the_truth_delayed_by_the_stripper(method):
-    """Each stripper's output = the exact increment over the interval shifted by its
-    documented delay (closed form, built here at t0 = -delay) + the flexure increment; the
-    counted angle stays within quantization (1 pulse) + dither residual (< 1 pulse)."""
-    kw = dict(amp=(0.5, 0.4, 0.3), freq_hz=(3.0, 5.0, 7.0))
+def test_physics_mode_output_is_aligned_with_its_truth(method):
+    """Physics-mode ImuData: each gyro's increment equals the exact increment over the *same*
+    interval (projected on its input axis) plus the true flexure increment, to within the
+    quantization seen through the stripper (a difference of two outputs moves by at most
+    ``sum |w_i|`` pulses for reading weights w_i: FIR sum |taps|, cubic crossing interpolation
+    1.25, pickoff 1; stripping.py). Motion: 2.2 rad/s at 20 Hz about x (1 deg, the sculling
+    scenario) plus slower y, z tones. A stripper delay left in the output (2.5 ms before) gives
+    ~470 pulses, the former FIR's 1.15% gain loss at 20 Hz 17 pulses. Also: the emitted truth is
+    the closed form on the nav grid, the output lags the motion by at most latency_intervals
+    (the first 1-interval chunk is held back entirely unless there is no latency), and chunked
+    equals one-shot."""
+    kw = dict(amp=(2.2, 0.4, 0.3), freq_hz=(20.0, 5.0, 7.0))
     over = {**QUIET, "triad.mode": "physics", "triad.stripping": method, "gyro.lock_in_deg_per_s": 0.0}
     cfg = load_sensor_config("navigation-grade", overrides=over)
+    ch = vibration_chunk(20000, 1e-4, **kw)
     tri = SensorTriad(cfg, np.random.default_rng(0))
-    out = tri.process(vibration_chunk(20000, 1e-4, **kw))
-    settle = 20
-    for j, g in enumerate(tri.gyros):
-        delayed = vibration_chunk(400, 1 / 200, t0=-g.stripper.delay_s, **kw).dtheta_b[:, j]
-        err = np.cumsum((out.dtheta[:, j] - delayed - out.dyn_error[:, j])[settle:])
-        assert np.abs(err).max() < 2 * cfg.gyros[j].scale_factor_rad_per_pulse, (method, j)
+    parts = [tri.process(c) for c in split(ch, [50, 7000])]
+    lat = tri.latency_intervals
+    assert parts[0].n_intervals == (1 if lat == 0 else 0)
+    from ins_sim.imu_data import ImuData
+
+    out = ImuData.concatenate(parts)
+    assert 400 - lat <= out.n_intervals <= 400
+    n = out.n_intervals
+    nav = vibration_chunk(400, 1 / 200, **kw)
+    np.testing.assert_allclose(out.t, nav.t[: n + 1], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(out.dtheta_true, nav.dtheta_b[:n], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(out.dv_true, nav.dv_b[:n], rtol=0, atol=1e-15)
+    one = SensorTriad(cfg, np.random.default_rng(0)).process(ch)
+    assert one.n_intervals == n
+    sf = min(g.scale_factor_rad_per_pulse for g in cfg.gyros)
+    np.testing.assert_allclose(out.dtheta, one.dtheta, rtol=0, atol=1e-8 * sf)
+    np.testing.assert_array_equal(out.dv, one.dv)
+    for j, g in enumerate(tri.gyros):   # from the first interval on (start-up included)
+        true_j = out.dtheta_true @ tri.gyro_axes_b[j][0]
+        err = np.cumsum(out.dtheta[:, j] - true_j - out.dyn_error[:, j])
+        weights = np.abs(g.stripper.taps).sum() if method == "fir" else 1.25 if method == "whole_period" else 1.0
+        assert np.abs(err).max() < weights * cfg.gyros[j].scale_factor_rad_per_pulse, (method, j)

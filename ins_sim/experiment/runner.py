@@ -91,9 +91,13 @@ def simulate(sc: Scenario, progress: bool = False, traj=None) -> tuple[ImuData, 
     rng, _ = _seeds(sc.seed)
     triad = SensorTriad(cfg, rng)
     grid = cfg.nav_rate_hz if cfg.mode == "model" else cfg.counter_rate_hz
-    t_keep = min(traj.duration_s, sc.end_s + MARGIN_INTERVALS / cfg.nav_rate_hz)
+    # physics mode: the strippers release each interval triad.latency_intervals late (their
+    # filters need later counts), so simulate that much further where the trajectory allows;
+    # where it ends first, the record ends that much before it (run_scenario clips the window)
+    lag_s = triad.latency_intervals / cfg.nav_rate_hz
+    t_keep = min(traj.duration_s, sc.end_s + MARGIN_INTERVALS / cfg.nav_rate_hz + lag_s)
     n_keep = int(math.floor(t_keep * cfg.nav_rate_hz + 1e-9))
-    t_end = max(t_keep, min(traj.duration_s, sc.allan_record_s or 0.0))
+    t_end = max(t_keep, min(traj.duration_s, (sc.allan_record_s or 0.0) + lag_s))
     chunks = traj.iter_motion(grid, chunk_s=10.0, t_end=t_end)
     if progress:
         from tqdm import tqdm
@@ -104,6 +108,8 @@ def simulate(sc: Scenario, progress: bool = False, traj=None) -> tuple[ImuData, 
     kept, errors, n = [], [], 0
     for ch in chunks:
         d = triad.process(ch)
+        if not d.n_intervals:  # physics mode: all held back by the strippers' latency
+            continue
         dth = d.dtheta + (sc.amplification - 1.0) * (1.0 + eps) * d.dyn_error if sc.amplified else d.dtheta
         errors.append((dth - d.dtheta_true) / d.dt)  # the operations of amplify(), then the error
         if n < n_keep:
@@ -437,7 +443,10 @@ def run_scenario(sc: Scenario, progress: bool = False, imu: ImuData | None = Non
     meas = simulate_aiding(sc, traj, earth)
     wall["aiding"] = time.perf_counter() - t0
 
-    k0, k1, k2 = (index_of(imu, t) for t in (sc.calibration_start_s, sc.calibration_end_s, sc.end_s))
+    # physics mode: a record whose trajectory ends within the strippers' latency of sc.end_s
+    # ends that much early (simulate); the free-inertial window then ends with the record
+    t_free_end = min(sc.end_s, float(imu.t[-1]))
+    k0, k1, k2 = (index_of(imu, t) for t in (sc.calibration_start_s, sc.calibration_end_s, t_free_end))
     # the estimators get MARGIN_INTERVALS of IMU data (no aiding) past the calibration end, so
     # the regressor look-ahead reaches the last measurement of the window
     cal = imu.slice(k0, min(imu.n_intervals, k1 + MARGIN_INTERVALS))
@@ -470,6 +479,7 @@ def run_scenario(sc: Scenario, progress: bool = False, imu: ImuData | None = Non
             "observability": regime(ref) if ref is not None else {"regime": "no estimator result"},
             "n_measurements": {k: sum(m.kind == k for m in meas) for k in {m.kind for m in meas}},
             "n_samples": int(imu.n_intervals),
+            "free_inertial_end_s": t_free_end,
         },
         "wall_s": wall,
     }

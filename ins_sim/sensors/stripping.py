@@ -1,41 +1,66 @@
 """Dither stripping: from the RLG up/down counts on the counter grid to navigation-rate increments.
 
+Every method outputs the increment over ``[t_{n-1}, t_n]`` at ``t_n = n D h`` (``D`` counter
+intervals per output, ``h`` the counter step) *aligned with that interval*: no delay is left
+in the output. A linear-phase filter or an interpolation between later dither crossings needs
+samples after ``t_n``; the output for ``t_n`` is then released once they have been counted, a
+*latency* (``latency_s``, at most that long after ``t_n``): a real IMU time-tags each output at
+its validity time ``t_n`` (here: the epoch index of each output). Earlier versions released the
+causal filter output at ``t_n`` as the increment over ``[t_{n-1}, t_n]``; it was the increment
+over ``[t_{n-1} - tau, t_n - tau]`` (tau = 2.5 ms for the 51-tap FIR), and navigating it against
+the truth of ``[t_{n-1}, t_n]`` left an attitude error ``tau omega`` (1100" on 1 deg at 20 Hz).
+
 Three streaming methods, selectable by name through :func:`make_stripper`:
 
 ``"whole_period"``
     Read the cumulative count at the zero crossings of the dither pickoff (twice per dither
     period, the same dither phase up to sign: the dither angle is zero there, so the reading
-    holds no dither), and interpolate those readings linearly in time to ``t_n - tau`` with
-    ``tau = 1/(2 f_d)``, the smallest delay for which both bracketing crossings are already
-    known at ``t_n`` (it differs between gyros of different f_d: 1.32 / 1.14 / 0.96 ms for
-    380 / 440 / 520 Hz, a delay mismatch that makes pseudo-coning, PHYSICS.md §2.6c). Handles
-    the non-integer ``f_counter / f_d`` exactly: crossing times are
-    interpolated between grid points, where the dither angle is linear to second order (its
-    curvature ``-omega_d^2 theta`` vanishes at ``theta = 0``).
+    holds no dither), and interpolate those readings in time to ``t_n`` with the cubic
+    (Lagrange) polynomial through the two crossings before and the two after ``t_n``
+    (latency: up to one dither period, ``1/f_d``). Crossing times are interpolated between grid
+    points, where the dither angle is linear to second order (its curvature
+    ``-omega_d^2 theta`` vanishes at ``theta = 0``). Pass-band error: the cubic interpolation
+    error of a tone at ``f`` sampled every ``T = 1/(2 f_d)``, ``O((2 pi f T)^4)``; linear
+    interpolation (as before) had ``(2 pi f)^2 T^2/12``, a gain loss that acts like an extra
+    ``K1 = 1/(48 f_d^2)``, 0.8 of the flexure's own ``1/omega_n^2`` (PHYSICS.md §2.1).
 ``"fir"``
-    Linear-phase equiripple FIR low-pass (Parks-McClellan) applied to the cumulative count and
-    evaluated at the output epochs (decimation): pass band 0-50 Hz, a deep stop band
-    ``f_d +- 25 Hz`` (weight 300), a second stop band from ``1.8 f_d`` to Nyquist (weight 1).
-    Group delay ``(L - 1)/2`` counter intervals (2.5 ms for the default 51 taps at 10 kHz, the
-    same for every gyro). Default design at 10 kHz for f_d = 380 / 440 / 520 Hz: attenuation at
-    f_d 117 / 102 / 106 dB, >= 75 dB over f_d +- 25 Hz, 32-38 dB at 2 f_d; pass-band loss
-    0.1 dB at 20 Hz, 0.3-0.6 dB at 50 Hz, 1.3-2.6 dB at 100 Hz (it differs between the gyros:
-    an axis-to-axis gain mismatch at vibration frequencies). Content between ~100 Hz and the
-    stop band aliases on decimation to 200 Hz.
+    Linear-phase FIR low-pass (:func:`design_fir`) applied to the cumulative count and evaluated
+    *centred* on the output epochs (zero phase; latency ``(L - 1)/2`` counter intervals, 10 ms
+    for the default 201 taps at 10 kHz). Constrained least squares: unit DC gain, a maximally
+    flat pass band (``H = 1 + O(f^8)``: the 2nd, 4th and 6th moments of the taps vanish), exact
+    zeros at 9 frequencies across ``f_d +- 25 Hz``, and weighted least squares elsewhere (pass
+    band 0-120 Hz, notch ``f_d +- 25 Hz`` weight 1e6, ``1.8 f_d`` to Nyquist weight 1).
+    A pass-band gain error ``1 - |H(f)|`` is an error ``(1 - |H|)/(2 pi f)^2`` on the gyro's
+    dynamic-error coefficient ``K1`` (the flexure's ``1/omega_n^2`` is a gain ``1 - (f/f_n)^2``),
+    so it is stated as that ratio. Default design at 10 kHz for f_d = 380 / 440 / 520 Hz:
+    ``(1 - |H|)/(2 pi f)^2 / K1`` = 4.0e-5 / 2.4e-5 / 1.0e-5 at 20 Hz, 8.5e-3 / 5.1e-3 / 2.7e-3
+    at 50 Hz, 0.32 / 0.21 / 0.19 at 100 Hz and 1.2-4.2 at 150-200 Hz (the filter is not
+    transparent there: 13-23% gain loss at 150 Hz); >= 180 dB over
+    f_d +- 25 Hz, >= 52 dB from 1.8 f_d. (The former 51-tap equiripple design had 4.2 at every
+    frequency up to 50 Hz, i.e. it added four times the flexure's K1: 1.15% at 20 Hz.)
+    Content between ~120 Hz and the stop band aliases on decimation.
 ``"pickoff_subtraction"``
     Subtract the pickoff angle, scaled from rad to pulses by the nominal scale factor, from the
     cumulative count, then decimate (read the difference at the output epochs). No filter, no
-    delay; its dither residual is the pickoff scale mismatch (here the scale-factor error,
+    latency; its dither residual is the pickoff scale mismatch (here the scale-factor error,
     ``SFE x amplitude``).
 
-Every method outputs increments over ``[t_{n-1}, t_n]`` at ``t_n = n D h`` (``D`` counter
-intervals per output, ``h`` the counter step) and is characterised by ``delay_s``: the output
-approximates the true increment over ``[t_{n-1} - delay_s, t_n - delay_s]``. Delay and dither
-attenuation are exposed as properties. None of them removes the low-frequency flexure deflection
-``-omega_dot/omega_n^2`` (PHYSICS.md §3): that is the dynamic error.
+``delay_s`` (0 for all three) is the delay of the output relative to the true increment over
+its interval; ``latency_s`` when it is released. None of them removes the low-frequency flexure
+deflection ``-omega_dot/omega_n^2`` (PHYSICS.md §3): that is the dynamic error.
+
+Start-up: where a method would need counts from before the first point (FIR epochs within half
+the filter span of it; whole-period epochs before the second crossing) it takes the
+pickoff-referenced reading ``c - pickoff/SF`` at the epoch instead (the pickoff-subtraction
+value, exact up to its ``SFE x amplitude`` and the count's remainder): the first increments
+are then good to about a pulse. (Padding the history with the first count, as before, left
+the dither in the first outputs: ~38" = 16 pulses on every gyro of the navigation-grade triad;
+the EKF then stopped at t = 0.5-2.5 s on three of four physics-mode scenarios, its gate
+rejecting every measurement.)
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,11 +72,82 @@ from .rlg_physics import RlgCounts, RlgPhysicsParams
 
 @dataclass(frozen=True)
 class StrippedIncrements:
-    """``epoch_index`` (K,) int64 global counter index of each output epoch ``t_n``;
+    """The outputs released by one ``process`` call (consecutive epochs, continuing the previous
+    call's; ``K`` need not equal the chunk's number of epochs: latency, module docstring).
+    ``epoch_index`` (K,) int64 global counter index of each output epoch ``t_n``;
     ``dtheta_rad`` (K,) stripped increment over ``[t_{n-1}, t_n]`` (rad, nominal scale factor)."""
 
     epoch_index: np.ndarray
     dtheta_rad: np.ndarray
+
+
+#: exact zeros of the FIR across the dither notch (design_fir)
+FIR_NOTCH_ZEROS = 9
+#: least FIR attenuation over the dither notch: a 100-pulse dither leaves < 1e-3 pulse
+FIR_MIN_NOTCH_DB = 100.0
+
+
+@functools.lru_cache(maxsize=64)
+def _design_fir_cached(*args) -> np.ndarray:
+    h = _design_fir(*args)
+    h.setflags(write=False)
+    return h
+
+
+def design_fir(fs_hz: float, fd_hz: float, taps: int = 201, passband_hz: float = 120.0,
+               notch_half_width_hz: float = 25.0, flat_order: int = 3, notch_zeros: int = 9,
+               grid: int = 4001) -> np.ndarray:
+    """Symmetric FIR taps (length ``taps``, odd) for dither stripping: constrained least squares.
+
+    With ``M = (taps - 1)/2`` and the zero-phase response ``H(f) = a_0 + 2 sum_k a_k cos(2 pi f k/fs)``
+    (``h_{M +- k} = a_k``), the linear equality constraints are ``H(0) = 1``, the vanishing even
+    moments ``sum_k k^(2m) h_k = 0`` for ``m = 1..flat_order`` (``H = 1 + O(f^(2 flat_order + 2))``,
+    maximally flat at DC; the moments are written in ``k/M`` for conditioning) and ``H = 0`` at
+    ``notch_zeros`` equally spaced frequencies over ``f_d +- notch_half_width_hz``. Subject to
+    them, the weighted squared error on a ``grid``-point frequency grid is minimised (desired 1 on
+    ``[0, passband_hz]`` weight 1, 0 over the notch weight 1e6 and from ``1.8 f_d`` to Nyquist
+    weight 1, transition bands weight 1e-3), by the null-space method.
+    The designs are cached (a triad builds three, ~0.1-0.2 s each).
+    """
+    return _design_fir_cached(float(fs_hz), float(fd_hz), int(taps), float(passband_hz),
+                              float(notch_half_width_hz), int(flat_order), int(notch_zeros), int(grid)).copy()
+
+
+def _design_fir(fs_hz, fd_hz, taps, passband_hz, notch_half_width_hz, flat_order, notch_zeros, grid):
+    m = (int(taps) - 1) // 2
+    k = np.arange(m + 1)
+
+    def rows(f):
+        c = np.cos(2.0 * np.pi * np.outer(np.atleast_1d(f), k) / fs_hz)
+        c[:, 1:] *= 2.0
+        return c
+
+    f = np.linspace(0.0, 0.5 * fs_hz, grid)
+    w = np.full(grid, 1e-3)
+    d = np.zeros(grid)
+    w[f <= passband_hz] = 1.0
+    d[f <= passband_hz] = 1.0
+    w[f >= 1.8 * fd_hz] = 1.0
+    w[np.abs(f - fd_hz) <= notch_half_width_hz] = 1e6
+    x = k / m
+    g_rows = [rows(0.0)[0]] + [np.r_[0.0, 2.0 * x[1:] ** (2 * j)] for j in range(1, flat_order + 1)]
+    g_rows += list(rows(np.linspace(fd_hz - notch_half_width_hz, fd_hz + notch_half_width_hz, notch_zeros)))
+    g_mat = np.array(g_rows)
+    g_val = np.zeros(len(g_rows))
+    g_val[0] = 1.0
+    # particular solution and null space of the constraints from the SVD of the small (13, M+1)
+    # matrix; the least squares in the null space by its normal equations (condition ~1e3: the
+    # constraints remove the ill-conditioned directions), formed with einsum rather than BLAS
+    # (a threaded BLAS on a loaded 2-core machine made the design 30x slower)
+    u, s, vt = np.linalg.svd(g_mat)
+    a_p = vt[: len(s)].T @ (u.T @ g_val / s)
+    null = vt[len(s):].T
+    cn = np.einsum("gk,kn->gn", rows(f), null)
+    r = d - rows(f) @ a_p
+    wc = cn * w[:, None]
+    z = np.linalg.solve(np.einsum("gn,gm->nm", wc, cn), np.einsum("gn,g->n", wc, r))
+    a_k = a_p + null @ z
+    return np.concatenate([a_k[:0:-1], a_k])
 
 
 class _Stripper:
@@ -74,10 +170,19 @@ class _Stripper:
         self._sf = params.scale_factor_rad_per_pulse
         self._index = 0          # global index of the last grid point seen
         self._count = 0          # cumulative count at that point (int64 exact)
-        self._started = False
+        self._next = 0           # global index of the next epoch whose value is not yet known
+        self._prev = None        # stripped cumulative value at the last released epoch
+        self._startup_end = 0    # epochs below this global index take their start-up value
+        self._start = {}         # start-up epoch -> pickoff-referenced cumulative value
 
     @property
     def delay_s(self) -> float:
+        """Delay of the output relative to the true increment over its interval: 0 (aligned)."""
+        return 0.0
+
+    @property
+    def latency_s(self) -> float:
+        """Longest time after ``t_n`` at which the output for ``t_n`` is released."""
         raise NotImplementedError
 
     def _cumulative(self, counts: RlgCounts) -> np.ndarray:
@@ -95,16 +200,59 @@ class _Stripper:
         first = (self._index // d + 1) * d
         return np.arange(first, self._index + m + 1, d, dtype=np.int64)
 
+    def _release(self, epochs: np.ndarray, vals: np.ndarray) -> StrippedIncrements:
+        """Increments between consecutive released epoch values (the value at epoch 0 only starts
+        the differences)."""
+        if len(epochs) and self._prev is None:
+            self._prev = float(vals[0])
+            self._next = int(epochs[0]) + self.decimation
+            epochs, vals = epochs[1:], vals[1:]
+        out = np.empty(len(epochs))
+        if len(epochs):
+            out[0] = vals[0] - self._prev
+            out[1:] = np.diff(vals)
+            self._prev = float(vals[-1])
+            self._next = int(epochs[-1]) + self.decimation
+        return StrippedIncrements(epochs, out * self._sf)
+
     def _advance(self, c: np.ndarray):
         self._index += len(c) - 1
         self._count = int(c[-1])
 
+    def _note_startup(self, counts: RlgCounts, c: np.ndarray) -> None:
+        """Record ``c - pickoff/SF`` at the start-up epochs of this chunk (before ``_advance``)."""
+        d = self.decimation
+        first = -(-self._index // d) * d
+        for e in range(first, min(self._index + len(c) - 1, self._startup_end - 1) + 1, d):
+            i = e - self._index
+            self._start[e] = float(c[i]) - float(counts.pickoff_rad[i]) / self._sf
+
+    def _startup_values(self, epochs: np.ndarray, vals: np.ndarray, start_up: np.ndarray) -> np.ndarray:
+        """``vals`` with the start-up epochs (mask ``start_up``) replaced by their recorded values."""
+        if start_up.any():
+            vals = vals.copy()
+            for i in np.flatnonzero(start_up):
+                vals[i] = self._start.pop(int(epochs[i]))
+        return vals
+
+
+def lagrange_cubic(t: np.ndarray, y: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Cubic through ``(t[:, i], y[:, i])``, ``i = 0..3`` (one node set per row), at ``q``."""
+    out = np.zeros(len(q))
+    for i in range(4):
+        w = np.ones(len(q))
+        for j in range(4):
+            if j != i:
+                w *= (q - t[:, j]) / (t[:, i] - t[:, j])
+        out += w * y[:, i]
+    return out
+
 
 class WholePeriodStripper(_Stripper):
-    """Readings at the pickoff zero crossings, linearly interpolated to ``t_n - 1/(2 f_d)``.
+    """Readings at the pickoff zero crossings, cubic-interpolated to ``t_n`` (module docstring).
 
-    Start-up: before two crossings bracket the query time the readings are extrapolated
-    linearly from the first two; the first output is a start-up value.
+    An epoch is released once two crossings after it are known. Start-up: epochs before the
+    second crossing take the pickoff-referenced value (module docstring).
     """
 
     name = "whole_period"
@@ -115,13 +263,15 @@ class WholePeriodStripper(_Stripper):
             raise ValueError("whole_period stripping needs dither_amplitude_arcsec > 0 (no crossings)")
         self._ct = np.empty(0)   # crossing times (in counter-index units), recent ones only
         self._cc = np.empty(0)   # cumulative count at the crossings
-        self._last_pick = 0.0
-        self._prev = None        # stripped cumulative value at the previous epoch
+        self._first2 = None      # time of the second crossing (start-up ends there)
+        # start-up values are recorded up to two dither periods (the second crossing comes
+        # within one period unless the pickoff stops, which the drive does not allow)
+        self._startup_end = int(np.ceil(2.0 / (params.natural_frequency_hz * self._h)))
 
     @property
-    def delay_s(self) -> float:
-        """``1/(2 f_d)``: half a dither period (PHYSICS.md §3, 'one-period boxcar ~ T_d/2')."""
-        return 0.5 / self.params.natural_frequency_hz
+    def latency_s(self) -> float:
+        """Two crossings after ``t_n``: one dither period ``1/f_d`` (plus one counter step)."""
+        return 1.0 / self.params.natural_frequency_hz + self._h
 
     @property
     def dither_attenuation(self) -> float:
@@ -129,55 +279,49 @@ class WholePeriodStripper(_Stripper):
         the crossing-interpolation error, below ``A |x1 x2 (x1 + x2)|/6`` with ``|x| <= omega_d h``."""
         return 0.0
 
-    def _value_at(self, q: np.ndarray) -> np.ndarray:
-        t, c = self._ct, self._cc
-        if len(t) < 2:
-            raise ValueError("whole_period stripping needs at least two dither crossings before the "
-                             "first output epoch")
-        j = np.clip(np.searchsorted(t, q) - 1, 0, len(t) - 2)
-        return c[j] + (c[j + 1] - c[j]) * (q - t[j]) / (t[j + 1] - t[j])
-
     def process(self, counts: RlgCounts) -> StrippedIncrements:
         c = self._cumulative(counts)
+        self._note_startup(counts, c)
         p = np.asarray(counts.pickoff_rad, dtype=np.float64)
         p0, p1 = p[:-1], p[1:]
         k = np.flatnonzero((p0 == 0.0) | (p0 * p1 < 0.0))
         alpha = p0[k] / (p0[k] - p1[k])
         alpha[p0[k] == 0.0] = 0.0
-        t_new = self._index + k + alpha
-        c_new = c[k] + alpha * (c[k + 1] - c[k])
-        self._ct = np.concatenate([self._ct, t_new])
-        self._cc = np.concatenate([self._cc, c_new])
-        epochs = self._epochs(len(c) - 1)
-        tau = self.delay_s / self._h
-        out = np.empty(len(epochs))
-        if len(epochs):
-            vals = self._value_at(epochs - tau)
-            if self._prev is None:
-                self._prev = float(self._value_at(np.array([-tau]))[0])
-            out[0] = vals[0] - self._prev
-            out[1:] = np.diff(vals)
-            self._prev = float(vals[-1])
-            # keep only the crossings that later queries can still need
-            keep = max(0, np.searchsorted(self._ct, epochs[-1] - tau) - 2)
-            self._ct = self._ct[keep:]
-            self._cc = self._cc[keep:]
+        self._ct = np.concatenate([self._ct, self._index + k + alpha])
+        self._cc = np.concatenate([self._cc, c[k] + alpha * (c[k + 1] - c[k])])
         self._advance(c)
-        return StrippedIncrements(epochs, out * self._sf)
+        t, cc = self._ct, self._cc
+        if len(t) < 4:
+            return self._release(np.empty(0, np.int64), np.empty(0))
+        # epochs with at least two crossings after them (all crossings up to index are known)
+        epochs = np.arange(self._next, int(np.ceil(t[-2])), self.decimation, dtype=np.int64)
+        if not len(epochs):
+            return self._release(epochs, np.empty(0))
+        if self._first2 is None:
+            self._first2 = float(t[1])
+        j = np.clip(np.searchsorted(t, epochs, side="right") - 2, 0, len(t) - 4)
+        nodes = j[:, None] + np.arange(4)
+        vals = lagrange_cubic(t[nodes], cc[nodes], epochs.astype(np.float64))
+        vals = self._startup_values(epochs, vals, epochs < self._first2)
+        out = self._release(epochs, vals)
+        # keep only the crossings that later epochs can still need
+        keep = max(0, int(np.searchsorted(t, self._next, side="right")) - 3)
+        self._ct, self._cc = t[keep:], cc[keep:]
+        return out
 
 
 class FirStripper(_Stripper):
-    """Equiripple linear-phase FIR on the cumulative count, evaluated at the output epochs.
+    """Linear-phase FIR (:func:`design_fir`) on the cumulative count, centred on the output epochs.
 
-    The filter has unit DC gain; ``taps`` must be odd. Start-up: the history before the first
-    point is taken as the first cumulative count (no rotation, no dither before t0), so the
-    first ``taps / decimation`` outputs carry a start-up transient.
+    The filter has unit DC gain; ``taps`` must be odd. The output for ``t_n`` uses the counts up
+    to ``t_n + (taps - 1)/2 h`` and is released then. Start-up: epochs whose window reaches
+    before the first point take the pickoff-referenced value (module docstring).
     """
 
     name = "fir"
 
-    def __init__(self, params: RlgPhysicsParams, output_rate_hz: float = 200.0, taps: int = 51,
-                 passband_hz: float = 50.0, notch_half_width_hz: float = 25.0):
+    def __init__(self, params: RlgPhysicsParams, output_rate_hz: float = 200.0, taps: int = 201,
+                 passband_hz: float = 120.0, notch_half_width_hz: float = 25.0, flat_order: int = 3):
         super().__init__(params, output_rate_hz)
         fs = params.counter_rate_hz
         fd = params.natural_frequency_hz
@@ -186,32 +330,38 @@ class FirStripper(_Stripper):
         if not (0.0 < passband_hz < fd - notch_half_width_hz - 20.0 and notch_half_width_hz > 0.0):
             raise ValueError(f"passband_hz = {passband_hz!r} must lie in (0, f_d - notch_half_width_hz"
                              f" - 20) = (0, {fd - notch_half_width_hz - 20.0}) Hz")
-        bands = [0.0, passband_hz, fd - notch_half_width_hz, fd + notch_half_width_hz]
-        desired = [1.0, 0.0]
-        weight = [1.0, 300.0]
-        if 1.8 * fd < 0.5 * fs - 10.0:
-            bands += [1.8 * fd, 0.5 * fs]
-            desired.append(0.0)
-            weight.append(1.0)
-        h = signal.remez(int(taps), bands, desired, weight=weight, fs=fs, maxiter=100)
+        if not (isinstance(flat_order, (int, np.integer)) and 0 <= flat_order <= 4):
+            raise ValueError(f"flat_order = {flat_order!r} must be an integer in [0, 4]")
+        n_constraints = 1 + flat_order + FIR_NOTCH_ZEROS
+        if (taps - 1) // 2 + 1 <= n_constraints:
+            raise ValueError(f"taps = {taps!r} is too short for the {n_constraints} design constraints "
+                             f"(need (taps - 1)/2 + 1 > {n_constraints}); use more taps")
+        h = design_fir(fs, fd, int(taps), passband_hz, notch_half_width_hz, int(flat_order), FIR_NOTCH_ZEROS)
         self.taps = h / h.sum()
         self.passband_hz = passband_hz
-        att = self.attenuation_db(np.array([fd]))[0]
-        if att < 60.0:
-            raise ValueError(f"FIR design for f_d = {fd} Hz with {taps} taps reaches only {att:.1f} dB "
-                             f"at f_d (need >= 60 dB); use more taps")
-        self._hist = None  # last taps-1 cumulative counts (float)
-        self._prev = None
+        att = self.attenuation_db(np.linspace(fd - notch_half_width_hz, fd + notch_half_width_hz, 201)).min()
+        if att < FIR_MIN_NOTCH_DB:
+            raise ValueError(f"FIR design for f_d = {fd} Hz with {taps} taps reaches only {att:.1f} dB over "
+                             f"f_d +- {notch_half_width_hz} Hz (need >= {FIR_MIN_NOTCH_DB} dB); use more taps")
+        self._half = (len(self.taps) - 1) // 2
+        self._hist = None  # cumulative counts (float) of global indices index - taps + 2 .. index
+        self._startup_end = self._half   # epochs whose window reaches before the first point
 
     @property
-    def delay_s(self) -> float:
-        """Group delay of the linear-phase FIR, ``(L - 1)/2`` counter intervals."""
-        return 0.5 * (len(self.taps) - 1) * self._h
+    def latency_s(self) -> float:
+        """Half the filter span, ``(L - 1)/2`` counter intervals (its group delay, compensated)."""
+        return self._half * self._h
 
     def attenuation_db(self, f_hz: np.ndarray) -> np.ndarray:
         """Stop-band attenuation ``-20 log10 |H(f)|`` of the taps at frequencies ``f_hz``."""
         _, hf = signal.freqz(self.taps, worN=np.asarray(f_hz, dtype=float), fs=self.params.counter_rate_hz)
         return -20.0 * np.log10(np.abs(hf))
+
+    def k1_equivalent_s2(self, f_hz: np.ndarray) -> np.ndarray:
+        """Pass-band gain loss as a dynamic-error coefficient, ``(1 - |H(f)|)/(2 pi f)^2`` (s^2)."""
+        f = np.asarray(f_hz, dtype=float)
+        _, hf = signal.freqz(self.taps, worN=f, fs=self.params.counter_rate_hz)
+        return (1.0 - np.abs(hf)) / (2.0 * np.pi * f) ** 2
 
     @property
     def dither_attenuation(self) -> float:
@@ -220,24 +370,22 @@ class FirStripper(_Stripper):
 
     def process(self, counts: RlgCounts) -> StrippedIncrements:
         c = self._cumulative(counts)
+        self._note_startup(counts, c)
         n = len(self.taps)
         if self._hist is None:
             self._hist = np.full(n - 1, float(c[0]))
-            self._prev = float(c[0])
         x = np.concatenate([self._hist, c[1:].astype(np.float64)])
-        epochs = self._epochs(len(c) - 1)
-        # x[j] holds the cumulative count at global index (index + 1 - (n - 1) + j)
-        ends = epochs - (self._index + 1 - (n - 1))
-        win = sliding_window_view(x, n)[ends - (n - 1)]
-        vals = win @ self.taps[::-1]
-        out = np.empty(len(epochs))
-        if len(epochs):
-            out[0] = vals[0] - self._prev
-            out[1:] = np.diff(vals)
-            self._prev = float(vals[-1])
-        self._hist = x[len(x) - (n - 1):].copy()
+        base = self._index + 1 - (n - 1)      # global index of x[0]
         self._advance(c)
-        return StrippedIncrements(epochs, out * self._sf)
+        d = self.decimation
+        stop = self._index - self._half       # last epoch whose centred window is complete
+        epochs = np.arange(self._next, stop + 1, d, dtype=np.int64)
+        vals = np.empty(0)
+        if len(epochs):
+            win = sliding_window_view(x, n)[epochs - self._half - base]
+            vals = self._startup_values(epochs, win @ self.taps[::-1], epochs < self._startup_end)
+        self._hist = x[len(x) - (n - 1):].copy()
+        return self._release(epochs, vals)
 
 
 class PickoffSubtractionStripper(_Stripper):
@@ -250,11 +398,10 @@ class PickoffSubtractionStripper(_Stripper):
         if not (np.isfinite(gain) and 0.5 <= gain <= 2.0):
             raise ValueError(f"gain = {gain!r} is outside the allowed range [0.5, 2.0]")
         self.gain = float(gain)
-        self._prev = None
 
     @property
-    def delay_s(self) -> float:
-        """No filter: the increments are exact up to quantization and the dither residual."""
+    def latency_s(self) -> float:
+        """No filter: each epoch is released when it is counted."""
         return 0.0
 
     @property
@@ -265,17 +412,12 @@ class PickoffSubtractionStripper(_Stripper):
     def process(self, counts: RlgCounts) -> StrippedIncrements:
         c = self._cumulative(counts)
         d = c.astype(np.float64) - self.gain * np.asarray(counts.pickoff_rad) / self._sf
+        epochs = self._epochs(len(c) - 1)
         if self._prev is None:
             self._prev = float(d[0])
-        epochs = self._epochs(len(c) - 1)
         vals = d[epochs - self._index]
-        out = np.empty(len(epochs))
-        if len(epochs):
-            out[0] = vals[0] - self._prev
-            out[1:] = np.diff(vals)
-            self._prev = float(vals[-1])
         self._advance(c)
-        return StrippedIncrements(epochs, out * self._sf)
+        return self._release(epochs, vals)
 
 
 STRIPPERS = {cls.name: cls for cls in (WholePeriodStripper, FirStripper, PickoffSubtractionStripper)}

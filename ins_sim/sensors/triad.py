@@ -16,6 +16,18 @@ counter grid (``counter_rate_hz``, whole navigation intervals); each gyro is a
 the navigation-rate sums of the exact increments. ``K_true`` is the analytic model's
 coefficients from the same physical parameters in both modes.
 
+Physics-mode alignment. The strippers output the increment over each navigation interval
+aligned with it (no delay) but release it with a latency (a linear-phase FIR needs the counts
+up to half its span after the epoch; ``stripping`` docs). The triad holds the truth (grid
+points, exact increments, true flexure increments) of the intervals whose gyro outputs are not
+yet released, and emits each interval, with its accelerometer outputs, once all three gyros
+have released it: every :class:`ImuData` chunk is consistent (increments, accelerometers and
+truth over the same intervals, the time tags of a real IMU that delays its accelerometer
+channel to match the gyros), the first chunk is shorter by the latency (``latency_intervals``), and the
+intervals of the last ``latency_intervals`` of the motion are never emitted (they need counts
+after its end). Previously the stripper's delay (2.5 ms) was left in the output against the
+undelayed truth.
+
 Randomness: six child Generators are spawned from the one passed in (gyro x, y, z, accel
 x, y, z), so each sensor consumes its own stream in interval order and chunked runs equal the
 one-shot run bit for bit. The seed (``SeedSequence`` entropy and spawn key of the Generator)
@@ -38,6 +50,9 @@ from ins_sim.sensors.gyro_model import ModelGyro, dynamic_coefficients
 from ins_sim.sensors.rlg_physics import RlgPhysics, RlgPhysicsParams
 from ins_sim.sensors.stream_pool import block_edges, run_streams
 from ins_sim.sensors.stripping import make_stripper
+
+#: grid-point truth an ImuData carries (held with the pending intervals in physics mode)
+_POINT_FIELDS = ("t", "pos", "v_n", "C_nb")
 
 NOMINAL_GYRO_AXES = np.array(
     [
@@ -139,8 +154,10 @@ class PhysicsGyro:
         self.decimation = triad.decimation
 
     def process(self, omega_ios: np.ndarray, omega_dot_ios: np.ndarray, dtheta_ios: np.ndarray):
-        """Returns ``(dtheta (K,), flexure (K,))``: stripped nav-rate increments and the increments
-        of the true case-driven flexure angle over the same (undelayed) nav intervals."""
+        """Returns ``(dtheta (K',), flexure (K,))``: the stripped nav-rate increments released by
+        this call (aligned with their intervals, released with the stripper's latency, so ``K'``
+        may differ from ``K``) and the increments of the true case-driven flexure angle over the
+        ``K`` nav intervals of this call."""
         counts = self.rlg.process(omega_ios, omega_dot_ios, dtheta_ios)
         out = self.stripper.process(counts)
         return out.dtheta_rad, np.diff(counts.flexure_dynamic_rad[:: self.decimation])
@@ -178,6 +195,8 @@ class SensorTriad:
         else:
             self.gyros = [PhysicsGyro(c, config, s) for c, s in zip(config.gyros, streams[:3])]
             self._grid_dt = 1.0 / config.counter_rate_hz
+            self._pending_gyro = [np.empty(0) for _ in range(3)]
+            self._pending_truth = None
         self.K_full = np.array([dynamic_coefficients(c) for c in config.gyros])
         self.K_true = (
             np.zeros((3, 0)) if self.kind == "none" else np.array([de.to_identifiable(self.kind, k) for k in self.K_full])
@@ -234,8 +253,11 @@ class SensorTriad:
         return dtheta, dyn, dv, chunk
 
     def _physics_gyros(self, chunk: MotionChunk):
-        """Physics mode: ``(dtheta, flexure, truth)`` on the nav grid; the truth is the chunk
-        decimated (grid points every ``D``-th, increments summed over ``D``)."""
+        """Physics mode: ``(dtheta (m, 3), truth)`` on the nav grid for the ``m`` intervals now
+        released by all three gyros (module docstring, "Physics-mode alignment"). ``truth``: the
+        grid points ``t, pos, v_n, C_nb`` (m + 1) and the per-interval ``dtheta_b, dv_b`` (the
+        chunk decimated: every ``D``-th point, increments summed over ``D``) and ``dyn`` (true
+        flexure increments), held until released."""
         d = self.config.decimation
         n = chunk.n_intervals
         if n % d:
@@ -244,7 +266,6 @@ class SensorTriad:
                 f"multiple of counter_rate_hz / nav_rate_hz = {d}"
             )
         k = n // d
-        dtheta = np.empty((k, 3))
         dyn = np.empty((k, 3))
         motion = [
             [project_ios(axes, chunk.omega_ib_b), project_ios(axes, chunk.omega_dot_ib_b), project_ios(axes, chunk.dtheta_b)]
@@ -262,26 +283,50 @@ class SensorTriad:
         edges = block_edges(n, PHYSICS_BLOCKS, d)
         results = run_streams(self._pool, self._threads, [job(j) for j in range(3)], edges)
         for j, blocks in enumerate(results):
-            dtheta[:, j] = np.concatenate([b[0] for b in blocks])
             dyn[:, j] = np.concatenate([b[1] for b in blocks])
-        pts = {f: getattr(chunk, f)[::d] for f in ("t", "pos", "v_n", "C_nb", "omega_ib_b", "omega_dot_ib_b", "omega_ddot_ib_b", "omega_dddot_ib_b", "f_b")}
-        truth = MotionChunk(
-            **pts,
-            dtheta_b=chunk.dtheta_b.reshape(k, d, 3).sum(axis=1),
-            dv_b=chunk.dv_b.reshape(k, d, 3).sum(axis=1),
-        )
-        return dtheta, dyn, truth
+            self._pending_gyro[j] = np.concatenate([self._pending_gyro[j]] + [b[0] for b in blocks])
+        pts = {f: getattr(chunk, f)[d::d] for f in _POINT_FIELDS}
+        sums = {"dtheta_b": chunk.dtheta_b.reshape(k, d, 3).sum(axis=1), "dv_b": chunk.dv_b.reshape(k, d, 3).sum(axis=1),
+                "dyn": dyn}
+        if self._pending_truth is None:   # first chunk: its first grid point
+            self._pending_truth = ({f: getattr(chunk, f)[:1] for f in _POINT_FIELDS},
+                                   {f: np.empty((0, 3)) for f in sums})
+        p_pts, p_sums = self._pending_truth
+        p_pts = {f: np.concatenate([p_pts[f], pts[f]]) for f in _POINT_FIELDS}
+        p_sums = {f: np.concatenate([p_sums[f], sums[f]]) for f in sums}
+        # emit the intervals every gyro has released (in order: gyro outputs start at interval 0)
+        m = min(len(q) for q in self._pending_gyro)
+        dtheta = np.stack([q[:m] for q in self._pending_gyro], axis=1)
+        self._pending_gyro = [q[m:] for q in self._pending_gyro]
+        truth = {f: p_pts[f][: m + 1] for f in _POINT_FIELDS}
+        truth.update({f: p_sums[f][:m] for f in sums})
+        self._pending_truth = ({f: p_pts[f][m:] for f in _POINT_FIELDS}, {f: p_sums[f][m:] for f in sums})
+        return dtheta, truth
+
+    @property
+    def latency_intervals(self) -> int:
+        """Physics mode: the most navigation intervals an output is held back (the strippers'
+        ``latency_s`` rounded up to whole intervals); 0 in model mode."""
+        if self.config.mode == "model":
+            return 0
+        dt = 1.0 / self.config.nav_rate_hz
+        return max(int(np.ceil(g.stripper.latency_s / dt - 1e-9)) for g in self.gyros)
 
     def process(self, chunk: MotionChunk) -> ImuData:
         """Sensor output for one chunk (state carried to the next one). In physics mode the
-        gyro increments carry the stripper's delay (``stripping`` docs); ``dyn_error`` is then
-        the true case-driven flexure increment (undelayed), in model mode the analytic one."""
+        output holds the intervals released by the strippers so far (module docstring: it lags
+        the chunk by up to ``latency_intervals``, and may be empty); ``dyn_error`` is then the
+        true case-driven flexure increment, in model mode the analytic one."""
         self._check_grid(chunk)
         if self.config.mode == "model":
             dtheta, dyn, dv, truth = self._model_sensors(chunk)
-        else:
-            dtheta, dyn, truth = self._physics_gyros(chunk)
-            dv = np.stack([a.process(truth.dv_b, truth.dt) for a in self.accels], axis=1)
+        else:  # physics
+            dtheta, tr = self._physics_gyros(chunk)
+            nav_dt = 1.0 / self.config.nav_rate_hz
+            dv = np.stack([a.process(tr["dv_b"], nav_dt) if len(dtheta) else np.empty(0) for a in self.accels], axis=1)
+            return ImuData(t=tr["t"], dtheta=dtheta, dv=dv, pos=tr["pos"], v_n=tr["v_n"], C_nb=tr["C_nb"],
+                           dtheta_true=tr["dtheta_b"], dv_true=tr["dv_b"], dyn_error=tr["dyn"], K_true=self.K_true,
+                           metadata=self.metadata)
         return ImuData(
             t=truth.t,
             dtheta=dtheta,
