@@ -99,6 +99,12 @@ log = logging.getLogger(__name__)
 REGRESSOR_LINEARISATION_TOL = 1e-2
 #: Intervals of fixed-point regressors computed ahead and reused while their ``K_lin`` stands.
 REGRESSOR_BLOCK = 4000
+#: Intervals at a record's start without regressors: the differentiator needs FIR_HALF_LENGTH
+#: samples of history and the compensation kernel up to 64 more (K x100 at 400 Hz: 27), and
+#: the record pads its start with its first increment. Their dynamic error is left in the
+#: attitude (the initial attitude covariance is widened to hold it) and measurements in them
+#: are not used, as at the record's end.
+START_INTERVALS = 2 * FIR_HALF_LENGTH + 2 + 64
 #: Internal scaling of the sensor states (state = physical value / scale).
 STATE_SCALES = {"b_g": 1e-7, "b_a": 1e-4, "M": 1e-6, "K": 1e-7}
 #: Gyro error matrix entries estimated for each ``gyro_errors`` option.
@@ -379,13 +385,21 @@ class AugmentedEkf:
         run.R_given = regressors
         self._w1_var = w1_noise_variance(dt, c.gyro_quantum_rad, c.arw_rad_per_sqrt_s) if regressors is None else 0.0
         if self.p and regressors is None:
-            run.R_raw = gyro_regressors(c.dynamic_error, self.axes, *rate_derivatives(imu.dtheta, dt), dt)
+            w = rate_derivatives(imu.dtheta, dt)
+            run.R_raw = gyro_regressors(c.dynamic_error, self.axes, *w, dt)
+            kf.P[0:3, 0:3] += self._start_attitude_cov(w[0][:START_INTERVALS + FIR_HALF_LENGTH + 1], initial.C_nb)
         self._record(run)
         # the regressor estimate looks ahead FIR_HALF_LENGTH samples: the filter ends that early
         usable = N - (FIR_HALF_LENGTH + 1 if self.p and regressors is None else 0)
         k_end = usable - (usable % group)
         epochs = np.floor((times - imu.t[0]) / dt / group + 1e-9).astype(int) * group
+        k_start = START_INTERVALS if self.p and regressors is None else 0
         for m, epoch in zip(measurements, epochs):
+            if epoch < k_start:
+                run.rejected.append((m.t, m.kind, float("nan")))
+                log.info("EKF: %s measurement at t = %.4f s is before the regressors exist (t = %.4f s); not used",
+                         m.kind, m.t, imu.t[0] + k_start * dt)
+                continue
             if epoch > k_end:
                 run.rejected.append((m.t, m.kind, float("nan")))
                 log.warning("EKF: %s measurement at t = %.4f s is after the last epoch the regressor look-ahead "
@@ -406,6 +420,21 @@ class AugmentedEkf:
                 x_K = self._update(run, m)
         self._propagate(run, imu, k_end)
         return self._result(imu, run, time.perf_counter() - t_start)
+
+    def _start_attitude_cov(self, w1_b: np.ndarray, C_nb: np.ndarray) -> np.ndarray:
+        """Attitude covariance (NED) of the dynamic error left in the first ``START_INTERVALS``:
+        gyro ``j`` turns by ``sum_q K_jq (w1_q(end) - w1_q(0))`` there (``q`` its input, output
+        and spin axes; the rigid regressors telescope), bounded per coefficient by its prior
+        sigma times twice the largest ``|w1_q|`` seen over the start (``w1_b`` body rate
+        derivatives at its grid points; the flexible models: the same bound on their first three
+        coefficients)."""
+        sig = k_prior_sigma(self.config.dynamic_error, self.config.sigma_K0_s2, self.config.sigma_K0_cross_s2)
+        out = np.zeros((3, 3))
+        for j in range(3):
+            peak = np.abs(w1_b @ self.axes[j].T).max(axis=0)  # (3,): input, output, spin
+            u = C_nb @ self.axes[j][0]
+            out += np.sum((sig[:3] * 2.0 * peak) ** 2) * np.outer(u, u)
+        return out
 
     def _nonlinear(self, run: _Run, x_K: np.ndarray, dt: float) -> bool:
         """Whether a K correction calls for relinearising: it changes the compensated
@@ -445,6 +474,16 @@ class AugmentedEkf:
             del run.nis[k][n:]
 
     def _regressors(self, run: _Run, imu: ImuData, start: int, stop: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_interior_regressors`, zero over the first ``START_INTERVALS`` of an estimated set."""
+        R, R_eff, K_lin = self._interior_regressors(run, imu, start, stop)
+        if start < START_INTERVALS and run.R_given is None:
+            n0 = min(START_INTERVALS, stop) - start
+            R, R_eff = R.copy(), R_eff.copy()
+            R[:n0] = 0.0
+            R_eff[:n0] = 0.0
+        return R, R_eff, K_lin
+
+    def _interior_regressors(self, run: _Run, imu: ImuData, start: int, stop: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(R, R_eff, K_lin)`` of intervals ``start..stop-1``
         (:func:`~compensation.fixed_point.compensated_regressors`): the regressors of the
         increments compensated for ``K_lin``, a linearisation point near the current K̂, and
@@ -482,7 +521,7 @@ class AugmentedEkf:
             return c[2][start - c[1]:stop - c[1]], c[3][start - c[1]:stop - c[1]], K
         # margins for the differentiator and 64 kernel taps either side (K x100 at 400 Hz
         # needs 27), so that the block's regressors are interior ones
-        pad = 2 * FIR_HALF_LENGTH + 2 + 64
+        pad = START_INTERVALS
         end = min(imu.n_intervals, max(stop, start + REGRESSOR_BLOCK))
         lo, hi = max(0, start - pad), min(imu.n_intervals, end + pad)
         try:

@@ -339,3 +339,32 @@ def test_sensor_columns_match_the_strapdowns_response(coning):
         for got, want, floor in ((e.phi_n[0], A_phi[:, col] * scale, 1e-15), (e.dv_n[0], A_dv[:, col] * scale, 1e-12),
                                  (e.dpos_n[0], A_dr[:, col] * scale, 5e-9)):
             assert np.linalg.norm(got - want) < 2e-3 * np.linalg.norm(want) + floor, (name, got, want)
+
+
+def test_record_start_dynamic_error_is_held_by_the_initial_attitude_covariance():
+    """A vibration already running at the record's start (quadrature 100 rad/s^2 at 20 Hz, K x100):
+    the regressors do not exist over the first START_INTERVALS, so the filter leaves their
+    dynamic error (up to 360") in the attitude, widens the initial attitude covariance to hold
+    it, and uses no measurement there (listed as rejected, NIS NaN). Without this the filter
+    stopped itself at t = 0.6 s. The attitude error stays within 4 sigma at every epoch
+    before the first update, and the excited gyros' K1 ends within 3 sigma."""
+    from compensation.ekf import START_INTERVALS
+    from ins_sim.experiment import runner as rn
+    from ins_sim.experiment.scenario import load_scenario
+
+    sc = load_scenario("quadrature-vibration-amplified", quick=True)
+    traj = rn.trajectory_of(sc)
+    imu, _ = rn.simulate(sc, False, traj)
+    ms = rn.simulate_aiding(sc, traj, traj.earth)
+    cal = imu.slice(0, rn.index_of(imu, sc.calibration_end_s) + rn.MARGIN_INTERVALS)
+    res = AugmentedEkf(rn.ekf_config(sc, cal), traj.earth).run(cal, ms, rn.true_state(cal, 0))
+    t_start = cal.t[0] + START_INTERVALS * cal.dt
+    early = [r for r in res.rejected if r[0] < t_start]
+    assert len(early) == sum(m.t < t_start - 1e-9 for m in ms) > 0
+    assert all(np.isnan(nis) for _, _, nis in early)
+    before = res.nav_errors.t < t_start
+    z = np.abs(res.nav_errors.phi_n[before]) / res.nav_sigma[before, :3]
+    assert z.max() < 4.0, z.max()
+    assert np.abs(res.nav_errors.phi_n[before]).max() > 20 * 4.848e-6  # the start error is there to hold
+    zK = (res.K_hat - res.K_true)[1:, 0] / np.sqrt(np.diag(res.K_cov)).reshape(3, -1)[1:, 0]
+    assert np.all(np.abs(zK) < 3.0), zK
