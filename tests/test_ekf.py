@@ -106,7 +106,7 @@ def test_lab_calibration_recovers_K1_of_the_excited_gyro(seed):
     # the gate throws out the rare innovations where a slowly turning gyro emits a pulse (the
     # sawtooth remainder is not Gaussian, see compensation.ekf): well under 1% of updates
     n_att = sum(m.kind == "attitude" for m in ms)
-    assert len(res.rejected) < 0.01 * n_att
+    assert len([r for r in res.rejected if np.isfinite(r[2])]) < 0.01 * n_att  # gated
 
 
 def test_compensator_inverts_the_sensor_model():
@@ -178,7 +178,7 @@ def test_gnss_aided_field_isolator_is_consistent():
         gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC, sigma_gyro_bias0_rad_per_s=3 * 0.005 * np.pi / 180 / 3600),
         E.WGS84)
     res = ekf.run(imu, ms, NavState(0.0, imu.pos[0], imu.v_n[0], imu.C_nb[0]))
-    assert not res.rejected
+    assert not [r for r in res.rejected if np.isfinite(r[2])]  # none gated (the record's start is not used)
     for kind in ("gnss_position", "gnss_velocity"):
         nis = res.nis[kind]
         n = len(nis)
@@ -294,7 +294,7 @@ def test_gnss_aided_amplified_sculling_recovers_K1_of_the_excited_gyro():
     k, k_true, sig = res.K_hat[0, 0], res.K_true[0, 0], res.K_sigma[0, 0]
     assert abs(k - k_true) < 0.02 * abs(k_true) and abs(k - k_true) < 3 * sig, (k, k_true, sig)
     assert sig < 0.02 * abs(k_true)
-    assert not res.rejected
+    assert not [r for r in res.rejected if np.isfinite(r[2])]  # none gated (the record's start is not used)
     for kind, nis in res.nis.items():
         if len(nis):
             lo, hi = chi2.ppf([0.005, 0.995], 3 * len(nis)) / len(nis)
