@@ -54,7 +54,7 @@ def run_seed(args: tuple[str, bool, int]) -> dict:
             "nis": {k: np.asarray(v, dtype=float).tolist() for k, v in res.nis.items() if len(v)},
             "K_hat": res.K_hat.tolist(), "K_true": res.K_true.tolist(), "K_cov": res.K_cov.tolist(),
             "K_names": list(res.state_names[-res.K_hat.size:]) if res.K_hat.size else [],
-            "rejected": len(res.rejected)}
+            "rejected": sum(np.isfinite(r[2]) for r in res.rejected)}  # gated (NaN: outside the usable record)
 
 
 def band(dof: int, n: int, p: float = 0.95) -> tuple[float, float]:
