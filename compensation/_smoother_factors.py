@@ -30,7 +30,6 @@ from __future__ import annotations
 import numpy as np
 
 from ins_sim import earth as E
-from ins_sim.metrics import position_error_n
 from ins_sim.rotations import attitude_error_n, dcm_to_rotvec, rotvec_to_dcm, skew
 
 from . import aiding
@@ -168,9 +167,10 @@ def predict_batch(kind: str, earth, z, lever_b, pos, v_n, C_nb, omega_b, a_n, ta
     if kind == "gnss_position":
         l_n = np.einsum("nij,nj->ni", C_t, lever_b)
         d_n = v_n * tau[:, None] + 0.5 * a_n * tau[:, None] ** 2 + l_n
-        if isinstance(earth, E.Wgs84):
-            dz = -np.stack([position_error_n(z[k], E.ned_to_lla(d_n[k], pos[k]), earth) for k in range(n)]) \
-                if n else np.zeros((0, 3))
+        if isinstance(earth, E.Wgs84):  # (pos moved by d_n) - z in NED metres at z, exact through ECEF
+            C_p, C_z = E.C_en(pos[:, 0], pos[:, 1]), E.C_en(z[:, 0], z[:, 1])
+            d_e = E.lla_to_ecef(pos) + np.einsum("nij,nj->ni", C_p, d_n) - E.lla_to_ecef(z)
+            dz = np.einsum("nji,nj->ni", C_z, d_e)
         else:
             dz = pos + d_n - z
         H[:, :, 6:9] = I3

@@ -35,7 +35,34 @@ gyro and accelerometer quantization error of that instant (bounded, because the 
 their pulse remainders); the preintegration between keyframes then has no quantization
 noise, and each attitude measurement carries ``q_g^2/12`` and each velocity measurement
 ``q_a^2/12`` per axis on top of its own noise (uniform quantization error, one pulse ``q``).
-The reported attitude/velocity sigmas against truth include the same terms.
+With estimated regressors the compensator also injects the regressors' own quantization
+noise, ``K n_w1`` (:func:`compensation.regressors.w1_noise_variance`; 0.16" per gyro at 1 kHz
+with K1 = 1.75e-7 s^2, 5% of ``q^2/12``): each attitude measurement carries ``var(w1) sum_q
+K_jq^2`` per gyro axis ``j`` as well, with ``K`` held at its value at the start of each
+Gauss-Newton run (as the EKF's ``_injected_attitude_cov``). The reported attitude/velocity
+sigmas against truth include the same terms.
+
+White remainders are a moment match. A still or slowly turning gyro's remainder is a
+sawtooth, and under a *periodic* excitation sampled by commensurate aiding epochs (the
+integer-Hz tones of ``lab-calibration``: period 1 s, 100 Hz reference) a vibrating gyro's
+remainders repeat from period to period, decorrelated only by angle random walk and by the
+Earth-rate drift per period. Then the K errors do not average like white noise: the least
+squares K1 error from the remainders alone, over random initial remainders, is 0.56 / 2.69 /
+0.51 of the white prediction for x / y / z on ``lab-calibration`` (y sees no Earth rate:
+its pattern repeats for ~15 s; x, z drift 0.44 pulse per period, anti-correlating
+successive periods) and 0.97 / 0.99 / 1.12 with the tone frequencies scaled by ``1 +
+1/sqrt(1000)`` (the period then no multiple of the reference interval). A still gyro
+with no Earth rate (y, east, on ``lab-calibration``) emits no pulse for seconds: its output
+is flat, so its integrated angle error stays constant until a pulse boundary is crossed
+(its angle random walk and remainder change together), where the model has angle-random-
+walk process noise plus white ``q^2/12``: its whitened attitude residuals have mean square
+0.64 / 0.77 in its still segments (1.0 on the vibrating and Earth-rate axes), the chi2
+deficit of that scenario. Two Gaussian models of
+the remainders' correlation were tried and left out: the prior sawtooth correlation was
+over-confident (chi2/dof up to 1.9: the pulses the output emits tell where a boundary was
+crossed, the prior does not), and chains between pulses with an unknown drift, one keyframe
+at a time, moved the deficit to the Earth-rate axes (mean square 0.57). See ``_LAB_OPEN`` in
+``tests/test_smoother.py``.
 
 Solver. Gauss-Newton driven from Python: every iteration re-preintegrates the whole record
 with the current biases, gyro error matrix and K (numba, linear in the record length), linearises
@@ -64,6 +91,25 @@ sigma (:data:`MAX_REGRESSOR_PASSES`). (A single recompute from the first solutio
 error ``d`` as ``|K1| W^2 d`` in the second, and using ``R`` instead of ``R_eff`` overstates the
 information on K by ``(1 + |K1| W^2)^2``: over seeds the K1 errors were 1.6 times those with
 truth regressors at the same reported sigma.)
+
+Record edges. Estimated regressors need ``L = FIR_HALF_LENGTH`` samples either side
+(:func:`compensation.regressors.rate_derivatives` holds the nearest interior value at a
+record's ends), so the dynamic error of the first and last ``L`` intervals is not
+compensated. The rigid error telescopes: over the first ``L`` intervals it is ``K (w1(t_L) -
+w1(t_0))``, a rotation of everything after ``t_L`` against the first keyframe whose size
+needs the record's unmeasured ``omega_dot(t_0)``. With the first keyframe's prior at the
+initial state this left a constant attitude offset (-470 urad about x on a sculling x100
+record) that the prior and the aiding fought over: the smoothed attitude was worse than the
+EKF's. The smoother therefore estimates one *edge rotation* per gyro, a sensor column spread
+evenly over the first ``L`` intervals (so the preintegration carries it exactly like K), with
+prior sigma ``sigma_K0`` times the RMS over the record of the regressors' sum over ``L``
+intervals (what ``K (w1(t_L) - w1(t_0))`` can be a priori; a floor of
+:data:`EDGE_SIGMA_FLOOR_RAD` for a still record); the first keyframe keeps its prior. At the
+other end the keyframes stop ``L`` intervals before the record's end and measurements after
+that are rejected (``rejected``, NIS NaN, as the EKF does): those states are not
+compensated, and no measurement constrains them. (Runner records carry
+``MARGIN_INTERVALS`` of IMU data past the last measurement, so nothing is lost.) With
+truth regressors (``regressors=``) neither applies.
 
 Output: :class:`compensation.results.EstimationResult` with ``method="smoother"``: errors of the
 smoothed keyframes against the truth in ``imu`` and their sigmas, ``K_hat`` with covariance,
@@ -97,14 +143,17 @@ from ._smoother_factors import body_rates, imu_factors, imu_predict, measurement
 from ._smoother_preint import preintegrate
 from .ekf import GYRO_ERRORS, EkfConfig, k_prior_sigma
 from .fixed_point import compensated_regressors
-from .regressors import measured_regressors
+from .regressors import FIR_HALF_LENGTH, measured_regressors, w1_noise_variance
 from .results import EstimationResult
 
 #: Solve / recompute passes of the regressor fixed point (measured regressors).
 MAX_REGRESSOR_PASSES = 4
 
 #: Internal scale of each tangent component (variable = physical value / scale).
-SCALES = {"phi": 1e-6, "v": 1e-4, "r": 1e-2, "b_g": 1e-9, "b_a": 1e-5, "M": 1e-6, "K": 1e-9}
+SCALES = {"phi": 1e-6, "v": 1e-4, "r": 1e-2, "b_g": 1e-9, "b_a": 1e-5, "M": 1e-6, "K": 1e-9, "edge": 1e-6}
+
+#: Floor of the edge rotations' prior sigma (rad), for records without dynamics.
+EDGE_SIGMA_FLOOR_RAD = 1e-9
 
 _NOMINAL_AXES = ((( 1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
                  ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0)),
@@ -222,16 +271,39 @@ class BatchSmoother:
         self.p = 0 if self.kind is None else len(IDENTIFIABLE_NAMES[self.kind])
         self.m_pairs = np.array(GYRO_ERRORS[config.gyro_errors], dtype=np.int64).reshape(-1, 2)
         self.n_m = len(self.m_pairs)
-        self.n_s = self.n_m + 3 * self.p
         self.axes = np.asarray(config.gyro_axes_b, dtype=float)
         self.x_scale = np.repeat([SCALES["phi"], SCALES["v"], SCALES["r"], SCALES["b_g"], SCALES["b_a"]], 3)
-        self.s_scale = np.concatenate([np.full(self.n_m, SCALES["M"]), np.full(3 * self.p, SCALES["K"])])
+        self._set_edges(0)
         names = [f"M_{'xyz'[i]}{'xyz'[j]}" for i, j in self.m_pairs]
         if self.p:
             names += [f"{k}_{a}" for a in "xyz" for k in IDENTIFIABLE_NAMES[self.kind]]
         self.sensor_names = tuple(names)
 
     # ------------------------------------------------------------------ setup
+    def _set_edges(self, n_edge: int) -> None:
+        """Sensor columns per gyro: the ``p`` coefficients, then ``n_edge`` edge rotations
+        (module docstring, record edges); ``pi`` columns in all, gyro-major in ``S``."""
+        self.n_edge = n_edge
+        self.pi = self.p + n_edge
+        self.n_s = self.n_m + 3 * self.pi
+        per_gyro = np.concatenate([np.full(self.p, SCALES["K"]), np.full(n_edge, SCALES["edge"])])
+        self.s_scale = np.concatenate([np.full(self.n_m, SCALES["M"]), np.tile(per_gyro, 3)])
+        #: indices in ``S`` of the coefficients K (gyro-major), without the edge columns
+        self._k_idx = self.n_m + (np.arange(3)[:, None] * self.pi + np.arange(self.p)[None, :]).ravel()
+
+    def _edge_regressors(self, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The start-edge column ``(N, 3, 1)`` (a rotation spread evenly over the first
+        ``FIR_HALF_LENGTH`` intervals) and its prior sigma per gyro ``(3, 1)``: the K prior
+        times the RMS over the record of the regressors' sum over as many intervals (module
+        docstring, record edges)."""
+        N, L = len(R), FIR_HALF_LENGTH
+        E_ = np.zeros((N, 3, 1))
+        E_[:L, :, 0] = 1.0 / L
+        P = np.concatenate([np.zeros((1, 3, self.p)), np.cumsum(R, axis=0)])
+        ms = np.mean((P[L:] - P[:-L]) ** 2, axis=0)  # (3, p)
+        sig_k = k_prior_sigma(self.kind, self.config.sigma_K0_s2, self.config.sigma_K0_cross_s2)
+        return E_, np.sqrt(ms @ sig_k**2 + EDGE_SIGMA_FLOOR_RAD**2)[:, None]
+
     def _keyframes(self, n: int, dt: float) -> np.ndarray:
         step = max(1, int(round(self.config.keyframe_interval_s / dt)))
         kf = np.arange(0, n + 1, step)
@@ -261,7 +333,7 @@ class BatchSmoother:
     def _preintegrate(self, st: _State, with_cov: bool):
         c = self.config
         dt = self._dt
-        K = st.K if self.p else np.zeros((3, 0))
+        K = st.K if self.pi else np.zeros((3, 0))
         return preintegrate(self._dtheta, self._dv, dt, self._R, self._kf, st.bg[:-1], st.ba[:-1],
                             self.gyro_matrix(st.m), self.m_pairs, K, self._q_idx, self._q_int,
                             c.arw_rad_per_sqrt_s**2 * dt, c.vrw_m_per_s_per_sqrt_s**2 * dt, with_cov, c.coning)
@@ -302,7 +374,7 @@ class BatchSmoother:
             Mg = self.gyro_matrix(st.m)
             for kind, g in self._by_kind.items():
                 q, i, k = self._meas_q[g["idx"]], self._i_m[g["idx"]], np.minimum(self._k_m[g["idx"]], self._N - 1)
-                K = st.K if self.p else np.zeros((3, 0))
+                K = st.K if self.pi else np.zeros((3, 0))
                 w = g["window"]
                 w_b, G_w = body_rates(self._dtheta[w], self._R[w], g["taps"], self._dt, st.bg[i], Mg, self.m_pairs, K)
                 f_b = self._dv[k] / self._dt - st.ba[i]
@@ -355,8 +427,8 @@ class BatchSmoother:
         if self.n_s:
             ds = delta.at(_S) * self.s_scale * step
             out.m = st.m + ds[:self.n_m]
-            if self.p:
-                out.K = st.K + ds[self.n_m:].reshape(3, self.p)
+            if self.pi:
+                out.K = st.K + ds[self.n_m:].reshape(3, self.pi)
         return out
 
     def _gauss_newton(self, st: _State) -> tuple[_State, "_Linear", list[float]]:
@@ -392,7 +464,10 @@ class BatchSmoother:
             regressors: np.ndarray | None = None) -> EstimationResult:
         """Smooth the record ``imu`` with ``measurements``; ``initial`` is the prior mean of the
         first keyframe (the sensor priors are zero-mean). ``regressors`` (N, 3, p) overrides
-        the ones estimated from ``imu.dtheta`` (ablation with truth regressors)."""
+        the ones estimated from ``imu.dtheta`` (ablation with truth regressors). With estimated
+        regressors ``sensor_hat`` / ``sensor_sigma`` carry ``"edge_rotation_rad"`` (3,) and
+        the measurements after the last keyframe are listed in ``rejected`` (module docstring,
+        record edges)."""
         t_start = time.perf_counter()
         c = self.config
         dt, N = imu.dt, imu.n_intervals
@@ -411,11 +486,23 @@ class BatchSmoother:
                 raise ValueError(f"regressors have shape {R.shape}, expected {(N, 3, self.p)}")
         else:
             R = np.zeros((N, 3, 0))
+        if self.p and regressors is None:  # estimated regressors: edge rotations (module docstring)
+            R_edge, sig_edge = self._edge_regressors(R)
+            self._set_edges(1)
+            R = np.concatenate([R, R_edge], axis=2)
+        else:
+            R_edge, sig_edge = np.zeros((N, 3, 0)), np.zeros((3, 0))
+            self._set_edges(0)
         self._R = np.ascontiguousarray(R, dtype=float)
-        self._kf = self._keyframes(N, dt).astype(np.int64)
+        # estimated regressors are held over the last FIR_HALF_LENGTH intervals: the keyframes
+        # end before them and later measurements are rejected (module docstring, record edges)
+        n_est = N - FIR_HALF_LENGTH if self.n_edge else N
+        self._kf = self._keyframes(n_est, dt).astype(np.int64)
         M = len(self._kf) - 1
         self._T = np.diff(self._kf) * dt
-        self._meas = list(measurements)
+        t_end = imu.t[n_est] + 1e-9 * dt
+        self._meas = [m for m in measurements if m.t <= t_end]
+        self._rejected = [(m.t, m.kind, float("nan")) for m in measurements if m.t > t_end]
         self._q_idx, self._q_int, self._imu_q, self._meas_q, self._k_m, self._i_m = self._queries(
             self._kf, self._meas, imu.t[0], dt, N)
         self._extra = {"attitude": c.gyro_quantum_rad**2 / 12.0, "gnss_velocity": c.accel_quantum_m_per_s**2 / 12.0,
@@ -435,7 +522,7 @@ class BatchSmoother:
                                    for a in taps]),
                 "idx": idx,
                 "z": np.array([m.z for m in ms], dtype=float),
-                "R": np.array([m.R for m in ms], dtype=float) + np.eye(3) * self._extra[kind],
+                "R0": np.array([m.R for m in ms], dtype=float) + np.eye(3) * self._extra[kind],
                 "lever": np.array([m.lever_arm_b for m in ms], dtype=float),
                 "dt_m": np.array([m.t for m in ms]) - imu.t[self._k_m[idx]],
                 "tau": (self._k_m[idx] - self._kf[self._i_m[idx]]) * dt,
@@ -447,8 +534,8 @@ class BatchSmoother:
         self._unit = {n: gtsam.noiseModel.Unit.Create(n) for n in (15, self.n_s) if n}
         self._sig_x0 = np.repeat([c.sigma_attitude0_rad, c.sigma_velocity0_m_per_s, c.sigma_position0_m,
                                   c.sigma_gyro_bias0_rad_per_s, c.sigma_accel_bias0_m_per_s2], 3)
-        self._sig_s0 = np.concatenate([np.full(self.n_m, c.sigma_gyro_matrix0),
-                                       np.tile(k_prior_sigma(self.kind, c.sigma_K0_s2, c.sigma_K0_cross_s2), 3)])
+        sig_k = np.tile(k_prior_sigma(self.kind, c.sigma_K0_s2, c.sigma_K0_cross_s2), (3, 1))
+        self._sig_s0 = np.concatenate([np.full(self.n_m, c.sigma_gyro_matrix0), np.hstack([sig_k, sig_edge]).ravel()])
         self._init = initial
         self._S_cov = None
         ordering = gtsam.Ordering()
@@ -459,29 +546,48 @@ class BatchSmoother:
         self._ordering = ordering
 
         st = self._initial_state(initial, M)
+        self._w1_var = w1_noise_variance(dt, c.gyro_quantum_rad, c.arw_rad_per_sqrt_s) if self.n_edge else 0.0
+        self._set_injected(st.K)
         st, lin, history = self._gauss_newton(st)
         if self.p and regressors is None:
             # regressors of the output compensated for its own dynamic error (module docstring)
             for _ in range(MAX_REGRESSOR_PASSES):
                 bt, _ = self._solve(lin)
                 sig = self._result(imu, st, lin, bt, 0.0).K_sigma
-                det = (sig[:, 0] < 0.1 * np.abs(st.K[:, 0])) & (st.K[:, 0] < 0.0)
-                K_use = np.where(det[:, None], st.K, 0.0)
+                K_now = st.K[:, :self.p]
+                det = (sig[:, 0] < 0.1 * np.abs(K_now[:, 0])) & (K_now[:, 0] < 0.0)
+                K_use = np.where(det[:, None], K_now, 0.0)
                 if not np.any(K_use):
                     break
                 R_fix, R_eff = compensated_regressors(self.kind, self.axes, imu.dtheta, dt, K_use)
                 self._dtheta = np.ascontiguousarray(imu.dtheta - np.einsum("njp,jp->nj", R_fix - R_eff, K_use))
-                self._R = np.ascontiguousarray(R_eff)
-                K_before = st.K.copy()
+                self._R = np.ascontiguousarray(np.concatenate([R_eff, R_edge], axis=2))
+                K_before = K_now.copy()
+                self._set_injected(st.K)
                 st, lin, more = self._gauss_newton(st)
                 history += more
-                if np.all(np.abs(st.K - K_before) < 0.05 * sig):
+                if np.all(np.abs(st.K[:, :self.p] - K_before) < 0.05 * sig):
                     break
         bt, _ = self._solve(lin)
         #: Diagnostics of the last run: cost per iteration, final linear graph and its QR Bayes net.
         self.cost_history = history
         self.last_graph, self.last_bayes_net, self.keyframe_indices = lin.graph, bt, self._kf.copy()
         return self._result(imu, st, lin, bt, time.perf_counter() - t_start)
+
+    def _injected_variance(self, K: np.ndarray) -> np.ndarray:
+        """Per-gyro variance (3,) of the regressor noise that compensating with ``K`` injects
+        into the attitude, ``var(w1) sum_q K_jq^2`` (module docstring, quantization)."""
+        return self._w1_var * np.sum(K[:, :self.p] ** 2, axis=1)
+
+    def _set_injected(self, K: np.ndarray) -> None:
+        """Each measurement's covariance ``R``: its own plus (attitude) the injected regressor
+        noise of the coefficients ``K`` in the measured attitude's gyro axes. Held through one
+        Gauss-Newton run (so its cost is a fixed least-squares problem)."""
+        v = self._injected_variance(K)
+        for kind, g in self._by_kind.items():
+            g["R"] = g["R0"]
+            if kind == "attitude" and np.any(v):
+                g["R"] = g["R0"] + np.einsum("nij,j,nkj->nik", g["z"], v, g["z"])
 
     @staticmethod
     def _rate_windows(t: np.ndarray, t0: float, dt: float, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -497,7 +603,7 @@ class BatchSmoother:
         z3 = np.zeros((M + 1, 3))
         st = _State(np.tile(np.asarray(initial.pos, float), (M + 1, 1)), np.tile(np.asarray(initial.v_n, float), (M + 1, 1)),
                     np.tile(np.asarray(initial.C_nb, float), (M + 1, 1, 1)), z3.copy(), z3.copy(), np.zeros(self.n_m),
-                    np.zeros((3, self.p)))
+                    np.zeros((3, self.pi)))
         dR, dV, dP, V1, P1, _, _ = self._preintegrate(st, with_cov=False)
         e = self._imu_q
         for i in range(M):
@@ -519,9 +625,10 @@ class BatchSmoother:
         P_x = P_x * np.outer(self.x_scale, self.x_scale)
         P_s = P_s * np.outer(self.s_scale, self.s_scale)
         P_nav = P_x[:, :9, :9] + np.diag(quant)
+        P_nav[:, 0:3, 0:3] += np.einsum("nij,j,nkj->nik", st.C, self._injected_variance(st.K), st.C)
         P_last = P_x[-1]
         nees = np.einsum("ni,nij,nj->n", errs.phi_n, np.linalg.inv(P_nav[:, 0:3, 0:3]), errs.phi_n)
-        K_cov = P_s[self.n_m:, self.n_m:]
+        K_cov = P_s[np.ix_(self._k_idx, self._k_idx)]
         M_hat = self.gyro_matrix(st.m)
         M_sigma = self.gyro_matrix(np.sqrt(np.diag(P_s))[:self.n_m])
         K_true = np.asarray(imu.K_true, dtype=float)
@@ -530,25 +637,30 @@ class BatchSmoother:
         sig_last = np.sqrt(np.diag(P_last))
         names = [f"phi_{a}" for a in "NED"] + [f"dv_{a}" for a in "NED"] + [f"dr_{a}" for a in "NED"]
         names += [f"b_g_{a}" for a in "xyz"] + [f"b_a_{a}" for a in "xyz"]
+        sensor_hat = {"gyro_bias_rad_s": st.bg[-1].copy(), "accel_bias_m_s2": st.ba[-1].copy(),
+                      "gyro_scale_factor": np.diag(M_hat).copy(), "gyro_matrix": M_hat}
+        sensor_sigma = {"gyro_bias_rad_s": sig_last[9:12], "accel_bias_m_s2": sig_last[12:15],
+                        "gyro_scale_factor": np.diag(M_sigma).copy(), "gyro_matrix": M_sigma}
+        if self.n_edge:  # the start-edge rotation of each gyro (module docstring, record edges)
+            sensor_hat["edge_rotation_rad"] = st.K[:, self.p].copy()
+            sensor_sigma["edge_rotation_rad"] = np.sqrt(np.diag(P_s)[self.n_m:]).reshape(3, self.pi)[:, self.p].copy()
         n_vars = 15 * M1 + self.n_s
         return EstimationResult(
             method="smoother",
             state_names=tuple(names) + self.sensor_names,
             nav_errors=errs,
             nav_sigma=np.sqrt(np.diagonal(P_nav, axis1=1, axis2=2)),
-            K_hat=st.K.copy(),
+            K_hat=st.K[:, :self.p].copy(),
             K_true=K_true,
             K_cov=K_cov,
             K_history_t=np.array([imu.t[-1]]),
-            K_history=st.K.copy()[None],
+            K_history=st.K[:, :self.p].copy()[None],
             K_history_sigma=np.sqrt(np.diag(K_cov)).reshape(1, 3, self.p) if self.p else np.zeros((1, 3, 0)),
-            sensor_hat={"gyro_bias_rad_s": st.bg[-1].copy(), "accel_bias_m_s2": st.ba[-1].copy(),
-                        "gyro_scale_factor": np.diag(M_hat).copy(), "gyro_matrix": M_hat},
-            sensor_sigma={"gyro_bias_rad_s": sig_last[9:12], "accel_bias_m_s2": sig_last[12:15],
-                          "gyro_scale_factor": np.diag(M_sigma).copy(), "gyro_matrix": M_sigma},
+            sensor_hat=sensor_hat,
+            sensor_sigma=sensor_sigma,
             nis={kind: np.sum(lin.meas_r[g["idx"]] ** 2, axis=1) for kind, g in self._by_kind.items()},
             nees_attitude=nees,
-            rejected=[],
+            rejected=list(self._rejected),
             chi2=lin.cost,
             dof=float(lin.rows - n_vars),
             wall_s=wall,

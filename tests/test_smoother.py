@@ -585,11 +585,12 @@ SCENARIO_SEEDS = list(range(10)) if FULL else [0, 1]
 
 
 @functools.lru_cache(maxsize=None)
-def _scenario_cases(name):
+def _scenario_cases(name, trajectory_toml=None):
     """The calibration windows of ``name`` as the runner's stages make them
     (``ins_sim.experiment.runner``: ``simulate``, ``simulate_aiding``, the window with its
     margin, the true initial state), the scenario seed replaced per run: ``[(sc, cal, meas,
-    initial, earth)]``; reduced: ``[quick]`` windows at the scenario's own nav rate."""
+    initial, earth)]``; reduced: ``[quick]`` windows at the scenario's own nav rate.
+    ``trajectory_toml`` replaces the scenario's trajectory."""
     from dataclasses import replace
 
     from ins_sim.experiment import runner
@@ -600,7 +601,7 @@ def _scenario_cases(name):
     for seed in SCENARIO_SEEDS:
         sc = load_scenario(name, quick=not FULL).with_seed(100 + seed)
         sc = replace(sc, nav_rate_hz=base.nav_rate_hz)
-        traj = runner.trajectory_of(sc)
+        traj = runner.trajectory_of(sc) if trajectory_toml is None else Trajectory.from_toml(trajectory_toml)
         imu, _ = runner.simulate(sc, False, traj)
         meas = runner.simulate_aiding(sc, traj, traj.earth)
         k0, k1 = (runner.index_of(imu, t) for t in (sc.calibration_start_s, sc.calibration_end_s))
@@ -615,7 +616,7 @@ _SHARED_EKF_KEYS = ("gyro_errors", "sigma_gyro_matrix0")
 
 
 @functools.lru_cache(maxsize=None)
-def _scenario_runs(name, estimator="smoother"):
+def _scenario_runs(name, estimator="smoother", trajectory_toml=None):
     """``estimator`` as the runner runs it (:data:`ins_sim.experiment.runner.ESTIMATORS`: tuning,
     measured regressors with the fixed-point pass) on :func:`_scenario_cases`; the smoother
     with the scenario's ``[ekf]`` gyro error model (:data:`_SHARED_EKF_KEYS`)."""
@@ -624,7 +625,7 @@ def _scenario_runs(name, estimator="smoother"):
     from ins_sim.experiment import runner
 
     out = []
-    for sc, *rest in _scenario_cases(name):
+    for sc, *rest in _scenario_cases(name, trajectory_toml):
         if estimator == "smoother":
             shared = {k: v for k, v in sc.ekf_options.items() if k in _SHARED_EKF_KEYS}
             sc = replace(sc, smoother_options=MappingProxyType({**shared, **sc.smoother_options}))
@@ -649,19 +650,22 @@ def _post_fit_nis_below_dim(runs):
         assert 3.0 - 0.5 < q.mean() < 3.0 + 3.0 * np.sqrt(6.0 / len(q)), (kind, q.mean(), len(q))
 
 
-_LAB_OPEN = pytest.mark.xfail(strict=True, reason="open (issue 5): with the full gyro error matrix (the 3-5 arcsec "
-                              "misalignments resolved) full size 94% of the pairs within 2 sigma (38% with scale factors "
-                              "only), but spread/sigma of K1 x, y, z 0.39, 1.51, 0.45 (K1y biased, mean z +1.6) and "
-                              "chi2/dof 0.89: the uniform q^2/12 on every attitude measurement overstates the remainder "
-                              "noise of a still gyro (the EKF's moment match does not carry over to the batch: the "
-                              "remainders of the measurements on one keyframe are correlated); reduced 17/18 within, "
-                              "chi2/dof 0.80, attitude NIS 2.38")
+_LAB_OPEN = pytest.mark.xfail(strict=True, reason="open (issue 5), a property of the profile, not of the smoother: "
+                              "full size (10 seeds) 94% of the pairs within 2 sigma, but spread/sigma of K1 x, y, z 0.38, "
+                              "1.49, 0.45 and chi2/dof 0.86. The integer-Hz tones repeat every 1 s, a multiple of the 100 Hz "
+                              "reference interval, so the pulse remainders at the reference epochs repeat from period to "
+                              "period (model-mode gyros have no dither to renew them): least squares on the remainders "
+                              "alone gives 0.56, 2.69, 0.51 of the white sigma (y has no Earth rate to shift them), "
+                              "0.97-1.12 with the tones off integer Hz (test_lab_calibration_off_integer_tones_...); "
+                              "with white remainders spread/sigma 0.71-0.95, chi2/dof 0.995. The chi2 deficit is gyro y "
+                              "(east, no Earth rate) keeping its remainder while still (whitened mean square 0.64-0.77); "
+                              "reduced (x segment, 20 s) chi2/dof 0.71")
 
 
 _SCULLING_FULL_OPEN = pytest.mark.xfail(FULL, strict=True, reason="open (issue 5): full size (10 seeds, 60 s) all pairs "
-                                        "within 2 sigma, but K1x is off by +1.4 to +2.7e-7 s^2 (0.8-1.5%, 1.4 sigma) on "
-                                        "every seed, the EKF by as much (median 2.0e-7), so its spread is 0.30 of sigma "
-                                        "(0.28 before the gyro error matrix and the cross-term prior)")
+                                        "within 2 sigma, but K1x is off by +1.2 to +2.5e-7 s^2 (0.7-1.4%, z 0.8-1.75) on "
+                                        "every seed, the EKF by as much (median 2.1e-7, the smoother 1.75e-7), so its "
+                                        "spread is 0.29 of sigma (a common bias, not noise)")
 
 
 @pytest.mark.slow
@@ -701,17 +705,12 @@ def _rms_at_common_epochs(ekf, sm, dt):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(FULL, strict=True, reason="open (issue 5): full size (10 seeds, 60 s) the smoothed attitude RMS is "
-                   "1.5e-4 rad against the EKF's 1.0e-4 (K1x and position hold: median |dK1x| 1.94e-7 vs 2.02e-7 s^2, "
-                   "position RMS 2.9 vs 6.8 mm): the regressors are held over the record's first 16 samples, so the "
-                   "compensated attitude carries the uncompensated K1 dOmega' of those 40 ms (-466 urad on seed 4) "
-                   "from the first keyframe on, and the first keyframe's prior at the truth pulls the roll of all "
-                   "the others (+140 urad, 2.7 sigma)")
 def test_smoother_beats_ekf_on_sculling_lever_arm_amplified():
     """Issue-5 comparison on the same data (the runner's stages, :func:`_scenario_cases`):
     the median over seeds of the smoother's ``|K1x_hat - K1x|`` is no larger than the EKF's,
     and the RMS over seeds and epochs of its smoothed attitude and position errors is below
-    that of the EKF's filtered solution at the same epochs."""
+    that of the EKF's filtered solution at the same epochs. (Before the start-edge rotation,
+    full size: attitude 1.5e-4 rad against the EKF's 1.0e-4.)"""
     name = "sculling-lever-arm-amplified"
     ekf, sm = _scenario_runs(name, "ekf"), _scenario_runs(name)
     dt = _scenario_cases(name)[0][1].dt
@@ -721,3 +720,67 @@ def test_smoother_beats_ekf_on_sculling_lever_arm_amplified():
     pooled = np.sqrt(np.mean(figs**2, axis=0))
     assert pooled[1] < pooled[0], ("attitude", figs[:, :2])
     assert pooled[3] < pooled[2], ("position", figs[:, 2:])
+
+
+@pytest.mark.slow
+def test_start_edge_rotation_and_end_cut():
+    """Record edges (module docstring of the smoother), sculling x100, estimated regressors:
+    the edge rotation of the vibrated gyro x is resolved (sigma below a third of it) and
+    within 3 sigma of the true dynamic error of the first ``FIR_HALF_LENGTH`` intervals,
+    which the held regressors leave uncompensated (-470 urad on one seed); the roll of the
+    keyframes after the first then has no offset (mean within 3 of its sigma); the keyframes
+    end ``FIR_HALF_LENGTH`` intervals before the record, and a measurement after that is
+    rejected."""
+    from ins_sim.experiment import runner
+    from compensation.regressors import FIR_HALF_LENGTH as L
+
+    name = "sculling-lever-arm-amplified"
+    for (sc, cal, meas, init, earth), res in zip(_scenario_cases(name), _scenario_runs(name)):
+        true_edge = cal.dyn_error[:L].sum(axis=0)
+        edge, sig = res.sensor_hat["edge_rotation_rad"], res.sensor_sigma["edge_rotation_rad"]
+        assert sig[0] < abs(true_edge[0]) / 3.0, (sig, true_edge)
+        assert abs(edge[0] - true_edge[0]) < 3.0 * sig[0], (edge, true_edge, sig)
+        roll = res.nav_errors.phi_n[1:] @ cal.C_nb[0][:, 0]  # about body x at the start
+        assert abs(roll.mean()) < 3.0 * res.nav_sigma[1:, 0].mean(), (roll.mean(), res.nav_sigma[1:, 0].mean())
+        assert abs(res.nav_errors.t[-1] - cal.t[cal.n_intervals - L]) < 1e-9
+    late = aiding.Measurement("gnss_velocity", float(cal.t[-1]), cal.v_n[-1], np.eye(3) * 1e-4)
+    res = runner.run_smoother(sc, cal, list(meas) + [late], init, earth)
+    assert len(res.rejected) == 1 and res.rejected[0][:2] == (late.t, "gnss_velocity")
+
+
+
+def _lab_off_integer_toml():
+    """``lab-calibration``'s profile with every tone frequency scaled by ``1 + 1/sqrt(1000)``:
+    the multi-tone period (1 s for the integer-Hz tones) is then no multiple of the 100 Hz
+    reference interval, and the pulse remainders at the reference epochs no longer repeat from
+    period to period."""
+    import re
+    from pathlib import Path
+
+    import trajectories
+
+    text = (Path(trajectories.__file__).parent / "catalogue" / "lab-calibration.toml").read_text()
+    f = 1.0 + 1.0 / float(np.sqrt(1000.0))
+    return re.sub(r"frequency_hz = ([0-9.]+)", lambda m: f"frequency_hz = {float(m.group(1)) * f!r}", text)
+
+
+@pytest.mark.slow
+def test_lab_calibration_off_integer_tones_spread_matches_sigma():
+    """Issue-5 K acceptance on ``lab-calibration`` with its tones off integer Hz
+    (:func:`_lab_off_integer_toml`; the runner's stages, estimated regressors): K within 2
+    sigma for >= 90% of the coefficient-seed pairs and, with >= 10 seeds, the spread of the
+    determined coefficients within 30% of the reported sigma (on the integer-Hz profile the
+    remainders repeat and it is 0.38-1.49: ``_LAB_OPEN``). The chi2 deficit of the still east
+    gyro remains (``_LAB_OPEN``) and is not asserted here. Reduced (the x segment, 20 s, two
+    seeds, too few pairs for a 90% rule): K1 of the vibrated gyro x, the one coefficient
+    determined there, within 3 sigma on each seed (the still gyros' K1, half determined
+    there, reach -3.3 sigma on both profiles)."""
+    runs = _scenario_runs("lab-calibration", "smoother", _lab_off_integer_toml())
+    z, ratio = _seed_statistics(runs)
+    det = np.all([r.K_sigma < 0.1 * np.abs(r.K_true) for r in runs], axis=0)  # determined to 10%
+    assert det[0, 0]
+    if len(runs) < 10:
+        assert np.all(np.abs(z[:, 0, 0]) < 3.0), z[:, 0, 0]
+        return
+    assert np.mean(np.abs(z) < 2.0) >= 0.9, z
+    assert np.all(np.abs(ratio[det] - 1.0) < 0.3), ratio
