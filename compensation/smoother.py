@@ -513,13 +513,16 @@ class BatchSmoother:
             if len(idx) == 0:
                 continue
             ms = [self._meas[n] for n in idx]
-            first, taps = self._rate_windows(np.array([m.t for m in ms]), imu.t[0], dt, N)
+            # attitude: carried from the IMU epoch at or before its time by the mean rate since
+            # then (the angle turned), not by the rate at its time
+            since = self._k_m[idx] if kind == "attitude" else None
+            first, taps, skip = self._rate_windows(np.array([m.t for m in ms]), imu.t[0], dt, N, since)
             window = first[:, None] + np.arange(taps.shape[1])
             self._by_kind[kind] = {
                 "window": window,
                 "taps": taps,
-                "var_w": np.array([body_rate.noise_variance(a, dt, c.gyro_quantum_rad, c.arw_rad_per_sqrt_s)
-                                   for a in taps]),
+                "var_w": np.array([body_rate.noise_variance(a, dt, c.gyro_quantum_rad, c.arw_rad_per_sqrt_s, sk)
+                                   for a, sk in zip(taps, skip)]),
                 "idx": idx,
                 "z": np.array([m.z for m in ms], dtype=float),
                 "R0": np.array([m.R for m in ms], dtype=float) + np.eye(3) * self._extra[kind],
@@ -590,13 +593,23 @@ class BatchSmoother:
                 g["R"] = g["R0"] + np.einsum("nij,j,nkj->nik", g["z"], v, g["z"])
 
     @staticmethod
-    def _rate_windows(t: np.ndarray, t0: float, dt: float, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """First interval of each measurement's rate-interpolation window and its taps
-        (:func:`body_rate.locate`, :func:`body_rate.weights`)."""
+    def _rate_windows(t: np.ndarray, t0: float, dt: float, n: int,
+                      since: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, list]:
+        """First interval of each measurement's rate-interpolation window, its taps and the
+        window boundary whose remainder the noise variance leaves out (None): the rate at the
+        time (:func:`body_rate.locate`, :func:`body_rate.weights`), or with ``since`` (IMU epoch
+        indices) the mean rate from that epoch to the time (:func:`body_rate.mean_rate_weights`,
+        the epoch's own remainder being in the integrated attitude)."""
         loc = [body_rate.locate(float(tk), t0, dt, n) for tk in t]
         first = np.array([f for f, _ in loc], dtype=np.int64)
-        taps = np.array([body_rate.weights(x) for _, x in loc]).reshape(len(t), 2 * body_rate.HALF + 1)
-        return first, taps
+        if since is None:
+            taps = [body_rate.weights(x) for _, x in loc]
+            skip = [None] * len(t)
+        else:
+            n_full = [int(f + body_rate.HALF - e) for (f, _), e in zip(loc, since)]
+            taps = [body_rate.mean_rate_weights(nf, x, dt) for nf, (_, x) in zip(n_full, loc)]
+            skip = [body_rate.HALF - nf for nf in n_full]
+        return first, np.array(taps).reshape(len(t), 2 * body_rate.HALF + 1), skip
 
     def _initial_state(self, initial: NavState, M: int) -> _State:
         """Dead reckoning through the preintegrated intervals with zero sensor corrections."""
