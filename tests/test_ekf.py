@@ -71,8 +71,15 @@ def test_raw_output_overstates_the_regressor_by_the_transmissibility():
     Rt = truth_regressors("rigid", axes, cat("omega_dot_ib_b"), cat("omega_ddot_ib_b"), cat("omega_dddot_ib_b"), imu.dt)
     a, b = np.cumsum(Rm[:, 0, 0])[200:-200], np.cumsum(Rt[:, 0, 0])[200:-200]
     slope = (a @ b) / (b @ b)
-    # energy-weighted (f/f_n)^2 of the x tones (5, 17, 43, 97, 150 Hz, equal omega_dot amplitude)
-    f = np.array([5.0, 17.0, 43.0, 97.0, 150.0])
+    # energy-weighted (f/f_n)^2 of the x segment's tones (5-155 Hz, equal omega_dot amplitude)
+    import tomllib
+    from pathlib import Path
+
+    import trajectories
+
+    spec = tomllib.loads((Path(trajectories.__file__).parent / "catalogue" / "lab-calibration.toml").read_text())
+    f = np.array([tone["frequency_hz"] for tone in spec["segment"][0]["tones"]])
+    assert spec["segment"][0]["axis"] == "x" and len(f) == 5
     expected = np.mean((f / cfg.gyros[0].natural_frequency_hz) ** 2 * differentiator_gain(f / RATE)) + np.mean(
         differentiator_gain(f / RATE))
     assert slope == pytest.approx(expected, rel=3e-3)

@@ -585,12 +585,11 @@ SCENARIO_SEEDS = list(range(10)) if FULL else [0, 1]
 
 
 @functools.lru_cache(maxsize=None)
-def _scenario_cases(name, trajectory_toml=None):
+def _scenario_cases(name):
     """The calibration windows of ``name`` as the runner's stages make them
     (``ins_sim.experiment.runner``: ``simulate``, ``simulate_aiding``, the window with its
     margin, the true initial state), the scenario seed replaced per run: ``[(sc, cal, meas,
-    initial, earth)]``; reduced: ``[quick]`` windows at the scenario's own nav rate.
-    ``trajectory_toml`` replaces the scenario's trajectory."""
+    initial, earth)]``; reduced: ``[quick]`` windows at the scenario's own nav rate."""
     from dataclasses import replace
 
     from ins_sim.experiment import runner
@@ -601,7 +600,7 @@ def _scenario_cases(name, trajectory_toml=None):
     for seed in SCENARIO_SEEDS:
         sc = load_scenario(name, quick=not FULL).with_seed(100 + seed)
         sc = replace(sc, nav_rate_hz=base.nav_rate_hz)
-        traj = runner.trajectory_of(sc) if trajectory_toml is None else Trajectory.from_toml(trajectory_toml)
+        traj = runner.trajectory_of(sc)
         imu, _ = runner.simulate(sc, False, traj)
         meas = runner.simulate_aiding(sc, traj, traj.earth)
         k0, k1 = (runner.index_of(imu, t) for t in (sc.calibration_start_s, sc.calibration_end_s))
@@ -616,7 +615,7 @@ _SHARED_EKF_KEYS = ("gyro_errors", "sigma_gyro_matrix0")
 
 
 @functools.lru_cache(maxsize=None)
-def _scenario_runs(name, estimator="smoother", trajectory_toml=None):
+def _scenario_runs(name, estimator="smoother"):
     """``estimator`` as the runner runs it (:data:`ins_sim.experiment.runner.ESTIMATORS`: tuning,
     measured regressors with the fixed-point pass) on :func:`_scenario_cases`; the smoother
     with the scenario's ``[ekf]`` gyro error model (:data:`_SHARED_EKF_KEYS`)."""
@@ -625,7 +624,7 @@ def _scenario_runs(name, estimator="smoother", trajectory_toml=None):
     from ins_sim.experiment import runner
 
     out = []
-    for sc, *rest in _scenario_cases(name, trajectory_toml):
+    for sc, *rest in _scenario_cases(name):
         if estimator == "smoother":
             shared = {k: v for k, v in sc.ekf_options.items() if k in _SHARED_EKF_KEYS}
             sc = replace(sc, smoother_options=MappingProxyType({**shared, **sc.smoother_options}))
@@ -650,16 +649,11 @@ def _post_fit_nis_below_dim(runs):
         assert 3.0 - 0.5 < q.mean() < 3.0 + 3.0 * np.sqrt(6.0 / len(q)), (kind, q.mean(), len(q))
 
 
-_LAB_OPEN = pytest.mark.xfail(strict=True, reason="open (issue 5), a property of the profile, not of the smoother: "
-                              "full size (10 seeds) 94% of the pairs within 2 sigma, but spread/sigma of K1 x, y, z 0.38, "
-                              "1.49, 0.45 and chi2/dof 0.86. The integer-Hz tones repeat every 1 s, a multiple of the 100 Hz "
-                              "reference interval, so the pulse remainders at the reference epochs repeat from period to "
-                              "period (model-mode gyros have no dither to renew them): least squares on the remainders "
-                              "alone gives 0.56, 2.69, 0.51 of the white sigma (y has no Earth rate to shift them), "
-                              "0.97-1.12 with the tones off integer Hz (test_lab_calibration_off_integer_tones_...); "
-                              "with white remainders spread/sigma 0.71-0.95, chi2/dof 0.995. The chi2 deficit is gyro y "
-                              "(east, no Earth rate) keeping its remainder while still (whitened mean square 0.64-0.77); "
-                              "reduced (x segment, 20 s) chi2/dof 0.71")
+_LAB_OPEN = pytest.mark.xfail(strict=True, reason="open (issue 5): chi2/dof 0.85 at full size (10 seeds), 0.71 "
+                              "reduced (x segment, 20 s). The deficit is gyro y (east, no Earth rate) keeping its pulse "
+                              "remainder while still: its whitened mean square is 0.64-0.77 in its still segments, about "
+                              "1 elsewhere; with white remainders (a dither experiment) chi2/dof is 0.995. The K spread "
+                              "is tested in test_lab_calibration_spread_matches_sigma")
 
 
 _SCULLING_FULL_OPEN = pytest.mark.xfail(FULL, strict=True, reason="open (issue 5): full size (10 seeds, 60 s) all pairs "
@@ -749,33 +743,18 @@ def test_start_edge_rotation_and_end_cut():
 
 
 
-def _lab_off_integer_toml():
-    """``lab-calibration``'s profile with every tone frequency scaled by ``1 + 1/sqrt(1000)``:
-    the multi-tone period (1 s for the integer-Hz tones) is then no multiple of the 100 Hz
-    reference interval, and the pulse remainders at the reference epochs no longer repeat from
-    period to period."""
-    import re
-    from pathlib import Path
-
-    import trajectories
-
-    text = (Path(trajectories.__file__).parent / "catalogue" / "lab-calibration.toml").read_text()
-    f = 1.0 + 1.0 / float(np.sqrt(1000.0))
-    return re.sub(r"frequency_hz = ([0-9.]+)", lambda m: f"frequency_hz = {float(m.group(1)) * f!r}", text)
-
-
 @pytest.mark.slow
-def test_lab_calibration_off_integer_tones_spread_matches_sigma():
-    """Issue-5 K acceptance on ``lab-calibration`` with its tones off integer Hz
-    (:func:`_lab_off_integer_toml`; the runner's stages, estimated regressors): K within 2
-    sigma for >= 90% of the coefficient-seed pairs and, with >= 10 seeds, the spread of the
-    determined coefficients within 30% of the reported sigma (on the integer-Hz profile the
-    remainders repeat and it is 0.38-1.49: ``_LAB_OPEN``). The chi2 deficit of the still east
-    gyro remains (``_LAB_OPEN``) and is not asserted here. Reduced (the x segment, 20 s, two
+def test_lab_calibration_spread_matches_sigma():
+    """Issue-5 K acceptance on ``lab-calibration`` (the runner's stages, estimated regressors): K
+    within 2 sigma for >= 90% of the coefficient-seed pairs and, with >= 10 seeds, the spread
+    of the determined coefficients within 30% of the reported sigma (with the profile's tones
+    at integer Hz the remainders repeated and it was 0.38-1.49; the tones are now off integer
+    Hz, see the trajectory). The chi2 deficit of the still east gyro remains (``_LAB_OPEN``)
+    and is not asserted here. Reduced (the x segment, 20 s, two
     seeds, too few pairs for a 90% rule): K1 of the vibrated gyro x, the one coefficient
     determined there, within 3 sigma on each seed (the still gyros' K1, half determined
     there, reach -3.3 sigma on both profiles)."""
-    runs = _scenario_runs("lab-calibration", "smoother", _lab_off_integer_toml())
+    runs = _scenario_runs("lab-calibration", "smoother")
     z, ratio = _seed_statistics(runs)
     det = np.all([r.K_sigma < 0.1 * np.abs(r.K_true) for r in runs], axis=0)  # determined to 10%
     assert det[0, 0]
