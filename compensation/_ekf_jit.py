@@ -94,7 +94,7 @@ def sensor_columns(C, f_n, dtheta, R, dt, m_pairs, use_k, B):
 @njit(cache=True)
 def propagate_step(dtheta, dv, R, R_eff, K, K_lin, b_g, b_a, M, dt,
                    n_group, B, P, w, earth_kind, g_flat, q, v, pos,
-                   m_pairs, use_k, scales, track, angle, lo, hi, lo_u, hi_u):
+                   m_pairs, use_k, scales):
     """One propagation step of the augmented EKF (:mod:`compensation.ekf`) over the samples of
     ``dtheta``, ``dv`` (whole update intervals of ``n_group``):
 
@@ -104,9 +104,7 @@ def propagate_step(dtheta, dv, R, R_eff, K, K_lin, b_g, b_a, M, dt,
        integrator's live state, updated in place);
     3. the transition ``Phi``: navigation block ``I + F T + (F T)^2 / 2`` with ``F``
        (:func:`~compensation.ins_error_model.nav_error_kernel`) at the step's middle epoch
-       and mean specific force, sensor columns from :func:`sensor_columns` (times ``scales``);
-    4. with ``track``: each gyro's integrated compensated angle ``angle`` and the ranges it swept
-       (``lo``, ``hi`` since the start; ``lo_u``, ``hi_u`` since the last attitude update), in place.
+       and mean specific force, sensor columns from :func:`sensor_columns` (times ``scales``).
 
     Returns ``(Phi, pos, v_n, C_nb, a_n)`` at the step's end, ``a_n`` its mean acceleration.
     """
@@ -158,13 +156,5 @@ def propagate_step(dtheta, dv, R, R_eff, K, K_lin, b_g, b_a, M, dt,
             Phi[a, N_NAV + c] = A_phi[a, c] * s
             Phi[3 + a, N_NAV + c] = A_dv[a, c] * s
             Phi[6 + a, N_NAV + c] = A_dr[a, c] * s
-    if track:
-        for k in range(m):
-            for a in range(3):
-                angle[a] += dth[k, a]
-                lo[a] = min(lo[a], angle[a])
-                hi[a] = max(hi[a], angle[a])
-                lo_u[a] = min(lo_u[a], angle[a])
-                hi_u[a] = max(hi_u[a], angle[a])
     a_n = (out_v[ng - 1] - v0) / T
     return Phi, out_pos[ng - 1].copy(), out_v[ng - 1].copy(), out_C[ng - 1].copy(), a_n

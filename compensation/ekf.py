@@ -16,20 +16,30 @@ State (errors of the current estimates; names in :attr:`AugmentedEkf.state_names
 - ``K (3p)``: residual dynamic-error coefficients of the three gyros in the identifiable set
   of the chosen model (``dynamic_error``), or none;
 Gyro quantization (``gyro_quantum_rad > 0``, ``q``): the integrated output of each gyro is
-off by a bounded remainder. Between two attitude updates a gyro whose angle swept a range
-``r`` crosses a pulse boundary with probability ``p = min(r/q, 1)``, which changes the
-remainder by about one pulse, so the update adds ``C_nb diag(v) C_nb^T`` to ``R`` with
-``v_j = q^2 p(1-p)`` (the Bernoulli variance) up to ``p(1-p) = 1/12`` and the uniform
-``q^2/12`` beyond, once the remainder is new. A slowly turning gyro's remainder is a sawtooth, not Gaussian: this is a
-moment match; treating it as white ``q^2/12`` on every axis left the NIS at 2.2 instead of 3
-on a lab calibration and a first-order Markov state for it was gated out at every pulse.
-Reported attitude sigmas include the remainder's variance ``min(range, q)^2/12``.
+off by a bounded remainder, uniform over one pulse once the gyro's angle has moved. The
+remainder is not a state: the attitude updates carry it in ``R`` as ``C_nb diag(v) C_nb^T``
+and the reported attitude covariance includes it, with ``v_j = q^2/12`` while gyro ``j``'s
+output (body axis ``j``, nominal geometry) has moved by half a pulse or more within the last
+``quantization_memory_s`` (or the record is younger than that: an Earth-rate gyro sweeps a
+pulse in 0.23 s before its output shows it), and 0 once it has stood still that long (a
+standing remainder is an attitude offset the updates absorb). The remainder of a slowly
+turning gyro is a sawtooth, and that of one hovering at a pulse boundary toggles by a whole
+pulse: neither is renewed at every update, nor absorbed (it sits in ``R``, and against it
+the filter's attitude follows the reference only slowly). An earlier moment match counted
+only the part swept since the previous update (``q^2 p(1-p)``, ``p`` = range / q): on a lab
+calibration the Earth-rate axis then had R of about (0.43")^2 against an actual remainder
+variance of (0.7")^2 = q^2/12 (NIS 3 on that axis alone), a gyro hovering at a boundary
+gave runs of 2.3" innovations, 50 rejections in a row, and on a table at rest the attitude
+updates were gated from 0.1 s on. Treating it as white ``q^2/12`` on every axis at all
+times left the NIS at 2.2 instead of 3 (a gyro at rest has no remainder left to see).
 
 Regressor noise: the compensator applies K̂ to regressors estimated from the quantized output,
 injecting ``K̂ n_w1`` into each gyro's angle (bounded: the rigid regressors telescope to
 ``w1``); attitude updates add its covariance to ``R`` and the reported attitude sigmas include
-it (:meth:`AugmentedEkf._injected_attitude_cov`). Left out, it put the lab calibration's
-attitude NIS near 5 and let unobservable coefficients wander until the filter diverged.
+it (:meth:`AugmentedEkf._injected_attitude_cov`), for the axes whose output moved within the
+differentiator's window (the output of a gyro at rest is constant and so is its ``w1``).
+Left out, it put the lab calibration's attitude NIS near 5 and let unobservable coefficients
+wander until the filter diverged.
 
 Sensor states are scaled internally (``STATE_SCALES``) so the covariance stays well
 conditioned (K ~ 1e-7 s^2 next to positions ~ 1 m).
@@ -72,6 +82,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
+from scipy.ndimage import maximum_filter1d, minimum_filter1d
 from scipy.stats import chi2
 
 from ins_sim import earth as E
@@ -118,10 +129,6 @@ NOMINAL_GYRO_AXES = (((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
                      ((0.0, 0.0, 1.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)))
 
 
-#: Where the Bernoulli variance p(1-p) of a pulse emission reaches the uniform 1/12.
-_P_UNIFORM = 0.5 - np.sqrt(0.25 - 1.0 / 12.0)
-
-
 class FilterDivergence(RuntimeError):
     """The filter's covariance or innovations say its estimate can no longer be trusted."""
 
@@ -143,11 +150,13 @@ class EkfConfig:
     sigma_gyro_matrix0: float = 1e-4
     sigma_K0_s2: float = 1e-6
     sigma_K0_cross_s2: float | None = None
+    flexible_bending: tuple[float, float] | None = None
     arw_rad_per_sqrt_s: float = 1e-6
     vrw_m_per_s_per_sqrt_s: float = 1e-4
     gyro_bias_rw_rad_per_s_per_sqrt_s: float = 1e-11
     accel_bias_rw_m_per_s2_per_sqrt_s: float = 1e-7
     gyro_quantum_rad: float = 0.0
+    quantization_memory_s: float = 1.0
     gate_probability: float = 0.999999
     max_consecutive_rejections: int = 50
     max_relinearizations: int = 4
@@ -174,6 +183,9 @@ class EkfConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0.0):
                 raise ValueError(f"EkfConfig.{name} = {v!r}: must be finite and >= 0")
+        check_flexible_bending("EkfConfig", self.flexible_bending)
+        if not (np.isfinite(self.quantization_memory_s) and self.quantization_memory_s > 0.0):
+            raise ValueError(f"EkfConfig.quantization_memory_s = {self.quantization_memory_s!r}: must be finite and > 0")
         if self.sigma_K0_cross_s2 is not None and not (np.isfinite(self.sigma_K0_cross_s2) and self.sigma_K0_cross_s2 > 0.0):
             raise ValueError(f"EkfConfig.sigma_K0_cross_s2 = {self.sigma_K0_cross_s2!r}: must be finite and > 0, or None")
         if not (isinstance(self.max_relinearizations, int) and 0 <= self.max_relinearizations <= 20):
@@ -182,6 +194,14 @@ class EkfConfig:
             raise ValueError(f"EkfConfig.relinearization_threshold = {self.relinearization_threshold!r}: must be finite and > 0")
         if not 0.5 < self.gate_probability < 1.0:
             raise ValueError(f"EkfConfig.gate_probability = {self.gate_probability!r}: must be in (0.5, 1)")
+
+
+def check_flexible_bending(owner: str, bending) -> None:
+    """``flexible_bending``: None or ``(compliance_s2, lag_s)``, both finite and > 0."""
+    if bending is not None and not (np.shape(bending) == (2,) and np.all(np.isfinite(bending))
+                                    and np.all(np.asarray(bending) > 0.0)):
+        raise ValueError(f"{owner}.flexible_bending = {bending!r}: must be None or (compliance_s2, lag_s), "
+                         f"both finite and > 0")
 
 
 def _offset(earth: E.EarthModel, pos: np.ndarray, d_n: np.ndarray) -> np.ndarray:
@@ -201,17 +221,41 @@ def n_coefficients(kind: str | None) -> int:
     return 0 if kind is None else len(IDENTIFIABLE_NAMES[kind])
 
 
-def k_prior_sigma(kind: str | None, sigma_K1: float, sigma_cross: float | None) -> np.ndarray:
+def k_prior_sigma(kind: str | None, sigma_K1: float, sigma_cross: float | None,
+                  bending: tuple[float, float] | None = None) -> np.ndarray:
     """Prior 1-sigma of each identifiable coefficient of one gyro: ``sigma_K1`` for all, except
     the rigid model's K2, K3 (the dither-axis misalignment terms, ``K2 ~ theta K1`` with
     ``theta`` ~20": PHYSICS.md §3), which get ``sigma_cross`` when given. A prior 10x K1 on
     them let a K x100 filter's first updates put them where the compensation filter has no
-    inverse, with attitude swings of degrees."""
+    inverse, with attitude swings of degrees.
+
+    Flexible models, with ``bending = (c, tau)`` (the largest bending compliance ``1/omega_b^2``,
+    s^2, and lag ``2 xi_b / omega_b``, s, of the triad): their coefficients after K1 carry
+    other units (:func:`ins_sim.sensors.dynamic_error.flexible_coefficients`: ``K2 = K3 =
+    K1 (k_s - k_o)``, ``K5, K6 ~ K1 k tau``), so ``K2=K3`` (printed: ``K2+K6``, ``K3+K5``) get
+    ``sigma_K1 c`` and ``K5``, ``K6`` (printed: ``K4``) ``sigma_K1 c tau``. ``sigma_K1`` on them
+    (s^2 on coefficients of order 1e-16 s^4 and 1e-20 s^5) made the missile filter's attitude
+    sigma 18-45 rad after 0.1 s, and its first lever-arm update turned the attitude by 51 deg."""
     p = n_coefficients(kind)
     sig = np.full(p, float(sigma_K1))
     if kind == "rigid" and sigma_cross is not None:
         sig[1:] = sigma_cross
+    elif kind in ("flexible_corrected", "flexible_printed") and bending is not None:
+        c, tau = bending
+        sig[1:3] = sigma_K1 * c
+        sig[3 if kind == "flexible_printed" else 2:] = sigma_K1 * c * tau
     return sig
+
+
+def output_range(dtheta: np.ndarray, before: int, after: int) -> np.ndarray:
+    """``(N+1, 3)``: at each epoch ``k``, the range (max - min) of each axis's integrated output
+    over the epochs ``k - before .. k + after`` (cut at the record's ends)."""
+    angle = np.concatenate([np.zeros((1, 3)), np.cumsum(np.asarray(dtheta, dtype=float), axis=0)])
+    size = before + after + 1
+    # scipy's window for output k starts at k - size // 2 - origin; mode "nearest" repeats the end
+    # epochs, which leaves the range of the part inside the record
+    kw = dict(size=size, axis=0, mode="nearest", origin=before - size // 2)
+    return maximum_filter1d(angle, **kw) - minimum_filter1d(angle, **kw)
 
 
 def compensate(dtheta: np.ndarray, dv: np.ndarray, dt: float, b_g: np.ndarray, b_a: np.ndarray,
@@ -261,11 +305,8 @@ class _Run:
     K_regressors: np.ndarray | None = None
     R_cache: tuple | None = None
     R_raw: np.ndarray | None = None
-    angle: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    lo: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    hi: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    lo_u: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    hi_u: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    moving: np.ndarray | None = None
+    busy: np.ndarray | None = None
     idx: list = field(default_factory=list)
     pos: list = field(default_factory=list)
     v: list = field(default_factory=list)
@@ -281,7 +322,7 @@ class _Run:
 
 #: ``_Run`` fields an update interval changes: lists (truncated on restore) and small values (copied)
 _RUN_LISTS = ("idx", "pos", "v", "C", "P_nav", "v_extra", "K_t", "K_hist", "K_sigma", "rejected")
-_RUN_SMALL = ("b_g", "b_a", "M", "K", "K_regressors", "R_cache", "state", "k", "last_acc", "consecutive", "angle", "lo", "hi", "lo_u", "hi_u")
+_RUN_SMALL = ("b_g", "b_a", "M", "K", "K_regressors", "R_cache", "state", "k", "last_acc", "consecutive")
 
 
 class AugmentedEkf:
@@ -325,7 +366,8 @@ class AugmentedEkf:
             np.full(3, c.sigma_attitude0_rad), np.full(3, c.sigma_velocity0_m_per_s), np.full(3, c.sigma_position0_m),
             np.full(3, c.sigma_gyro_bias0_rad_per_s), np.full(3, c.sigma_accel_bias0_m_per_s2),
             np.full(len(self.m_pairs), c.sigma_gyro_matrix0), np.tile(k_prior_sigma(c.dynamic_error, c.sigma_K0_s2,
-                                                                                   c.sigma_K0_cross_s2), 3),
+                                                                                   c.sigma_K0_cross_s2,
+                                                                                   c.flexible_bending), 3),
         ]) / self.scales
         return np.diag(sig**2)
 
@@ -383,6 +425,13 @@ class AugmentedEkf:
                    np.zeros((3, self.p)), _Nav(initial.t, initial.pos, initial.v_n, initial.C_nb))
         run.imu = imu
         run.R_given = regressors
+        # which outputs moved (by half a pulse) lately: their quantization remainder is in the
+        # attitude error (module docstring); and within the regressor differentiator's window:
+        # their w1 carries quantization noise
+        W, half_pulse = max(1, int(round(c.quantization_memory_s / dt))), 0.5 * c.gyro_quantum_rad
+        run.moving = output_range(imu.dtheta, W, 0) >= half_pulse
+        run.moving[:W] = True  # no history yet: the remainder may be drifting unseen
+        run.busy = output_range(imu.dtheta, FIR_HALF_LENGTH, FIR_HALF_LENGTH) >= half_pulse
         self._w1_var = w1_noise_variance(dt, c.gyro_quantum_rad, c.arw_rad_per_sqrt_s) if regressors is None else 0.0
         if self.p and regressors is None:
             w = rate_derivatives(imu.dtheta, dt)
@@ -428,7 +477,8 @@ class AugmentedEkf:
         sigma times twice the largest ``|w1_q|`` seen over the start (``w1_b`` body rate
         derivatives at its grid points; the flexible models: the same bound on their first three
         coefficients)."""
-        sig = k_prior_sigma(self.config.dynamic_error, self.config.sigma_K0_s2, self.config.sigma_K0_cross_s2)
+        c = self.config
+        sig = k_prior_sigma(c.dynamic_error, c.sigma_K0_s2, c.sigma_K0_cross_s2, c.flexible_bending)
         out = np.zeros((3, 3))
         for j in range(3):
             peak = np.abs(w1_b @ self.axes[j].T).max(axis=0)  # (3,): input, output, spin
@@ -537,7 +587,6 @@ class AugmentedEkf:
         """Strapdown and covariance propagation from ``run.k`` to the IMU epoch ``target``
         (:func:`~compensation._ekf_jit.propagate_step`, then filterpy's ``predict``)."""
         c, dt = self.config, imu.dt
-        track = c.gyro_quantum_rad > 0.0
         while run.k < target:
             m_end = min(run.k + c.propagation_samples, target)
             sl = slice(run.k, m_end)
@@ -548,8 +597,7 @@ class AugmentedEkf:
                 K_lin = run.K
             Phi, pos, v_n, C_nb, run.last_acc = propagate_step(
                 imu.dtheta[sl], imu.dv[sl], R, R_eff, run.K, K_lin, run.b_g, run.b_a, run.M, dt,
-                *run.sd.kernel_state(), self.m_pairs, self.p > 0, self.scales, track,
-                run.angle, run.lo, run.hi, run.lo_u, run.hi_u)
+                *run.sd.kernel_state(), self.m_pairs, self.p > 0, self.scales)
             run.sd.advanced(m_end - run.k)
             T = (m_end - run.k) * dt
             run.kf.predict(F=Phi, Q=self._process_noise(T))
@@ -578,11 +626,7 @@ class AugmentedEkf:
         if m.kind == "attitude" and self.p:
             Rm = Rm + self._injected_attitude_cov(run, st.C_nb)
         if m.kind == "attitude" and c.gyro_quantum_rad > 0.0:
-            q = c.gyro_quantum_rad
-            p_emit = np.minimum((run.hi_u - run.lo_u) / q, 1.0)  # chance a pulse boundary was crossed
-            v = q**2 * np.where(p_emit < _P_UNIFORM, p_emit * (1.0 - p_emit), 1.0 / 12.0)
-            Rm = Rm + st.C_nb @ np.diag(v) @ st.C_nb.T
-            run.lo_u, run.hi_u = run.angle.copy(), run.angle.copy()
+            Rm = Rm + st.C_nb @ np.diag(self._remainder_var(run)) @ st.C_nb.T
         S = H @ kf.P @ H.T + Rm
         q = float(dz @ np.linalg.solve(S, dz))
         if q > self._gate:
@@ -653,9 +697,26 @@ class AugmentedEkf:
         output gets ``sum_q K_jq n_w1(axis q)`` with ``n_w1`` the noise of the ``w1`` estimate
         (:func:`~compensation.regressors.w1_noise_variance`; the rigid regressors telescope to
         ``w1``, so the injected angle is bounded and white-like from update to update). In NED:
-        ``C_nb diag(v) C_nb^T`` with ``v_j = var(n_w1) sum_q K_jq^2``."""
-        v = self._w1_var * np.sum(run.K**2, axis=1)
-        return C_nb @ np.diag(v) @ C_nb.T
+        ``C_nb diag(v) C_nb^T`` with ``v`` from :meth:`_injected_variance`."""
+        return C_nb @ np.diag(self._injected_variance(run)) @ C_nb.T
+
+    def _injected_variance(self, run: _Run) -> np.ndarray:
+        """``v_j = var(n_w1) sum_q K_jq^2 m_jq``, ``m_jq`` 1 if the output about axis ``q`` of gyro
+        ``j`` moved by half a pulse within the differentiator's window around the epoch, 0
+        otherwise: the ``w1`` of a constant output is noiseless (counted on every axis, the lab
+        calibration's resting gyro had 0.16" of noise in R that it did not have, per-axis NIS
+        0.3, and an Earth-rate gyro with one pulse per 230 samples up to 1.3" under a wandering
+        unexcited K1)."""
+        moved = (self.axes**2) @ run.busy[run.k].astype(float)  # (3, 3): gyro j's i, o, s axes
+        if self.config.dynamic_error != "rigid":  # products of several axes' derivatives
+            moved = np.repeat(moved.max(axis=1, keepdims=True), self.p, axis=1)
+        return self._w1_var * np.sum(run.K**2 * moved, axis=1)
+
+    def _remainder_var(self, run: _Run) -> np.ndarray:
+        """Variance (rad^2) of each gyro's quantization remainder in the attitude error at the
+        current epoch: ``q^2/12`` for the gyros whose output moved within
+        ``quantization_memory_s``, 0 for those at rest that long (module docstring)."""
+        return self.config.gyro_quantum_rad**2 / 12.0 * run.moving[run.k]
 
     def _record(self, run: _Run) -> None:
         """Append the state at the current epoch and what its reported attitude covariance needs
@@ -666,11 +727,10 @@ class AugmentedEkf:
         run.v.append(st.v_n)
         run.C.append(st.C_nb)
         run.P_nav.append(run.kf.P[:N_NAV, :N_NAV].copy())
-        # the actual attitude error also holds the gyros' current quantization remainders: uniform
-        # over the part of a pulse each gyro's angle has swept since the start
-        v = np.minimum(run.hi - run.lo, self.config.gyro_quantum_rad) ** 2 / 12.0
+        # the actual attitude error also holds the quantization remainders of the gyros that moved
+        v = self._remainder_var(run)
         if self.p:
-            v = v + self._w1_var * np.sum(run.K**2, axis=1)
+            v = v + self._injected_variance(run)
         run.v_extra.append(v)
 
     def _attitude_covariance(self, run: _Run) -> np.ndarray:

@@ -141,7 +141,7 @@ from . import aiding, body_rate
 from ._smoother_marginals import chain_marginals
 from ._smoother_factors import body_rates, imu_factors, imu_predict, measurement_factors, retract_position
 from ._smoother_preint import preintegrate
-from .ekf import GYRO_ERRORS, EkfConfig, k_prior_sigma
+from .ekf import GYRO_ERRORS, EkfConfig, check_flexible_bending, k_prior_sigma
 from .fixed_point import compensated_regressors
 from .regressors import FIR_HALF_LENGTH, measured_regressors, w1_noise_variance
 from .results import EstimationResult
@@ -166,7 +166,8 @@ class SmootherConfig:
     identifiable set is estimated. ``gyro_errors``: the estimated entries of the gyro error
     matrix, as :class:`compensation.ekf.EkfConfig` (prior ``sigma_gyro_matrix0`` each). Prior
     sigmas mirror :class:`compensation.ekf.EkfConfig`, the K prior included
-    (:func:`compensation.ekf.k_prior_sigma`: ``sigma_K0_cross_s2`` for the rigid model's K2, K3)."""
+    (:func:`compensation.ekf.k_prior_sigma`: ``sigma_K0_cross_s2`` for the rigid model's K2, K3,
+    ``flexible_bending`` for the flexible models' coefficients after K1)."""
 
     dynamic_error: str | None = "rigid"
     gyro_errors: str = "scale_factor"
@@ -180,6 +181,7 @@ class SmootherConfig:
     sigma_gyro_matrix0: float = 1e-4
     sigma_K0_s2: float = 1e-6
     sigma_K0_cross_s2: float | None = None
+    flexible_bending: tuple[float, float] | None = None
     arw_rad_per_sqrt_s: float = 1e-6
     vrw_m_per_s_per_sqrt_s: float = 1e-4
     gyro_bias_rw_rad_per_s_per_sqrt_s: float = 1e-11
@@ -206,6 +208,7 @@ class SmootherConfig:
                 raise ValueError(f"SmootherConfig.{name} = {v!r}: must be finite and > 0 (the factors are whitened by it)")
         if self.sigma_K0_cross_s2 is not None and not (np.isfinite(self.sigma_K0_cross_s2) and self.sigma_K0_cross_s2 > 0.0):
             raise ValueError(f"SmootherConfig.sigma_K0_cross_s2 = {self.sigma_K0_cross_s2!r}: must be finite and > 0, or None")
+        check_flexible_bending("SmootherConfig", self.flexible_bending)
         for name in ("gyro_quantum_rad", "accel_quantum_m_per_s"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0.0):
@@ -220,7 +223,8 @@ class SmootherConfig:
         """The same priors, noise densities, model and gyro axes as an EKF design."""
         names = ("dynamic_error", "gyro_errors", "sigma_attitude0_rad", "sigma_velocity0_m_per_s",
                  "sigma_position0_m", "sigma_gyro_bias0_rad_per_s", "sigma_accel_bias0_m_per_s2",
-                 "sigma_gyro_matrix0", "sigma_K0_s2", "sigma_K0_cross_s2", "arw_rad_per_sqrt_s", "vrw_m_per_s_per_sqrt_s",
+                 "sigma_gyro_matrix0", "sigma_K0_s2", "sigma_K0_cross_s2", "flexible_bending", "arw_rad_per_sqrt_s",
+                 "vrw_m_per_s_per_sqrt_s",
                  "gyro_bias_rw_rad_per_s_per_sqrt_s", "accel_bias_rw_m_per_s2_per_sqrt_s", "gyro_quantum_rad",
                  "gyro_axes_b")
         return cls(**{**{n: getattr(ekf, n) for n in names}, **overrides})
@@ -301,7 +305,8 @@ class BatchSmoother:
         E_[:L, :, 0] = 1.0 / L
         P = np.concatenate([np.zeros((1, 3, self.p)), np.cumsum(R, axis=0)])
         ms = np.mean((P[L:] - P[:-L]) ** 2, axis=0)  # (3, p)
-        sig_k = k_prior_sigma(self.kind, self.config.sigma_K0_s2, self.config.sigma_K0_cross_s2)
+        sig_k = k_prior_sigma(self.kind, self.config.sigma_K0_s2, self.config.sigma_K0_cross_s2,
+                              self.config.flexible_bending)
         return E_, np.sqrt(ms @ sig_k**2 + EDGE_SIGMA_FLOOR_RAD**2)[:, None]
 
     def _keyframes(self, n: int, dt: float) -> np.ndarray:
@@ -537,7 +542,7 @@ class BatchSmoother:
         self._unit = {n: gtsam.noiseModel.Unit.Create(n) for n in (15, self.n_s) if n}
         self._sig_x0 = np.repeat([c.sigma_attitude0_rad, c.sigma_velocity0_m_per_s, c.sigma_position0_m,
                                   c.sigma_gyro_bias0_rad_per_s, c.sigma_accel_bias0_m_per_s2], 3)
-        sig_k = np.tile(k_prior_sigma(self.kind, c.sigma_K0_s2, c.sigma_K0_cross_s2), (3, 1))
+        sig_k = np.tile(k_prior_sigma(self.kind, c.sigma_K0_s2, c.sigma_K0_cross_s2, c.flexible_bending), (3, 1))
         self._sig_s0 = np.concatenate([np.full(self.n_m, c.sigma_gyro_matrix0), np.hstack([sig_k, sig_edge]).ravel()])
         self._init = initial
         self._S_cov = None

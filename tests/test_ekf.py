@@ -37,6 +37,16 @@ def test_differentiator_gain_is_flat_in_band_and_suppressed_above():
     assert np.allclose(w1[core, 0], gain * exact[core], rtol=0, atol=1e-9 * a * w**2)
 
 
+def test_output_range_matches_a_direct_computation():
+    from compensation.ekf import output_range
+
+    d = np.random.default_rng(3).normal(size=(200, 3))
+    angle = np.concatenate([np.zeros((1, 3)), np.cumsum(d, axis=0)])
+    for before, after in ((10, 0), (7, 0), (16, 16), (0, 5), (3, 8)):
+        direct = np.array([np.ptp(angle[max(0, k - before):k + after + 1], axis=0) for k in range(len(angle))])
+        assert np.allclose(output_range(d, before, after), direct, rtol=0, atol=1e-12), (before, after)
+
+
 def _ekf(cfg) -> AugmentedEkf:
     g = cfg.gyros[0]
     return AugmentedEkf(EkfConfig(dynamic_error="rigid", gyro_errors="full",
@@ -110,10 +120,83 @@ def test_lab_calibration_recovers_K1_of_the_excited_gyro(seed):
     sf_sigma = res.sensor_sigma["gyro_scale_factor"][0]
     assert abs(res.sensor_hat["gyro_scale_factor"][0] - sf_true) < 3 * sf_sigma
     assert sf_sigma < 0.05 * abs(k_true) * (2 * np.pi * 5.0) ** 2
-    # the gate throws out the rare innovations where a slowly turning gyro emits a pulse (the
-    # sawtooth remainder is not Gaussian, see compensation.ekf): well under 1% of updates
+    # the gate throws out the rare innovations where a quantization remainder is not the uniform
+    # one of the moment match (see compensation.ekf): well under 1% of updates
     n_att = sum(m.kind == "attitude" for m in ms)
     assert len([r for r in res.rejected if np.isfinite(r[2])]) < 0.01 * n_att  # gated
+
+
+def _static_record(seed: int, t_end: float):
+    """A rate table at rest at 45 deg N for ``t_end`` s (navigation-grade preset, 1 kHz, 2.42"
+    pulses), with a 0.1" attitude reference at 100 Hz: the north and down gyros see the Earth
+    rate, 10.6"/s, one pulse every 0.23 s; the east gyro sees none."""
+    cfg = load_sensor_config("navigation-grade", overrides={"triad.nav_rate_hz": RATE})
+    traj = Trajectory.from_catalogue("static")
+    chunks = list(traj.iter_motion(RATE, chunk_s=5.0, t_end=t_end))
+    imu = ImuData.concatenate([SensorTriad(cfg, np.random.default_rng(seed)).process(c) for c in chunks])
+
+    def truth(t):
+        tr = traj.evaluate(np.asarray(t), 0)
+        return tr.pos, tr.v_n, tr.C_nb, tr.omega[0]
+
+    ms = aiding.simulate([aiding.AidingSource("attitude", 100.0, 0.1 * ARCSEC)], truth, t_end, E.WGS84,
+                         np.random.default_rng(1000 + seed))
+    return imu, ms, cfg
+
+
+def test_quantization_remainder_of_slowly_turning_gyros_is_consistent():
+    """At rest the north and down gyros' remainders are sawtooths of one pulse (2.42", uniform:
+    q^2/12 = (0.7")^2) that a 0.1" reference sees at every update, the east gyro's a constant.
+    Over seeds: no update gated, the mean NIS no higher than its 99% chi-square bound and the
+    mean attitude NEES (against truth) no higher either. (Counting only the remainder swept
+    since the previous update put R near (0.1")^2 on the Earth-rate axes: gated from 0.1 s on,
+    1, 31 and 57 of 400 updates on seeds 0-2, NEES 3.6-18.)"""
+    from scipy.stats import chi2
+
+    seeds = range(5) if FULL else range(2)
+    nis, nees, gated = [], [], []
+    for seed in seeds:
+        imu, ms, cfg = _static_record(seed, 4.0)
+        g = cfg.gyros[0]
+        ekf = AugmentedEkf(EkfConfig(dynamic_error="rigid", gyro_errors="full",
+                                     arw_rad_per_sqrt_s=g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H,
+                                     gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC,
+                                     sigma_gyro_bias0_rad_per_s=3 * 0.005 * np.pi / 180 / 3600,
+                                     sigma_K0_s2=5.3e-7, sigma_K0_cross_s2=5.3e-10,
+                                     max_consecutive_rejections=10**6), E.WGS84)
+        res = ekf.run(imu, ms, NavState(0.0, imu.pos[0], imu.v_n[0], imu.C_nb[0]))
+        gated += [r for r in res.rejected if np.isfinite(r[2])]
+        nis.append(res.nis["attitude"])
+        nees.append(res.nees_attitude[1:])
+    assert not gated, gated
+    nis, nees = np.concatenate(nis), np.concatenate(nees)
+    assert nis.mean() < chi2.ppf(0.995, 3 * len(nis)) / len(nis), nis.mean()
+    assert nees.mean() < chi2.ppf(0.995, 3 * len(nees)) / len(nees), nees.mean()
+    # and not bought by an R far too large: the Earth-rate axes' remainders are really there
+    assert nis.mean() > 2.0
+
+
+def test_flexible_coefficient_priors_have_the_physical_scale():
+    """The runner's K prior for the flexible model (missile scenario, tactical-grade preset):
+    each identifiable coefficient's true value (from the sensor's physical parameters) lies
+    within 3 sigma of the zero-mean prior, and no sigma is more than 100x the largest true
+    magnitude of its coefficient. (sigma_K1, 2.4e-7 s^2, on K5, K6 of order 1e-20 made the
+    filter's attitude sigma tens of radians within 0.1 s.)"""
+    from types import SimpleNamespace
+
+    from compensation.ekf import k_prior_sigma
+    from ins_sim.experiment import runner as rn
+    from ins_sim.experiment.scenario import load_scenario
+
+    sc = load_scenario("missile")
+    cfg = sc.sensor_config()
+    kind = cfg.gyros[0].dynamic_error_model
+    assert kind == "flexible_corrected"
+    t = rn.tuning(sc, SimpleNamespace(metadata={"dynamic_error_model": kind}))
+    sig = k_prior_sigma(kind, t["sigma_K0_s2"], t["sigma_K0_cross_s2"], t["flexible_bending"])
+    K_true = np.abs(SensorTriad(cfg, np.random.default_rng(0)).K_true)  # (3 gyros, 4)
+    assert np.all(K_true <= 3.0 * sig), (K_true, sig)
+    assert np.all(sig <= 100.0 * K_true.max(axis=0)), (K_true, sig)
 
 
 def test_compensator_inverts_the_sensor_model():
@@ -144,6 +227,10 @@ def test_bad_inputs_and_divergence_are_reported():
         EkfConfig(propagation_samples=3)
     with pytest.raises(ValueError, match="sigma_K0_s2"):
         EkfConfig(sigma_K0_s2=float("nan"))
+    with pytest.raises(ValueError, match="quantization_memory_s"):
+        EkfConfig(quantization_memory_s=0.0)
+    with pytest.raises(ValueError, match="flexible_bending"):
+        EkfConfig(flexible_bending=(1e-8, -1e-5))
     # an attitude reference that is off by 10 degrees: every update is gated out, then the run stops
     bad = [aiding.Measurement("attitude", m.t, m.z @ np.array([[1, 0, 0], [0, np.cos(0.17), -np.sin(0.17)],
                                                                  [0, np.sin(0.17), np.cos(0.17)]]), m.R)

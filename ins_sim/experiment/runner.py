@@ -193,14 +193,18 @@ def tuning(sc: Scenario, imu: ImuData) -> dict:
     ``1/omega_n^2`` of the triad's flexures (PHYSICS.md §2.1; times the scenario's
     amplification), the rigid cross terms K2, K3 (``~ theta K1``, dither-axis misalignment
     ``theta`` ~20") 1e-3 of that. EKF propagation steps of ``EKF_STEP_SAMPLES`` rounded up
-    to whole coning groups. Shared by the EKF and the smoother so both see the same
-    priors; each takes the keys it knows."""
+    to whole coning groups. The flexible models' further coefficients scaled by the largest
+    bending compliance and lag of the triad (:func:`compensation.ekf.k_prior_sigma`). Shared by
+    the EKF and the smoother so both see the same priors; each takes the keys it knows."""
     cfg = sc.sensor_config()
     g = max(cfg.gyros, key=lambda x: x.arw_deg_per_sqrt_h)
     a = max(cfg.accels, key=lambda x: x.vrw_m_per_s_per_sqrt_h)
     kind = imu.metadata.get("dynamic_error_model", "none")
     sigma_k1 = 3.0 * sc.amplification * max(1.0 / (2.0 * math.pi * x.natural_frequency_hz) ** 2 for x in cfg.gyros)
     sf = max(max(abs(x.scale_factor_error_ppm) for x in cfg.gyros), 1.0) * 1e-6
+    f_b = [(x.bending_natural_frequency_o_hz, x.bending_damping_ratio_o) for x in cfg.gyros] + \
+          [(x.bending_natural_frequency_s_hz, x.bending_damping_ratio_s) for x in cfg.gyros]
+    bending = (max(1.0 / (2.0 * math.pi * f) ** 2 for f, _ in f_b), max(2.0 * xi / (2.0 * math.pi * f) for f, xi in f_b))
     group = CONING_SAMPLES[sc.coning]
     return dict(
         dynamic_error=None if kind == "none" else kind,
@@ -214,6 +218,7 @@ def tuning(sc: Scenario, imu: ImuData) -> dict:
         sigma_gyro_matrix0=sf,
         sigma_K0_s2=sigma_k1,
         sigma_K0_cross_s2=1e-3 * sigma_k1,
+        flexible_bending=bending,
     )
 
 
