@@ -4,7 +4,8 @@
     python benchmarks/ekf_consistency.py sculling-lever-arm-amplified --seeds 30
 
 Each seed runs the scenario's own sensors, aiding and EKF (:mod:`ins_sim.experiment.runner`
-stages 1-3) on its calibration window. Following Bar-Shalom, Li & Kirubarajan (2001, §5.4),
+stages 1-3) on its calibration window, from the true initial state perturbed by a draw from
+the filter's prior (:func:`perturbed_initial`). Following Bar-Shalom, Li & Kirubarajan (2001, §5.4),
 at every filter epoch the attitude NEES is averaged over the N seeds and compared with the
 two-sided 95% band of ``chi2(3N)/N``; the same for the NIS of each aiding kind at every
 measurement index; the tables give the mean over epochs and the fraction of epochs inside
@@ -25,6 +26,22 @@ import numpy as np
 from scipy.stats import chi2
 
 
+def perturbed_initial(true, cfg, earth, rng: np.random.Generator):
+    """The filter's initial state: the true one with attitude, velocity and position errors drawn
+    from its prior (``x_0 ~ N(x_hat_0, P_0)``: a NEES test needs the truth to be a draw from
+    the filter's prior; started from the true state, an unobservable heading keeps its prior
+    sigma against a zero error and the attitude NEES reads 0.5 on a consistent filter)."""
+    from ins_sim import earth as E
+    from ins_sim.rotations import rotvec_to_dcm
+    from ins_sim.strapdown import NavState
+
+    phi = rng.normal(0.0, cfg.sigma_attitude0_rad, 3)
+    dv = rng.normal(0.0, cfg.sigma_velocity0_m_per_s, 3)
+    dr = rng.normal(0.0, cfg.sigma_position0_m, 3)
+    pos = E.ned_to_lla(dr, true.pos) if isinstance(earth, E.Wgs84) else true.pos + dr
+    return NavState(true.t, pos, true.v_n + dv, rotvec_to_dcm(-phi) @ true.C_nb)
+
+
 def run_seed(args: tuple[str, bool, int]) -> dict:
     """The EKF stage of one seed: per-epoch attitude NEES, per-kind NIS and K statistics."""
     from ins_sim.experiment import runner as rn
@@ -42,7 +59,8 @@ def run_seed(args: tuple[str, bool, int]) -> dict:
 
     t0 = time.perf_counter()
     try:
-        res = rn.run_ekf(sc, cal, ms, rn.true_state(imu, k0), traj.earth)
+        initial = perturbed_initial(rn.true_state(imu, k0), cfg, traj.earth, np.random.default_rng([seed, 7]))
+        res = rn.run_ekf(sc, cal, ms, initial, traj.earth)
     except FilterDivergence as exc:  # reported, the other seeds go on
         return {"seed": seed, "failed": str(exc)}
     wall = time.perf_counter() - t0

@@ -473,17 +473,18 @@ class AugmentedEkf:
     def _start_attitude_cov(self, w1_b: np.ndarray, C_nb: np.ndarray) -> np.ndarray:
         """Attitude covariance (NED) of the dynamic error left in the first ``START_INTERVALS``:
         gyro ``j`` turns by ``sum_q K_jq (w1_q(end) - w1_q(0))`` there (``q`` its input, output
-        and spin axes; the rigid regressors telescope), bounded per coefficient by its prior
-        sigma times twice the largest ``|w1_q|`` seen over the start (``w1_b`` body rate
-        derivatives at its grid points; the flexible models: the same bound on their first three
-        coefficients)."""
+        and spin axes; the rigid regressors telescope): per coefficient its prior sigma times the
+        largest ``|w1_q|`` seen over the start (``w1_b`` body rate derivatives at its grid
+        points), the spread of the difference of two samples of a vibration of that amplitude at
+        unknown phases (``var = 2 peak^2 / 2``); the flexible models: the same on their first
+        three coefficients."""
         c = self.config
         sig = k_prior_sigma(c.dynamic_error, c.sigma_K0_s2, c.sigma_K0_cross_s2, c.flexible_bending)
         out = np.zeros((3, 3))
         for j in range(3):
             peak = np.abs(w1_b @ self.axes[j].T).max(axis=0)  # (3,): input, output, spin
             u = C_nb @ self.axes[j][0]
-            out += np.sum((sig[:3] * 2.0 * peak) ** 2) * np.outer(u, u)
+            out += np.sum((sig[:3] * peak) ** 2) * np.outer(u, u)
         return out
 
     def _nonlinear(self, run: _Run, x_K: np.ndarray, dt: float) -> bool:
