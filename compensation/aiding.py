@@ -158,7 +158,7 @@ def predict(m: Measurement, earth: E.EarthModel, pos: np.ndarray, v_n: np.ndarra
         H[:, DR] = np.eye(3)
         H[:, PHI] = skew3(l_n)  # C_est l = C l + (C l) x phi
     elif m.kind == "gnss_velocity":
-        lv_n = C_t @ np.cross(omega_nb_b, m.lever_arm_b)
+        lv_n = C_t @ np.cross(omega_nb_b, m.lever_arm_b) if np.any(m.lever_arm_b) else np.zeros(3)
         dz = v_t + lv_n - m.z
         H[:, DV] = np.eye(3)
         H[:, PHI] = skew3(lv_n)

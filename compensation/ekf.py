@@ -356,6 +356,7 @@ class AugmentedEkf:
         self.scales = scales
         self._gate = chi2.ppf(config.gate_probability, 3)
         self.axes = np.asarray(config.gyro_axes_b, dtype=float)
+        self._axes2 = self.axes**2
         self._w1_var = 0.0  # set per record (depends on its interval): w1_noise_variance
         self._Q: dict[float, np.ndarray] = {}
 
@@ -708,7 +709,7 @@ class AugmentedEkf:
         calibration's resting gyro had 0.16" of noise in R that it did not have, per-axis NIS
         0.3, and an Earth-rate gyro with one pulse per 230 samples up to 1.3" under a wandering
         unexcited K1)."""
-        moved = (self.axes**2) @ run.busy[run.k].astype(float)  # (3, 3): gyro j's i, o, s axes
+        moved = self._axes2 @ run.busy[run.k]  # (3, 3): gyro j's i, o, s axes
         if self.config.dynamic_error != "rigid":  # products of several axes' derivatives
             moved = np.repeat(moved.max(axis=1, keepdims=True), self.p, axis=1)
         return self._w1_var * np.sum(run.K**2 * moved, axis=1)
