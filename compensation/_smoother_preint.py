@@ -295,7 +295,8 @@ def preintegrate(dtheta, dv, dt, R, kf, bg, ba, gyro_matrix, m_pairs, K, q_idx, 
                 B[3:6, 3:6] = Bvv
                 B[6:9, 0:3] = Bpth
                 B[6:9, 3:6] = Bpv
-                S = A @ S @ A.T + q_th * (B[:, 0:3] @ B[:, 0:3].T) + q_v * (B[:, 3:6] @ B[:, 3:6].T)
+                B_th, B_v = np.ascontiguousarray(B[:, 0:3]), np.ascontiguousarray(B[:, 3:6])
+                S = A @ S @ A.T + q_th * (B_th @ B_th.T) + q_v * (B_v @ B_v.T)
             if higher_order:
                 head = (head + n_prev - 1) % n_prev
                 pr_th[head] = dth
