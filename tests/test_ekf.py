@@ -15,7 +15,7 @@ from ins_sim.sensors.triad import SensorTriad
 from ins_sim.strapdown import NavState
 from trajectories import Trajectory
 
-from lab_data import lab_record
+from lab_data import lab_record, table_record
 
 FULL = os.environ.get("INS_SIM_FULL") == "1"
 RATE = 1000.0
@@ -127,20 +127,10 @@ def test_lab_calibration_recovers_K1_of_the_excited_gyro(seed):
 
 
 def _static_record(seed: int, t_end: float):
-    """A rate table at rest at 45 deg N for ``t_end`` s (navigation-grade preset, 1 kHz, 2.42"
-    pulses), with a 0.1" attitude reference at 100 Hz: the north and down gyros see the Earth
-    rate, 10.6"/s, one pulse every 0.23 s; the east gyro sees none."""
-    cfg = load_sensor_config("navigation-grade", overrides={"triad.nav_rate_hz": RATE})
-    traj = Trajectory.from_catalogue("static")
-    chunks = list(traj.iter_motion(RATE, chunk_s=5.0, t_end=t_end))
-    imu = ImuData.concatenate([SensorTriad(cfg, np.random.default_rng(seed)).process(c) for c in chunks])
-
-    def truth(t):
-        tr = traj.evaluate(np.asarray(t), 0)
-        return tr.pos, tr.v_n, tr.C_nb, tr.omega[0]
-
-    ms = aiding.simulate([aiding.AidingSource("attitude", 100.0, 0.1 * ARCSEC)], truth, t_end, E.WGS84,
-                         np.random.default_rng(1000 + seed))
+    """A rate table at rest at 45 deg N for ``t_end`` s (:func:`lab_data.table_record`: 1 kHz,
+    2.42" pulses, a 0.1" attitude reference at 100 Hz): the north and down gyros see the
+    Earth rate, 10.6"/s, one pulse every 0.23 s; the east gyro sees none."""
+    imu, ms, _, cfg = table_record("static", seed, t_end)
     return imu, ms, cfg
 
 
