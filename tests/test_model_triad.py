@@ -300,6 +300,23 @@ def test_triad_refuses_wrong_grid():
         SensorTriad(cfg, np.random.default_rng(0)).process(vibration_chunk(10, 1 / 400))
 
 
+def test_triad_accepts_its_grid_far_from_the_start():
+    """A 10 kHz physics-mode chunk 2400 s into a record: the spacing of its grid times carries
+    their rounding (4.5e-9 of an interval), which a relative test alone refused (the 40 min
+    field-isolator failed at 2400 s); a wrong grid there is still refused."""
+    from trajectories import Trajectory
+
+    cfg = load_sensor_config("navigation-grade", overrides={"triad.mode": "physics"})
+    traj = Trajectory.from_catalogue("static")
+    dt = 1.0 / cfg.counter_rate_hz
+    t0 = 2400.0 + 3 * dt
+    ch = traj.motion(t0, 50, dt)
+    assert abs(ch.dt - dt) > 1e-9 * dt  # the rounding the check has to allow
+    SensorTriad(cfg, np.random.default_rng(0)).process(ch)
+    with pytest.raises(ValueError, match="counter_rate_hz"):
+        SensorTriad(cfg, np.random.default_rng(0)).process(traj.motion(t0, 50, dt * (1 + 1e-6)))
+
+
 def test_preset_coefficients_follow_physics_table():
     """PHYSICS.md 3: K1 = 1/omega_n^2 = 1.75e-7 / 1.31e-7 / 9.4e-8 s^2 (lag sign: negative)."""
     tri = SensorTriad(load_sensor_config("navigation-grade"), np.random.default_rng(0))

@@ -221,7 +221,10 @@ class SensorTriad:
 
     def _check_grid(self, chunk: MotionChunk) -> None:
         dt = chunk.dt
-        if abs(dt - self._grid_dt) > 1e-9 * self._grid_dt:
+        # the spacing of two grid times far from 0 carries their rounding (ulp(2400 s) = 4.5e-13 s,
+        # 4.5e-9 of a 10 kHz interval)
+        tol = 1e-9 * self._grid_dt + 4.0 * float(np.spacing(np.abs(chunk.t[:2]).max()))
+        if abs(dt - self._grid_dt) > tol:
             rate = "nav_rate_hz" if self.config.mode == "model" else "counter_rate_hz"
             raise ValueError(
                 f"MotionChunk spacing dt = {dt!r} s does not match triad.{rate} = {1.0 / self._grid_dt:g} Hz "
