@@ -45,32 +45,41 @@ PASS = 0.32
 _RIDGE = 1e-8
 
 
-@lru_cache(maxsize=4096)
-def _taps(x_micro: int) -> np.ndarray:
-    x = x_micro * 1e-6
+def _interval_means(W: np.ndarray) -> np.ndarray:
+    """``(len(W), 2 HALF + 1)``: the interval means ``w_m`` of tones ``e^(i W t)`` (W rad/sample,
+    ``t`` in samples from the middle of interval 0), ``e^(i W m) sinc(W / 2 pi)``."""
     m = np.arange(-HALF, HALF + 1)
-    W = np.linspace(0.0, 2.0 * np.pi * PASS, 256)
-    A = np.exp(1j * np.outer(W, m)) * np.sinc(W / (2.0 * np.pi))[:, None]
-    b = np.exp(1j * W * x)
-    Ar = np.concatenate([A.real, A.imag])
-    br = np.concatenate([b.real, b.imag])
-    a = np.linalg.solve(Ar.T @ Ar + _RIDGE * np.eye(len(m)), Ar.T @ br)
+    return np.exp(1j * np.outer(W, m)) * np.sinc(W / (2.0 * np.pi))[:, None]
+
+
+def _partial_angle(W: np.ndarray, x: float) -> np.ndarray:
+    """``int_(-1/2)^x e^(i W s) ds`` (``x + 1/2`` at ``W = 0``)."""
+    Ws = np.where(W == 0.0, 1.0, W)
+    return np.where(W == 0.0, x + 0.5, (np.exp(1j * Ws * x) - np.exp(-0.5j * Ws)) / (1j * Ws))
+
+
+#: design band (rad/sample) and the real least-squares matrix of the interval means over it
+_W_DESIGN = np.linspace(0.0, 2.0 * np.pi * PASS, 256)
+_A_DESIGN = np.concatenate([_interval_means(_W_DESIGN).real, _interval_means(_W_DESIGN).imag])
+
+
+def _fit(target: np.ndarray) -> np.ndarray:
+    """Taps whose response to the interval means matches ``target`` over the design band, least
+    squares with a small ridge (module docstring); read-only."""
+    A = _A_DESIGN
+    a = np.linalg.solve(A.T @ A + _RIDGE * np.eye(A.shape[1]), A.T @ np.concatenate([target.real, target.imag]))
     a.setflags(write=False)
     return a
 
 
 @lru_cache(maxsize=4096)
+def _taps(x_micro: int) -> np.ndarray:
+    return _fit(np.exp(1j * _W_DESIGN * (x_micro * 1e-6)))
+
+
+@lru_cache(maxsize=4096)
 def _partial_taps(x_micro: int) -> np.ndarray:
-    x = x_micro * 1e-6
-    m = np.arange(-HALF, HALF + 1)
-    W = np.linspace(1e-9, 2.0 * np.pi * PASS, 256)
-    A = np.exp(1j * np.outer(W, m)) * np.sinc(W / (2.0 * np.pi))[:, None]
-    b = (np.exp(1j * W * x) - np.exp(-0.5j * W)) / (1j * W)
-    Ar = np.concatenate([A.real, A.imag])
-    br = np.concatenate([b.real, b.imag])
-    c = np.linalg.solve(Ar.T @ Ar + _RIDGE * np.eye(len(m)), Ar.T @ br)
-    c.setflags(write=False)
-    return c
+    return _fit(_partial_angle(_W_DESIGN, x_micro * 1e-6))
 
 
 def partial_angle_weights(x: float) -> np.ndarray:
@@ -85,11 +94,7 @@ def partial_angle_error(x: float, f_over_fs: np.ndarray) -> np.ndarray:
     """Error of :func:`partial_angle_weights` for unit-amplitude tones (rate ``e^(i W t)``, W
     rad/sample), in samples of angle (the design check)."""
     W = 2.0 * np.pi * np.asarray(f_over_fs, dtype=float)
-    m = np.arange(-HALF, HALF + 1)
-    H = (np.exp(1j * np.outer(W, m)) * np.sinc(W / (2.0 * np.pi))[:, None]) @ partial_angle_weights(x)
-    Ws = np.where(W == 0.0, 1.0, W)
-    target = np.where(W == 0.0, x + 0.5, (np.exp(1j * Ws * x) - np.exp(-0.5j * Ws)) / (1j * Ws))
-    return np.abs(H - target)
+    return np.abs(_interval_means(W) @ partial_angle_weights(x) - _partial_angle(W, x))
 
 
 def mean_rate_weights(n_full: int, x: float, dt: float) -> np.ndarray:
@@ -110,6 +115,14 @@ def mean_rate_weights(n_full: int, x: float, dt: float) -> np.ndarray:
     return c * dt / tau
 
 
+def mean_rate_since(first: int, x: float, epoch: int, dt: float) -> tuple[np.ndarray, int]:
+    """``(a, skip)`` for the window of :func:`locate` (``first``, ``x``) and the IMU epoch index
+    ``epoch`` the mean rate starts from: :func:`mean_rate_weights` and the window boundary of
+    that epoch, whose remainder :func:`noise_variance` leaves out (``skip_boundary``)."""
+    n_full = int(first + HALF - epoch)
+    return mean_rate_weights(n_full, x, dt), HALF - n_full
+
+
 def weights(x: float) -> np.ndarray:
     """Taps ``a (2 HALF + 1,)`` for the offset ``x`` (samples from the middle of the interval
     holding the time; cached per micro-sample of offset)."""
@@ -119,9 +132,7 @@ def weights(x: float) -> np.ndarray:
 def response_error(x: float, f_over_fs: np.ndarray) -> np.ndarray:
     """``|sum_m a_m e^(i W m) sinc(W/2pi) - e^(i W x)|`` for tones at ``f_over_fs`` (the design check)."""
     W = 2.0 * np.pi * np.asarray(f_over_fs, dtype=float)
-    m = np.arange(-HALF, HALF + 1)
-    H = (np.exp(1j * np.outer(W, m)) * np.sinc(W / (2.0 * np.pi))[:, None]) @ weights(x)
-    return np.abs(H - np.exp(1j * W * x))
+    return np.abs(_interval_means(W) @ weights(x) - np.exp(1j * W * x))
 
 
 def locate(t: float, t0: float, dt: float, n_intervals: int) -> tuple[int, float]:

@@ -196,6 +196,12 @@ class EkfConfig:
             raise ValueError(f"EkfConfig.gate_probability = {self.gate_probability!r}: must be in (0.5, 1)")
 
 
+def _band_w2(dt: float) -> float:
+    """``(2 pi f)^2`` at the top of the regressors' band, ``f = FIR_PASS / dt`` (rad/s)^2: where
+    a K change moves the compensation kernel most within the band."""
+    return (2.0 * np.pi * FIR_PASS / dt) ** 2
+
+
 def check_flexible_bending(owner: str, bending) -> None:
     """``flexible_bending``: None or ``(compliance_s2, lag_s)``, both finite and > 0."""
     if bending is not None and not (np.shape(bending) == (2,) and np.all(np.isfinite(bending))
@@ -488,25 +494,26 @@ class AugmentedEkf:
             out += np.sum((sig[:3] * peak) ** 2) * np.outer(u, u)
         return out
 
+    def _k_sigma(self, P: np.ndarray) -> np.ndarray:
+        """``(3, p)``: the 1-sigma of the K states in ``P`` (physical units, s^2 for K1)."""
+        return np.sqrt(np.diag(P)[self.sl_K]).reshape(3, self.p) * STATE_SCALES["K"]
+
     def _nonlinear(self, run: _Run, x_K: np.ndarray, dt: float) -> bool:
         """Whether a K correction calls for relinearising: it changes the compensated
         regressors noticeably, ``|dK1| (2 pi f)^2`` (the relative change of the compensation
         kernel at the top of the regressors' band, ``f = FIR_PASS / dt``) above
         ``relinearization_threshold``, and it is larger than the posterior sigma of that K1 (the
         large first corrections, not the steady trickle of later updates)."""
-        w = 2.0 * np.pi * FIR_PASS / dt
-        sig = np.sqrt(np.diag(run.kf.P)[self.sl_K]).reshape(3, self.p)[:, 0] * STATE_SCALES["K"]
-        big = np.abs(x_K[:, 0]) > sig
-        return bool(np.any(big & (np.abs(x_K[:, 0]) * w * w > self.config.relinearization_threshold)))
+        big = np.abs(x_K[:, 0]) > self._k_sigma(run.kf.P)[:, 0]
+        return bool(np.any(big & (np.abs(x_K[:, 0]) * _band_w2(dt) > self.config.relinearization_threshold)))
 
     def _may_relinearize(self, run: _Run, dt: float) -> bool:
         """Whether the next update can pass the kernel-change test of :meth:`_nonlinear` (else no
         snapshot is needed). An accepted update's K correction ``x = P H^T S^-1 dz`` obeys
         ``x_i^2 <= NIS (sigma_i^2 - sigma_i,post^2) < gate sigma_i^2`` (Cauchy-Schwarz), and K
         has no process noise, so the current sigma bounds it."""
-        w = 2.0 * np.pi * FIR_PASS / dt
-        sig = np.sqrt(np.diag(run.kf.P)[self.sl_K]).reshape(3, self.p)[:, 0] * STATE_SCALES["K"]
-        return bool(np.any(np.sqrt(self._gate) * sig * w * w > self.config.relinearization_threshold))
+        sig = self._k_sigma(run.kf.P)[:, 0]
+        return bool(np.any(np.sqrt(self._gate) * sig * _band_w2(dt) > self.config.relinearization_threshold))
 
     def _snapshot(self, run: _Run) -> dict:
         """What an update interval changes in ``run`` (for the iterated update)."""
@@ -552,20 +559,18 @@ class AugmentedEkf:
             R = run.R_given[start:stop]
             return R, R, zero
         kind, dt, K = self.config.dynamic_error, imu.dt, run.K.copy()
+        sig = self._k_sigma(run.kf.P)
         if kind == "rigid":
             # the compensation filter exists for K1 <= 0 only (the flexure lags): an undetermined
             # gyro's K1 estimate that wanders above 0 is taken as 0 for its regressors
             K[:, 0] = np.minimum(K[:, 0], 0.0)
         else:
-            sig = np.sqrt(np.diag(run.kf.P)[self.sl_K]).reshape(3, self.p) * STATE_SCALES["K"]
             K = np.where(sig[:, :1] < 0.1 * np.abs(K[:, :1]), K, 0.0)
         if not np.any(K):
             R = run.R_raw[start:stop]
             return R, R, zero
-        w2 = (2.0 * np.pi * FIR_PASS / dt) ** 2
-        sig = np.sqrt(np.diag(run.kf.P)[self.sl_K]).reshape(3, self.p) * STATE_SCALES["K"]
         if run.K_regressors is None or run.K_regressors.shape != K.shape or \
-                np.max(w2 * (K - run.K_regressors) ** 2 / sig) > REGRESSOR_LINEARISATION_TOL:
+                np.max(_band_w2(dt) * (K - run.K_regressors) ** 2 / sig) > REGRESSOR_LINEARISATION_TOL:
             run.K_regressors = K
         K = run.K_regressors
         c = run.R_cache  # (K_lin, first interval, R, R_eff) of a block computed ahead
@@ -658,7 +663,7 @@ class AugmentedEkf:
             run.K = run.K + x[self.sl_K].reshape(3, self.p)
             run.K_t.append(m.t)
             run.K_hist.append(run.K.copy())
-            run.K_sigma.append(np.sqrt(np.diag(kf.P)[self.sl_K]).reshape(3, self.p) * STATE_SCALES["K"])
+            run.K_sigma.append(self._k_sigma(kf.P))
         kf.x = np.zeros((self.n, 1))
         for lst in (run.idx, run.pos, run.v, run.C, run.P_nav, run.v_extra):
             lst.pop()
@@ -681,8 +686,7 @@ class AugmentedEkf:
         if since is None:
             a, skip = body_rate.weights(x), None
         else:
-            n_full = first + body_rate.HALF - int(round((since - imu.t[0]) / dt))
-            a, skip = body_rate.mean_rate_weights(n_full, x, dt), body_rate.HALF - n_full
+            a, skip = body_rate.mean_rate_since(first, x, int(round((since - imu.t[0]) / dt)), dt)
         sl = slice(first, first + len(a))
         if self.p:
             R, R_eff, K_lin = self._regressors(run, imu, sl.start, sl.stop)

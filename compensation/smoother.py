@@ -603,7 +603,7 @@ class BatchSmoother:
         """First interval of each measurement's rate-interpolation window, its taps and the
         window boundary whose remainder the noise variance leaves out (None): the rate at the
         time (:func:`body_rate.locate`, :func:`body_rate.weights`), or with ``since`` (IMU epoch
-        indices) the mean rate from that epoch to the time (:func:`body_rate.mean_rate_weights`,
+        indices) the mean rate from that epoch to the time (:func:`body_rate.mean_rate_since`,
         the epoch's own remainder being in the integrated attitude)."""
         loc = [body_rate.locate(float(tk), t0, dt, n) for tk in t]
         first = np.array([f for f, _ in loc], dtype=np.int64)
@@ -611,9 +611,7 @@ class BatchSmoother:
             taps = [body_rate.weights(x) for _, x in loc]
             skip = [None] * len(t)
         else:
-            n_full = [int(f + body_rate.HALF - e) for (f, _), e in zip(loc, since)]
-            taps = [body_rate.mean_rate_weights(nf, x, dt) for nf, (_, x) in zip(n_full, loc)]
-            skip = [body_rate.HALF - nf for nf in n_full]
+            taps, skip = zip(*(body_rate.mean_rate_since(f, x, e, dt) for (f, x), e in zip(loc, since)))
         return first, np.array(taps).reshape(len(t), 2 * body_rate.HALF + 1), skip
 
     def _initial_state(self, initial: NavState, M: int) -> _State:
