@@ -167,10 +167,8 @@ def predict_batch(kind: str, earth, z, lever_b, pos, v_n, C_nb, omega_b, a_n, ta
     if kind == "gnss_position":
         l_n = np.einsum("nij,nj->ni", C_t, lever_b)
         d_n = v_n * tau[:, None] + 0.5 * a_n * tau[:, None] ** 2 + l_n
-        if isinstance(earth, E.Wgs84):  # (pos moved by d_n) - z in NED metres at z, exact through ECEF
-            C_p, C_z = E.C_en(pos[:, 0], pos[:, 1]), E.C_en(z[:, 0], z[:, 1])
-            d_e = E.lla_to_ecef(pos) + np.einsum("nij,nj->ni", C_p, d_n) - E.lla_to_ecef(z)
-            dz = np.einsum("nji,nj->ni", C_z, d_e)
+        if isinstance(earth, E.Wgs84):
+            dz = aiding.offset_residual(pos, d_n, z)
         else:
             dz = pos + d_n - z
         H[:, :, 6:9] = I3

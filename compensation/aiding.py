@@ -128,14 +128,16 @@ def _attitude_at(C_nb: np.ndarray, omega_nb_b: np.ndarray, tau: float) -> np.nda
     return C_nb @ rotvec_to_dcm3(omega_nb_b * tau) if tau and np.any(omega_nb_b) else C_nb
 
 
-def _offset_residual(pos: np.ndarray, d_n: np.ndarray, z: np.ndarray) -> np.ndarray:
-    """``(pos moved by the NED vector d_n) - z`` in NED metres at ``z`` (lla, exact through ECEF:
-    ``C_en(z)^T (r_e(pos) + C_en(pos) d_n - r_e(z))``, :func:`ins_sim.earth.ned_to_lla` and
-    :func:`ins_sim.metrics.position_error_n` in one pass without the inverse ``ecef_to_lla``)."""
-    both = np.stack([pos, z])
+def offset_residual(pos: np.ndarray, d_n: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """``(pos moved by the NED vector d_n) - z`` in NED metres at ``z`` (lla on WGS-84; arrays
+    ``(..., 3)``), exact through ECEF: ``C_en(z)^T (r_e(pos) + C_en(pos) d_n - r_e(z))``,
+    :func:`ins_sim.earth.ned_to_lla` and :func:`ins_sim.metrics.position_error_n` in one pass
+    without the inverse ``ecef_to_lla``."""
+    both = np.stack([np.asarray(pos, dtype=float), np.asarray(z, dtype=float)])
     r_e = E.lla_to_ecef(both)
-    C = E.C_en(both[:, 0], both[:, 1])
-    return C[1].T @ (r_e[0] + C[0] @ d_n - r_e[1])
+    C = E.C_en(both[..., 0], both[..., 1])
+    d_e = r_e[0] + np.einsum("...ij,...j->...i", C[0], d_n) - r_e[1]
+    return np.einsum("...ji,...j->...i", C[1], d_e)
 
 
 def predict(m: Measurement, earth: E.EarthModel, pos: np.ndarray, v_n: np.ndarray, C_nb: np.ndarray,
@@ -152,7 +154,7 @@ def predict(m: Measurement, earth: E.EarthModel, pos: np.ndarray, v_n: np.ndarra
         l_n = C_t @ m.lever_arm_b
         d_n = v_n * tau + 0.5 * a_n * tau**2 + l_n
         if isinstance(earth, E.Wgs84):
-            dz = _offset_residual(pos, d_n, m.z)
+            dz = offset_residual(pos, d_n, m.z)
         else:
             dz = pos + d_n - m.z
         H[:, DR] = np.eye(3)
