@@ -136,8 +136,8 @@ def offset_residual(pos: np.ndarray, d_n: np.ndarray, z: np.ndarray) -> np.ndarr
     both = np.stack([np.asarray(pos, dtype=float), np.asarray(z, dtype=float)])
     r_e = E.lla_to_ecef(both)
     C = E.C_en(both[..., 0], both[..., 1])
-    d_e = r_e[0] + np.einsum("...ij,...j->...i", C[0], d_n) - r_e[1]
-    return np.einsum("...ji,...j->...i", C[1], d_e)
+    d_e = r_e[0] + (C[0] @ np.asarray(d_n, dtype=float)[..., None])[..., 0] - r_e[1]
+    return (np.swapaxes(C[1], -1, -2) @ d_e[..., None])[..., 0]
 
 
 def predict(m: Measurement, earth: E.EarthModel, pos: np.ndarray, v_n: np.ndarray, C_nb: np.ndarray,
