@@ -146,8 +146,8 @@ class EkfConfig:
     sigma_velocity0_m_per_s: float = 0.01
     sigma_position0_m: float = 0.1
     sigma_gyro_bias0_rad_per_s: float = 1e-7
-    sigma_accel_bias0_m_per_s2: float = 1e-3
-    sigma_gyro_matrix0: float = 1e-4
+    sigma_accel_bias0_m_per_s2: float | tuple[float, float, float] = 1e-3
+    sigma_gyro_matrix0: float | tuple = 1e-4
     sigma_K0_s2: float = 1e-6
     sigma_K0_cross_s2: float | None = None
     flexible_bending: tuple[float, float] | None = None
@@ -173,8 +173,11 @@ class EkfConfig:
                 and self.propagation_samples % n == 0):
             raise ValueError(f"EkfConfig.propagation_samples = {self.propagation_samples!r}: must be a positive "
                              f"multiple of {n} (samples per {self.coning} update)")
+        object.__setattr__(self, "sigma_accel_bias0_m_per_s2",
+                           per_axis_sigma("EkfConfig", "sigma_accel_bias0_m_per_s2", self.sigma_accel_bias0_m_per_s2))
+        gyro_matrix_sigma("EkfConfig", self.sigma_gyro_matrix0, ())
         for name in ("sigma_attitude0_rad", "sigma_velocity0_m_per_s", "sigma_position0_m", "sigma_gyro_bias0_rad_per_s",
-                     "sigma_accel_bias0_m_per_s2", "sigma_gyro_matrix0", "sigma_K0_s2"):
+                     "sigma_K0_s2"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0.0):
                 raise ValueError(f"EkfConfig.{name} = {v!r}: must be finite and > 0")
@@ -200,6 +203,27 @@ def _band_w2(dt: float) -> float:
     """``(2 pi f)^2`` at the top of the regressors' band, ``f = FIR_PASS / dt`` (rad/s)^2: where
     a K change moves the compensation kernel most within the band."""
     return (2.0 * np.pi * FIR_PASS / dt) ** 2
+
+
+def per_axis_sigma(owner: str, name: str, value) -> tuple[float, float, float]:
+    """A prior sigma given for all three body axes at once (a number) or per axis (three
+    numbers), each finite and > 0, as a tuple of three floats."""
+    v = np.asarray(value, dtype=float) if np.ndim(value) <= 1 else None
+    if v is None or v.shape not in ((), (3,)) or not np.all(np.isfinite(v) & (v > 0.0)):
+        raise ValueError(f"{owner}.{name} = {value!r}: must be a number or three numbers (body x, y, z), "
+                         f"each finite and > 0")
+    return tuple(float(x) for x in np.broadcast_to(v, (3,)))
+
+
+def gyro_matrix_sigma(owner: str, value, pairs) -> np.ndarray:
+    """Prior sigmas of the gyro error matrix entries ``pairs`` (``(i, j)`` each), from
+    ``sigma_gyro_matrix0``: one number for every entry or a 3x3 table, each finite and > 0."""
+    v = np.asarray(value, dtype=float) if np.ndim(value) <= 2 else None
+    if v is None or v.shape not in ((), (3, 3)) or not np.all(np.isfinite(v) & (v > 0.0)):
+        raise ValueError(f"{owner}.sigma_gyro_matrix0 = {value!r}: must be a number or a 3x3 table (rows: gyros "
+                         f"x, y, z; columns: body axes), each finite and > 0")
+    table = np.broadcast_to(v, (3, 3))
+    return np.array([table[i, j] for i, j in pairs])
 
 
 def check_flexible_bending(owner: str, bending) -> None:
@@ -371,8 +395,8 @@ class AugmentedEkf:
         c = self.config
         sig = np.concatenate([
             np.full(3, c.sigma_attitude0_rad), np.full(3, c.sigma_velocity0_m_per_s), np.full(3, c.sigma_position0_m),
-            np.full(3, c.sigma_gyro_bias0_rad_per_s), np.full(3, c.sigma_accel_bias0_m_per_s2),
-            np.full(len(self.m_pairs), c.sigma_gyro_matrix0), np.tile(k_prior_sigma(c.dynamic_error, c.sigma_K0_s2,
+            np.full(3, c.sigma_gyro_bias0_rad_per_s), np.asarray(c.sigma_accel_bias0_m_per_s2),
+            gyro_matrix_sigma("EkfConfig", c.sigma_gyro_matrix0, self.m_pairs), np.tile(k_prior_sigma(c.dynamic_error, c.sigma_K0_s2,
                                                                                    c.sigma_K0_cross_s2,
                                                                                    c.flexible_bending), 3),
         ]) / self.scales

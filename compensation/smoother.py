@@ -141,7 +141,7 @@ from . import aiding, body_rate
 from ._smoother_marginals import chain_marginals
 from ._smoother_factors import body_rates, imu_factors, imu_predict, measurement_factors, retract_position
 from ._smoother_preint import preintegrate
-from .ekf import GYRO_ERRORS, EkfConfig, check_flexible_bending, k_prior_sigma
+from .ekf import GYRO_ERRORS, EkfConfig, check_flexible_bending, gyro_matrix_sigma, k_prior_sigma, per_axis_sigma
 from .fixed_point import compensated_regressors
 from .regressors import FIR_HALF_LENGTH, measured_regressors, w1_noise_variance
 from .results import EstimationResult
@@ -164,7 +164,7 @@ _NOMINAL_AXES = ((( 1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
 class SmootherConfig:
     """Smoother design (SI units). ``dynamic_error``: ``None`` (no K) or a model kind; its
     identifiable set is estimated. ``gyro_errors``: the estimated entries of the gyro error
-    matrix, as :class:`compensation.ekf.EkfConfig` (prior ``sigma_gyro_matrix0`` each). Prior
+    matrix, as :class:`compensation.ekf.EkfConfig` (priors ``sigma_gyro_matrix0``). Prior
     sigmas mirror :class:`compensation.ekf.EkfConfig`, the K prior included
     (:func:`compensation.ekf.k_prior_sigma`: ``sigma_K0_cross_s2`` for the rigid model's K2, K3,
     ``flexible_bending`` for the flexible models' coefficients after K1)."""
@@ -177,8 +177,8 @@ class SmootherConfig:
     sigma_velocity0_m_per_s: float = 0.01
     sigma_position0_m: float = 0.1
     sigma_gyro_bias0_rad_per_s: float = 1e-7
-    sigma_accel_bias0_m_per_s2: float = 1e-3
-    sigma_gyro_matrix0: float = 1e-4
+    sigma_accel_bias0_m_per_s2: float | tuple[float, float, float] = 1e-3
+    sigma_gyro_matrix0: float | tuple = 1e-4
     sigma_K0_s2: float = 1e-6
     sigma_K0_cross_s2: float | None = None
     flexible_bending: tuple[float, float] | None = None
@@ -200,8 +200,11 @@ class SmootherConfig:
             raise ValueError(f"SmootherConfig.gyro_errors = {self.gyro_errors!r}: allowed {', '.join(GYRO_ERRORS)}")
         if not (np.isfinite(self.keyframe_interval_s) and 0.0 < self.keyframe_interval_s <= 10.0):
             raise ValueError(f"SmootherConfig.keyframe_interval_s = {self.keyframe_interval_s!r}: must be in (0, 10] s")
+        object.__setattr__(self, "sigma_accel_bias0_m_per_s2",
+                           per_axis_sigma("SmootherConfig", "sigma_accel_bias0_m_per_s2", self.sigma_accel_bias0_m_per_s2))
+        gyro_matrix_sigma("SmootherConfig", self.sigma_gyro_matrix0, ())
         for name in ("sigma_attitude0_rad", "sigma_velocity0_m_per_s", "sigma_position0_m", "sigma_gyro_bias0_rad_per_s",
-                     "sigma_accel_bias0_m_per_s2", "sigma_gyro_matrix0", "sigma_K0_s2", "arw_rad_per_sqrt_s",
+                     "sigma_K0_s2", "arw_rad_per_sqrt_s",
                      "vrw_m_per_s_per_sqrt_s", "gyro_bias_rw_rad_per_s_per_sqrt_s", "accel_bias_rw_m_per_s2_per_sqrt_s"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0.0):
@@ -540,10 +543,11 @@ class BatchSmoother:
         self._meas_starts = np.concatenate([[0], np.nonzero(np.diff(im_sorted))[0] + 1, [len(im_sorted)]]) \
             if len(im_sorted) else np.zeros(1, dtype=np.int64)
         self._unit = {n: gtsam.noiseModel.Unit.Create(n) for n in (15, self.n_s) if n}
-        self._sig_x0 = np.repeat([c.sigma_attitude0_rad, c.sigma_velocity0_m_per_s, c.sigma_position0_m,
-                                  c.sigma_gyro_bias0_rad_per_s, c.sigma_accel_bias0_m_per_s2], 3)
+        self._sig_x0 = np.concatenate([np.repeat([c.sigma_attitude0_rad, c.sigma_velocity0_m_per_s, c.sigma_position0_m,
+                                                  c.sigma_gyro_bias0_rad_per_s], 3), c.sigma_accel_bias0_m_per_s2])
         sig_k = np.tile(k_prior_sigma(self.kind, c.sigma_K0_s2, c.sigma_K0_cross_s2, c.flexible_bending), (3, 1))
-        self._sig_s0 = np.concatenate([np.full(self.n_m, c.sigma_gyro_matrix0), np.hstack([sig_k, sig_edge]).ravel()])
+        self._sig_s0 = np.concatenate([gyro_matrix_sigma("SmootherConfig", c.sigma_gyro_matrix0, self.m_pairs),
+                                       np.hstack([sig_k, sig_edge]).ravel()])
         self._init = initial
         self._S_cov = None
         ordering = gtsam.Ordering()

@@ -204,6 +204,20 @@ def test_compensator_inverts_the_sensor_model():
     assert np.allclose(dth, true, atol=1e-17) and np.allclose(dv, dv_true, atol=1e-16)
 
 
+def test_per_axis_priors_reach_the_initial_covariance():
+    """Accelerometer-bias priors per body axis and gyro-matrix priors per entry (a 3x3 table,
+    row: gyro) land on their states; one number still means every axis or entry."""
+    table = ((1e-6, 2e-5, 3e-5), (4e-5, 5e-6, 6e-5), (7e-5, 8e-5, 9e-6))
+    ekf = AugmentedEkf(EkfConfig(gyro_errors="full", sigma_accel_bias0_m_per_s2=(1e-4, 2e-4, 5e-4),
+                                 sigma_gyro_matrix0=table), E.WGS84)
+    sig = np.sqrt(np.diag(ekf._initial_covariance())) * ekf.scales
+    assert np.allclose(sig[ekf.sl_ba], [1e-4, 2e-4, 5e-4], rtol=1e-12)
+    assert np.allclose(sig[ekf.sl_M], [table[i][j] for i, j in ekf.m_pairs], rtol=1e-12)
+    flat = AugmentedEkf(EkfConfig(gyro_errors="full", sigma_accel_bias0_m_per_s2=3e-4, sigma_gyro_matrix0=2e-5), E.WGS84)
+    sig = np.sqrt(np.diag(flat._initial_covariance())) * flat.scales
+    assert np.allclose(sig[flat.sl_ba], 3e-4, rtol=1e-12) and np.allclose(sig[flat.sl_M], 2e-5, rtol=1e-12)
+
+
 def test_bad_inputs_and_divergence_are_reported():
     imu, ms, _, cfg = lab_record(1, 3.0)
     init = NavState(0.0, imu.pos[0], imu.v_n[0], imu.C_nb[0])
@@ -221,6 +235,10 @@ def test_bad_inputs_and_divergence_are_reported():
         EkfConfig(quantization_memory_s=0.0)
     with pytest.raises(ValueError, match="flexible_bending"):
         EkfConfig(flexible_bending=(1e-8, -1e-5))
+    with pytest.raises(ValueError, match=r"sigma_accel_bias0_m_per_s2 = \(1e-05, 0.0, 1e-05\): must be a number or three"):
+        EkfConfig(sigma_accel_bias0_m_per_s2=(1e-5, 0.0, 1e-5))
+    with pytest.raises(ValueError, match="sigma_gyro_matrix0 = .*3x3 table"):
+        EkfConfig(sigma_gyro_matrix0=(1e-5, 2e-5, 3e-5))
     # an attitude reference that is off by 10 degrees: every update is gated out, then the run stops
     bad = [aiding.Measurement("attitude", m.t, m.z @ np.array([[1, 0, 0], [0, np.cos(0.17), -np.sin(0.17)],
                                                                  [0, np.sin(0.17), np.cos(0.17)]]), m.R)

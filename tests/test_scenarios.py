@@ -146,3 +146,20 @@ factor = 100.0
         imu, err = simulate(sc)
         assert imu.n_intervals == 400 + MARGIN_INTERVALS and len(err) == 2400
         np.testing.assert_array_equal(err[: imu.n_intervals], (imu.dtheta - imu.dtheta_true) / imu.dt)
+
+
+def test_unit_draw_changes_only_the_per_unit_constants_and_round_trips():
+    """``Scenario.with_unit_draw``: another unit of the preset (scale factors and misalignments
+    drawn), the scenario's other overrides kept, rebuilt identically from its dict."""
+    from ins_sim.sensors.config import UNIT_CONSTANTS
+
+    sc = S.load_scenario("sculling-lever-arm")
+    unit = sc.with_unit_draw(np.random.default_rng(3))
+    nominal, drawn = sc.sensor_config(), unit.sensor_config()
+    assert drawn.nav_rate_hz == nominal.nav_rate_hz == 400.0
+    assert drawn.accels[2].scale_factor_error_ppm != nominal.accels[2].scale_factor_error_ppm
+    for a, b in zip(nominal.gyros + nominal.accels, drawn.gyros + drawn.accels):
+        assert {k: v for k, v in vars(a).items() if k not in UNIT_CONSTANTS} == \
+               {k: v for k, v in vars(b).items() if k not in UNIT_CONSTANTS}
+    assert S.scenario_from_dict(unit.to_dict()).sensor_config() == drawn
+    assert unit.with_seed(5).sensor_config() == drawn

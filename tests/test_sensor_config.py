@@ -4,13 +4,16 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numpy as np
 import pytest
 
 from ins_sim.sensors.config import (
+    UNIT_CONSTANTS,
     GyroConfig,
     TriadConfig,
     available_presets,
     load_sensor_config,
+    unit_draw,
 )
 
 
@@ -38,6 +41,29 @@ def test_overrides_dotted_and_nested(tmp_path):
     mine = load_sensor_config(p)
     assert mine.name == "mine" and mine.gyros[0].natural_frequency_hz == 400.0
     assert mine.gyros[1] == GyroConfig()  # defaults elsewhere
+
+
+def test_unit_draw_samples_the_population_of_the_preset():
+    """Other units of a preset: each per-unit constant drawn N(0, |preset value|), the rest of
+    the configuration untouched, reproducible from the generator; over 4000 units the mean and
+    spread of each constant match (5 standard errors), a zero constant stays zero."""
+    nav = load_sensor_config("navigation-grade")
+    a = unit_draw(nav, np.random.default_rng(4))
+    assert a == unit_draw(nav, np.random.default_rng(4)) and a != unit_draw(nav, np.random.default_rng(5))
+    unit = load_sensor_config("navigation-grade", a)
+    for nominal, drawn in zip(nav.gyros + nav.accels, unit.gyros + unit.accels):
+        assert dataclasses.replace(drawn, **{k: getattr(nominal, k) for k in UNIT_CONSTANTS}) == nominal
+    assert unit.accels[2].scale_factor_error_ppm == a["accel.z.scale_factor_error_ppm"] != 50.0
+    n = 4000
+    rng = np.random.default_rng(6)
+    draws = [unit_draw(nav, rng) for _ in range(n)]
+    for key, nominal in (("accel.z.scale_factor_error_ppm", [50.0]), ("gyro.x.scale_factor_error_ppm", [2.0]),
+                         ("gyro.x.axis_misalignment_arcsec", [3.0, -5.0, 4.0]),
+                         ("accel.x.axis_misalignment_arcsec", [0.0, 4.0, -3.0])):
+        x = np.array([np.atleast_1d(d[key]) for d in draws])
+        sigma = np.abs(nominal)
+        assert np.all(np.abs(x.mean(axis=0)) <= 5.0 * sigma / np.sqrt(n)), (key, x.mean(axis=0))
+        assert np.all(np.abs(x.std(axis=0) - sigma) <= 5.0 * sigma / np.sqrt(2.0 * n)), (key, x.std(axis=0))
 
 
 def test_frozen():

@@ -443,6 +443,11 @@ def test_config_validation():
         SmootherConfig(gyro_errors="diagonal")
     with pytest.raises(ValueError, match="sigma_gyro_matrix0"):
         SmootherConfig(sigma_gyro_matrix0=0.0)
+    with pytest.raises(ValueError, match="sigma_gyro_matrix0 = .*3x3 table"):
+        SmootherConfig(sigma_gyro_matrix0=((1e-5, 1e-5), (1e-5, 1e-5)))
+    with pytest.raises(ValueError, match="sigma_accel_bias0_m_per_s2 = .*three numbers"):
+        SmootherConfig(sigma_accel_bias0_m_per_s2=(1e-4, 1e-4))
+    assert SmootherConfig(sigma_accel_bias0_m_per_s2=2e-4).sigma_accel_bias0_m_per_s2 == (2e-4, 2e-4, 2e-4)
 
 
 # ----------------------------------------------------------------------------- statistics over seeds
@@ -585,11 +590,13 @@ SCENARIO_SEEDS = list(range(10)) if FULL else [0, 1]
 
 
 @functools.lru_cache(maxsize=None)
-def _scenario_cases(name):
+def _scenario_cases(name, unit_population=False):
     """The calibration windows of ``name`` as the runner's stages make them
     (``ins_sim.experiment.runner``: ``simulate``, ``simulate_aiding``, the window with its
     margin, the true initial state), the scenario seed replaced per run: ``[(sc, cal, meas,
-    initial, earth)]``; reduced: ``[quick]`` windows at the scenario's own nav rate."""
+    initial, earth)]``; reduced: ``[quick]`` windows at the scenario's own nav rate.
+    ``unit_population``: each seed simulates another unit of the preset
+    (``Scenario.with_unit_draw``), the estimators tuned from the nominal scenario ``sc``."""
     from dataclasses import replace
 
     from ins_sim.experiment import runner
@@ -601,7 +608,8 @@ def _scenario_cases(name):
         sc = load_scenario(name, quick=not FULL).with_seed(100 + seed)
         sc = replace(sc, nav_rate_hz=base.nav_rate_hz)
         traj = runner.trajectory_of(sc)
-        imu, _ = runner.simulate(sc, False, traj)
+        unit = sc.with_unit_draw(np.random.default_rng([seed, 11])) if unit_population else sc
+        imu, _ = runner.simulate(unit, False, traj)
         meas = runner.simulate_aiding(sc, traj, traj.earth)
         k0, k1 = (runner.index_of(imu, t) for t in (sc.calibration_start_s, sc.calibration_end_s))
         cal = imu.slice(k0, min(imu.n_intervals, k1 + runner.MARGIN_INTERVALS))
@@ -615,7 +623,7 @@ _SHARED_EKF_KEYS = ("gyro_errors", "sigma_gyro_matrix0")
 
 
 @functools.lru_cache(maxsize=None)
-def _scenario_runs(name, estimator="smoother"):
+def _scenario_runs(name, estimator="smoother", unit_population=False):
     """``estimator`` as the runner runs it (:data:`ins_sim.experiment.runner.ESTIMATORS`: tuning,
     measured regressors with the fixed-point pass) on :func:`_scenario_cases`; the smoother
     with the scenario's ``[ekf]`` gyro error model (:data:`_SHARED_EKF_KEYS`)."""
@@ -624,7 +632,7 @@ def _scenario_runs(name, estimator="smoother"):
     from ins_sim.experiment import runner
 
     out = []
-    for sc, *rest in _scenario_cases(name):
+    for sc, *rest in _scenario_cases(name, unit_population):
         if estimator == "smoother":
             shared = {k: v for k, v in sc.ekf_options.items() if k in _SHARED_EKF_KEYS}
             sc = replace(sc, smoother_options=MappingProxyType({**shared, **sc.smoother_options}))
@@ -656,21 +664,25 @@ _LAB_OPEN = pytest.mark.xfail(strict=True, reason="open (issue 5): chi2/dof 0.85
                               "is tested in test_lab_calibration_spread_matches_sigma")
 
 
-_SCULLING_FULL_OPEN = pytest.mark.xfail(FULL, strict=True, reason="open (issue 5): full size (10 seeds, 60 s) all pairs "
-                                        "within 2 sigma, but K1x is off by +1.2 to +2.5e-7 s^2 (0.7-1.4%, z 0.8-1.75) on "
-                                        "every seed, the EKF by as much (median 2.1e-7, the smoother 1.75e-7), so its "
-                                        "spread is 0.29 of sigma (a common bias, not noise)")
+_SCULLING_ONE_UNIT = pytest.mark.xfail(FULL, strict=True, reason="one unit, not a population: full size (10 seeds, "
+                                       "60 s) all pairs within 2 sigma, but K1x is off by +1.2 to +2.5e-7 s^2 (0.7-1.4%, "
+                                       "z 0.8-1.75) on every seed, the EKF by as much, so its spread is 0.29 of sigma: the "
+                                       "unit's fixed 50 ppm accelerometer z scale factor is 49 ug of z bias under gravity, "
+                                       "which a K1x error's rectified vertical force mimics; with the unit drawn per seed "
+                                       "(the unit-population case) the truth is a draw from the prior")
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", [pytest.param("lab-calibration", marks=_LAB_OPEN),
-                                  pytest.param("sculling-lever-arm-amplified", marks=_SCULLING_FULL_OPEN)])
-def test_scenario_K_within_2_sigma_over_seeds(name):
+@pytest.mark.parametrize("name, unit_population", [
+    pytest.param("lab-calibration", False, marks=_LAB_OPEN),
+    pytest.param("sculling-lever-arm-amplified", False, marks=_SCULLING_ONE_UNIT),
+    pytest.param("sculling-lever-arm-amplified", True, id="sculling-lever-arm-amplified-unit-population")])
+def test_scenario_K_within_2_sigma_over_seeds(name, unit_population):
     """Issue-5 acceptance on the shipped scenarios, estimated regressors: K within 2 sigma for
     >= 90% of the coefficient-seed pairs; with >= 10 seeds (INS_SIM_FULL=1) the spread of the
     data-determined coefficients across seeds within 30% of the reported sigma; chi2/dof and
     the post-fit NIS per kind consistent with the model."""
-    runs = _scenario_runs(name)
+    runs = _scenario_runs(name, "smoother", unit_population)
     z, ratio = _seed_statistics(runs)
     assert np.mean(np.abs(z) < 2.0) >= 0.9, z
     chi2, dof = sum(r.chi2 for r in runs), sum(r.dof for r in runs)

@@ -173,26 +173,49 @@ def simulate_aiding(sc: Scenario, traj, earth: EarthModel) -> list:
 
 
 # ---------------------------------------------------------------------------- estimators
-def _accel_bias_like_ug(a) -> float:
-    """1-sigma of what an accelerometer's estimated bias has to absorb, ug: the turn-on draw,
-    the bias instability, and, under gravity, its scale-factor error and axis misalignment
-    (``eps g``, ``delta g``: the estimators have no states for them; on the sculling scenario
-    a 50 ppm z scale factor left out of the prior pushed 50 ug of vertical error into K1x,
-    -0.9%, 3 sigma)."""
-    mis_rad = max(abs(v) for v in a.axis_misalignment_arcsec) * ARCSEC
-    return math.sqrt(a.bias_repeatability_ug**2 + a.bias_instability_ug**2 + a.scale_factor_error_ppm**2
-                     + (mis_rad * 1e6) ** 2)
+def _accel_bias_like_ug(a, axis: int) -> float:
+    """1-sigma of what the estimated bias of the accelerometer on body axis ``axis`` has to
+    absorb, ug: the turn-on draw, the bias instability and, under gravity along body z (the
+    records start level), the part of ``g`` its scale-factor error and axis misalignment put
+    on it: ``eps (e . z) + ((m x e) . z)`` for its axis ``e`` and misalignment rotation ``m``
+    (the estimators have no states for them): the scale factor for z, the misalignment about
+    y for x and about x for y. On the sculling scenario a 50 ppm z scale factor left out of the
+    prior pushed 50 ug of vertical error into K1x (-0.9%, 3 sigma); taken into every axis's
+    prior, the 50 ppm made field-isolator's roll and pitch sigmas too large."""
+    e = np.eye(3)[axis]
+    m = np.asarray(a.axis_misalignment_arcsec) * ARCSEC
+    along_g = a.scale_factor_error_ppm * e[2] + 1e6 * np.cross(m, e)[2]
+    return math.sqrt(a.bias_repeatability_ug**2 + a.bias_instability_ug**2 + along_g**2)
+
+
+def _gyro_matrix_magnitude(gyros) -> tuple:
+    """3x3 magnitudes of the gyro error matrix ``M`` of the configured unit (row: gyro, column:
+    body axis; ``omega_out_i = omega_i + sum_j M_ij omega_j``): ``|eps_i|`` on the diagonal and
+    ``|(m_i x e_i)_j|`` off it (gyro ``i``'s axis ``e_i`` turned by its misalignment rotation
+    ``m_i``), at least 0.1 ppm each."""
+    rows = []
+    for i, g in enumerate(gyros):
+        e = np.eye(3)[i]
+        row = np.abs(np.cross(np.asarray(g.axis_misalignment_arcsec) * ARCSEC, e))
+        row[i] = abs(g.scale_factor_error_ppm) * 1e-6
+        rows.append(tuple(float(x) for x in np.maximum(row, 1e-7)))
+    return tuple(rows)
 
 
 def tuning(sc: Scenario, imu: ImuData) -> dict:
     """Estimator design from the sensor specification: noise densities, quantum, priors
     (the configured 1-sigma spreads of the turn-on draws, so that the estimators' covariance
     predicts the spread of their estimates over seeds; fixed per-unit errors such as the
-    scale factors: their largest magnitude; accelerometer biases: :func:`_accel_bias_like_ug`).
+    scale factors and misalignments: their magnitudes, :func:`_gyro_matrix_magnitude`;
+    accelerometer biases: :func:`_accel_bias_like_ug` per axis).
     K, prior mean 0: K1 sigma 3 x the largest nominal
     ``1/omega_n^2`` of the triad's flexures (PHYSICS.md §2.1; times the scenario's
     amplification), the rigid cross terms K2, K3 (``~ theta K1``, dither-axis misalignment
-    ``theta`` ~20") 1e-3 of that. EKF propagation steps of ``EKF_STEP_SAMPLES`` rounded up
+    ``theta`` ~20") 1e-3 of that. Accelerometer bias random walk: the short-term density of
+    the first-order Gauss-Markov bias instability, ``sigma sqrt(2 / tau)`` (left at the
+    estimators' near-constant default, the 5 ug / 600 s instability of the navigation-grade
+    preset made field-isolator's vertical velocity errors 3.5 times their reported sigma over its
+    30 min). EKF propagation steps of ``EKF_STEP_SAMPLES`` rounded up
     to whole coning groups. The flexible models' further coefficients scaled by the largest
     bending compliance and lag of the triad (:func:`compensation.ekf.k_prior_sigma`). Shared by
     the EKF and the smoother so both see the same priors; each takes the keys it knows."""
@@ -201,7 +224,6 @@ def tuning(sc: Scenario, imu: ImuData) -> dict:
     a = max(cfg.accels, key=lambda x: x.vrw_m_per_s_per_sqrt_h)
     kind = imu.metadata.get("dynamic_error_model", "none")
     sigma_k1 = 3.0 * sc.amplification * max(1.0 / (2.0 * math.pi * x.natural_frequency_hz) ** 2 for x in cfg.gyros)
-    sf = max(max(abs(x.scale_factor_error_ppm) for x in cfg.gyros), 1.0) * 1e-6
     f_b = [(x.bending_natural_frequency_o_hz, x.bending_damping_ratio_o) for x in cfg.gyros] + \
           [(x.bending_natural_frequency_s_hz, x.bending_damping_ratio_s) for x in cfg.gyros]
     bending = (max(1.0 / (2.0 * math.pi * f) ** 2 for f, _ in f_b), max(2.0 * xi / (2.0 * math.pi * f) for f, xi in f_b))
@@ -214,8 +236,10 @@ def tuning(sc: Scenario, imu: ImuData) -> dict:
         vrw_m_per_s_per_sqrt_s=max(a.vrw_m_per_s_per_sqrt_h * M_PER_S_PER_SQRT_H, 1e-6),
         gyro_quantum_rad=max(x.scale_factor_arcsec_per_pulse for x in cfg.gyros) * ARCSEC,
         sigma_gyro_bias0_rad_per_s=max(max(x.bias_repeatability_deg_per_h for x in cfg.gyros), 1e-4) * DEG_PER_H,
-        sigma_accel_bias0_m_per_s2=max(max(_accel_bias_like_ug(x) for x in cfg.accels), 1.0) * UG,
-        sigma_gyro_matrix0=sf,
+        sigma_accel_bias0_m_per_s2=tuple(max(_accel_bias_like_ug(x, i), 1.0) * UG for i, x in enumerate(cfg.accels)),
+        accel_bias_rw_m_per_s2_per_sqrt_s=max(max(x.bias_instability_ug * UG * math.sqrt(2.0 / x.bias_correlation_time_s)
+                                                  for x in cfg.accels), 1e-7),
+        sigma_gyro_matrix0=_gyro_matrix_magnitude(cfg.gyros),
         sigma_K0_s2=sigma_k1,
         sigma_K0_cross_s2=1e-3 * sigma_k1,
         flexible_bending=bending,

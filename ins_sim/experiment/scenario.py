@@ -165,6 +165,15 @@ class Scenario:
         except ValueError as exc:
             raise ScenarioError(f"{self.source}: [sensors]: {exc}") from None
 
+    def with_unit_draw(self, rng) -> "Scenario":
+        """This scenario with another unit of its sensor preset's population
+        (:func:`ins_sim.sensors.config.unit_draw`); the estimators should still be tuned from
+        the nominal scenario, whose specification they know."""
+        from ins_sim.sensors.config import unit_draw
+
+        return replace(self, sensor_overrides=MappingProxyType({**dict(self.sensor_overrides),
+                                                                **unit_draw(self.sensor_config(), rng)}))
+
     def with_seed(self, seed: int) -> "Scenario":
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ScenarioError(f"seed = {seed!r}: must be an integer >= 0")

@@ -394,6 +394,30 @@ def available_presets() -> list[str]:
     return sorted(p.stem for p in Path(str(resources.files("ins_sim") / "presets")).glob("*.toml"))
 
 
+#: Per-unit constants of a preset: the values of one unit; :func:`unit_draw` draws other units.
+UNIT_CONSTANTS = ("scale_factor_error_ppm", "axis_misalignment_arcsec")
+
+
+def unit_draw(cfg: TriadConfig, rng) -> dict[str, Any]:
+    """Dotted overrides (for :func:`load_sensor_config`) that make ``cfg`` another unit of its
+    population: each per-unit constant of each gyro and accelerometer (:data:`UNIT_CONSTANTS`)
+    replaced by a normal draw of zero mean with the magnitude of ``cfg``'s value as its sigma,
+    the spread the estimators' priors give these constants (``runner.tuning``). A Monte Carlo
+    over seeds of a single unit samples noise and turn-on draws only, so a constant the data
+    cannot separate from a state (an accelerometer scale factor under gravity looks like a
+    bias) is the same deterministic offset in every seed; over units the truth is a draw from
+    the priors, as a NEES test assumes (Bar-Shalom, Li & Kirubarajan 2001, §5.4).
+    ``rng``: a ``numpy.random.Generator``; draws in the order gyro x, y, z, accel x, y, z."""
+    out: dict[str, Any] = {}
+    for kind, sensors in (("gyro", cfg.gyros), ("accel", cfg.accels)):
+        for ax, c in zip(AXES, sensors):
+            for name in UNIT_CONSTANTS:
+                v = getattr(c, name)
+                draw = [float(rng.normal(0.0, abs(x))) for x in (v if isinstance(v, tuple) else (v,))]
+                out[f"{kind}.{ax}.{name}"] = draw if isinstance(v, tuple) else draw[0]
+    return out
+
+
 def load_sensor_config(name_or_path: str | Path, overrides: Mapping[str, Any] | None = None) -> TriadConfig:
     """Load a preset by name (``"navigation-grade"``) or a TOML file by path, apply
     ``overrides`` (nested dict or dotted keys such as ``{"gyro.arw_deg_per_sqrt_h": 0.0}``;

@@ -1,0 +1,162 @@
+"""EKF consistency over Monte Carlo seeds on a shipped scenario (issue 4 acceptance).
+
+Run by ``benchmarks/ekf_consistency.py`` (the full counts) and by ``tests/test_consistency.py``
+(reduced in CI). Each seed runs the scenario's own sensors, aiding and EKF
+(:mod:`ins_sim.experiment.runner` stages 1-3) on its calibration window, from the true initial
+state perturbed by a draw from the filter's prior (:func:`perturbed_initial`). Following
+Bar-Shalom, Li & Kirubarajan (2001, §5.4), at every filter epoch the attitude NEES is averaged
+over the N seeds and compared with the two-sided 95% band of ``chi2(3N)/N``; the same for the
+NIS of each aiding kind at every measurement index; the summary gives the mean over epochs and
+the fraction of epochs inside the band (about 95% when the filter is consistent). K: NEES of the
+*determined* coefficients (posterior sigma below a tenth of its prior's: the data, not the
+prior, set them; the true coefficients are not draws from the prior, so undetermined ones carry
+no test) against the band of the mean of N ``chi2(d)``; and per coefficient the mean and spread
+of ``(K_hat - K_true)/sigma`` over seeds (0 and 1 when consistent) and the relative error.
+
+By default every seed simulates the same unit (the preset's per-unit constants: scale factors,
+axis misalignments) and draws only noise and turn-on errors. ``unit_population`` draws the unit
+per seed as well (:meth:`Scenario.with_unit_draw`, seeded ``[seed, 11]``), the EKF still tuned
+from the nominal scenario: the test the NEES statistics assume, where the truth is a draw from
+the filter's prior. Where a per-unit constant is confounded with a state (sculling: the
+accelerometer z scale factor under gravity looks like a z bias, and a K1x error rectifies into a
+vertical specific force), the single unit puts the same offset into every seed, and the
+fixed-unit statistics measure that conditional bias.
+"""
+from __future__ import annotations
+
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+from scipy.stats import chi2
+
+
+def perturbed_initial(true, cfg, earth, rng: np.random.Generator):
+    """The filter's initial state: the true one with attitude, velocity and position errors drawn
+    from its prior (``x_0 ~ N(x_hat_0, P_0)``: a NEES test needs the truth to be a draw from
+    the filter's prior; started from the true state, an unobservable heading keeps its prior
+    sigma against a zero error and the attitude NEES reads 0.5 on a consistent filter)."""
+    from ins_sim import earth as E
+    from ins_sim.rotations import rotvec_to_dcm
+    from ins_sim.strapdown import NavState
+
+    phi = rng.normal(0.0, cfg.sigma_attitude0_rad, 3)
+    dv = rng.normal(0.0, cfg.sigma_velocity0_m_per_s, 3)
+    dr = rng.normal(0.0, cfg.sigma_position0_m, 3)
+    pos = E.ned_to_lla(dr, true.pos) if isinstance(earth, E.Wgs84) else true.pos + dr
+    return NavState(true.t, pos, true.v_n + dv, rotvec_to_dcm(-phi) @ true.C_nb)
+
+
+def run_seed(args: tuple[str, bool, int, bool]) -> dict:
+    """The EKF stage of one seed: per-epoch attitude NEES, per-kind NIS and K statistics."""
+    from ins_sim.experiment import runner as rn
+    from ins_sim.experiment.scenario import load_scenario
+
+    name, quick, seed, unit_population = args
+    sc = load_scenario(name, quick=quick).with_seed(seed)
+    unit = sc.with_unit_draw(np.random.default_rng([seed, 11])) if unit_population else sc
+    traj = rn.trajectory_of(sc)
+    imu, _ = rn.simulate(unit, False, traj)
+    ms = rn.simulate_aiding(sc, traj, traj.earth)
+    k0, k1 = rn.index_of(imu, sc.calibration_start_s), rn.index_of(imu, sc.calibration_end_s)
+    cal = imu.slice(k0, min(imu.n_intervals, k1 + rn.MARGIN_INTERVALS))
+    cfg = rn.ekf_config(sc, cal)
+    from compensation.ekf import FilterDivergence
+
+    t0 = time.perf_counter()
+    try:
+        initial = perturbed_initial(rn.true_state(imu, k0), cfg, traj.earth, np.random.default_rng([seed, 7]))
+        res = rn.run_ekf(sc, cal, ms, initial, traj.earth)
+    except FilterDivergence as exc:  # reported, the other seeds go on
+        return {"seed": seed, "failed": str(exc)}
+    wall = time.perf_counter() - t0
+    from compensation.ekf import k_prior_sigma
+
+    return {"seed": seed, "wall_s": wall, "n_samples": cal.n_intervals,
+            "sigma_K0": np.tile(k_prior_sigma(cfg.dynamic_error, cfg.sigma_K0_s2, cfg.sigma_K0_cross_s2), 3).tolist(),
+            "nees_attitude": np.asarray(res.nees_attitude, dtype=float).tolist(),
+            "nis": {k: np.asarray(v, dtype=float).tolist() for k, v in res.nis.items() if len(v)},
+            "K_hat": res.K_hat.tolist(), "K_true": res.K_true.tolist(), "K_cov": res.K_cov.tolist(),
+            "K_names": list(res.state_names[-res.K_hat.size:]) if res.K_hat.size else [],
+            "rejected": sum(np.isfinite(r[2]) for r in res.rejected)}  # gated (NaN: outside the usable record)
+
+
+def band(dof: int, n: int, p: float = 0.95) -> tuple[float, float]:
+    lo, hi = chi2.ppf([(1 - p) / 2, (1 + p) / 2], dof * n)
+    return float(lo / n), float(hi / n)
+
+
+def epoch_test(series: list[list[float]], dof: int) -> dict:
+    """Average over seeds at each epoch (truncated to the shortest run), against the band."""
+    m = min(len(s) for s in series)
+    a = np.array([s[:m] for s in series])
+    ok = np.isfinite(a).all(axis=0)
+    avg = a[:, ok].mean(axis=0)
+    lo, hi = band(dof, len(series))
+    return {"epochs": int(avg.size), "mean": float(avg.mean()), "band": [lo, hi],
+            "fraction_in_band": float(np.mean((avg >= lo) & (avg <= hi)))}
+
+
+def summarise(all_runs: list[dict]) -> dict:
+    failed = [{"seed": r["seed"], "message": r["failed"]} for r in all_runs if "failed" in r]
+    runs = [r for r in all_runs if "failed" not in r]
+    n = len(runs)
+    out = {"seeds": n, "failed": failed, "wall_s_mean": float(np.mean([r["wall_s"] for r in runs])),
+           "samples_per_s": float(np.sum([r["n_samples"] for r in runs]) / np.sum([r["wall_s"] for r in runs])),
+           "rejected_total": int(sum(r["rejected"] for r in runs)),
+           "nees_attitude": epoch_test([r["nees_attitude"] for r in runs], 3),
+           "nis": {k: epoch_test([r["nis"][k] for r in runs], 3) for k in runs[0]["nis"]}}
+    K_hat = np.array([np.ravel(r["K_hat"]) for r in runs])
+    K_true = np.array([np.ravel(r["K_true"]) for r in runs])
+    cov = np.array([r["K_cov"] for r in runs])
+    sig = np.sqrt(np.einsum("nii->ni", cov))
+    if K_hat.size:
+        det = np.all(sig < 0.1 * np.array(runs[0]["sigma_K0"]), axis=0)  # determined in every seed
+        idx = np.nonzero(det)[0]
+        nees = [float(e @ np.linalg.solve(c[np.ix_(idx, idx)], e)) for e, c in zip((K_hat - K_true)[:, idx], cov)]
+        z = (K_hat - K_true) / sig
+        rel = (K_hat - K_true) / np.where(K_true != 0, np.abs(K_true), np.nan)
+        out["K"] = {
+            "determined": [runs[0]["K_names"][i] for i in idx],
+            "nees_determined_mean": float(np.mean(nees)) if idx.size else float("nan"),
+            "nees_band": list(band(int(idx.size), n)) if idx.size else [],
+            "per_coefficient": [
+                {"name": runs[0]["K_names"][i], "determined": bool(det[i]), "z_mean": float(z[:, i].mean()),
+                 "z_std": float(z[:, i].std(ddof=1)) if n > 1 else float("nan"),
+                 "rel_err_median": float(np.median(rel[:, i])), "rel_err_max_abs": float(np.max(np.abs(rel[:, i]))),
+                 "sigma_over_K": float(np.median(sig[:, i] / np.abs(K_true[:, i])))} for i in range(K_hat.shape[1])],
+            "fraction_within_3sigma": float(np.mean(np.abs(z[:, idx]) < 3.0)) if idx.size else float("nan"),
+        }
+    return out
+
+
+def report(name: str, s: dict) -> str:
+    lines = [f"{name}: FAILED seed {f['seed']}: {f['message']}" for f in s["failed"]]
+    lines += [f"{name}: {s['seeds']} seeds, EKF {s['wall_s_mean']:.1f} s per seed "
+             f"({s['samples_per_s'] / 1e3:.0f} k IMU samples/s), {s['rejected_total']} measurements gated in all"]
+    a = s["nees_attitude"]
+    lines.append(f"  attitude NEES (seed average per epoch): mean {a['mean']:.2f}, 95% band "
+                 f"[{a['band'][0]:.2f}, {a['band'][1]:.2f}], {100 * a['fraction_in_band']:.0f}% of {a['epochs']} epochs inside")
+    for k, v in s["nis"].items():
+        lines.append(f"  NIS {k}: mean {v['mean']:.2f}, band [{v['band'][0]:.2f}, {v['band'][1]:.2f}], "
+                     f"{100 * v['fraction_in_band']:.0f}% of {v['epochs']} epochs inside")
+    if "K" in s:
+        k = s["K"]
+        lines.append(f"  K determined in every seed: {', '.join(k['determined']) or 'none'}; NEES mean "
+                     f"{k['nees_determined_mean']:.2f}, band {np.round(k['nees_band'], 2).tolist()}; "
+                     f"{100 * k['fraction_within_3sigma']:.0f}% of pairs within 3 sigma")
+        lines.append("  coefficient   z mean  z std  rel err median  rel err max  sigma/|K|")
+        for c in k["per_coefficient"]:
+            if c["determined"]:
+                lines.append(f"  {c['name']:<12} {c['z_mean']:7.2f} {c['z_std']:6.2f} {100 * c['rel_err_median']:13.2f}% "
+                             f"{100 * c['rel_err_max_abs']:10.2f}% {100 * c['sigma_over_K']:8.2f}%")
+    return "\n".join(lines)
+
+
+def run(name: str, seeds, quick: bool = False, unit_population: bool = False, jobs: int = 1) -> dict:
+    """:func:`summarise` of :func:`run_seed` over ``seeds`` (``jobs`` worker processes)."""
+    args = [(name, quick, int(s), unit_population) for s in seeds]
+    if jobs <= 1:
+        return summarise([run_seed(a) for a in args])
+    with ProcessPoolExecutor(jobs) as ex:
+        return summarise(list(ex.map(run_seed, args)))
