@@ -1,8 +1,9 @@
 """EKF consistency over seeds on the shipped scenarios (issue 4 acceptance), with the statistics
 of :mod:`ins_sim.experiment.consistency`: per-epoch attitude NEES and per-kind NIS averaged over
 seeds against the chi-square band of that average, NEES of the determined K. Reduced in CI
-(``lab-calibration``'s quick window, 4 seeds); ``INS_SIM_FULL=1``: 30 seeds, full windows (the
-GNSS-aided ``field-isolator`` runs in ``benchmarks/ekf_consistency.py``: 30 seeds of 30 min)."""
+(4 seeds: ``lab-calibration``'s quick window, the first 300 s of ``field-isolator``);
+``INS_SIM_FULL=1``: 30 seeds, full windows (``benchmarks/ekf_consistency.py`` prints the
+same statistics)."""
 from __future__ import annotations
 
 import os
@@ -28,7 +29,31 @@ def test_lab_calibration_is_consistent_over_seeds():
     assert not s["failed"], s["failed"]
     for stat in (s["nees_attitude"], s["nis"]["attitude"]):
         assert _inside(stat) and stat["fraction_in_band"] >= 0.9, stat
+    _assert_k(s, "K1_x")
+
+
+def _assert_k(s: dict, *names: str) -> None:
     k = s["K"]
-    assert "K1_x" in k["determined"]
+    assert set(names) <= set(k["determined"]), k["determined"]
     lo, hi = k["nees_band"]
     assert lo <= k["nees_determined_mean"] <= hi, k
+
+
+@pytest.mark.slow
+def test_gnss_aided_field_isolator_is_consistent_over_units():
+    """field-isolator x10 (GNSS position + velocity at 1 Hz with a lever arm, full gyro matrix),
+    a population of units (``unit_population``: the preset's scale factors and misalignments
+    drawn per seed, the truth a draw from the filter's priors): no seed diverges; the attitude
+    NEES and each NIS inside their 95% bands (mean over epochs) and at least 90% of the epochs
+    inside; all three K1 determined and their NEES inside its band. Measured over 30 seeds of
+    30 min (``benchmarks/ekf_consistency.py field-isolator-amplified --unit-population``):
+    before the full gyro matrix, the per-axis priors and the bias-instability random walk the
+    attitude NEES was 13.8 (roll and pitch 2-3 times their sigma, vertical velocity 3.5 times).
+    Reduced: the first 300 s (its first minute is conservative: the widened start covariance)."""
+    s = run("field-isolator-amplified", range(30) if FULL else range(4), unit_population=True, jobs=2,
+            calibration_s=None if FULL else 300.0)
+    assert not s["failed"], s["failed"]
+    for stat in (s["nees_attitude"], *s["nis"].values()):
+        assert _inside(stat) and stat["fraction_in_band"] >= 0.9, stat
+    assert set(s["nis"]) == {"gnss_position", "gnss_velocity"}
+    _assert_k(s, "K1_x", "K1_y", "K1_z")

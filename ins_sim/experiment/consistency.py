@@ -47,13 +47,19 @@ def perturbed_initial(true, cfg, earth, rng: np.random.Generator):
     return NavState(true.t, pos, true.v_n + dv, rotvec_to_dcm(-phi) @ true.C_nb)
 
 
-def run_seed(args: tuple[str, bool, int, bool]) -> dict:
-    """The EKF stage of one seed: per-epoch attitude NEES, per-kind NIS and K statistics."""
+def run_seed(args: tuple[str, bool, int, bool, float | None]) -> dict:
+    """The EKF stage of one seed: per-epoch attitude NEES, per-kind NIS and K statistics.
+    ``args``: scenario name, quick windows, seed, unit population, and a calibration window
+    length that replaces the scenario's (None: the scenario's own)."""
+    from dataclasses import replace
+
     from ins_sim.experiment import runner as rn
     from ins_sim.experiment.scenario import load_scenario
 
-    name, quick, seed, unit_population = args
+    name, quick, seed, unit_population, calibration_s = args
     sc = load_scenario(name, quick=quick).with_seed(seed)
+    if calibration_s is not None:  # only the calibration window is simulated past its margin
+        sc = replace(sc, calibration_duration_s=float(calibration_s), free_inertial_duration_s=1.0)
     unit = sc.with_unit_draw(np.random.default_rng([seed, 11])) if unit_population else sc
     traj = rn.trajectory_of(sc)
     imu, _ = rn.simulate(unit, False, traj)
@@ -153,9 +159,10 @@ def report(name: str, s: dict) -> str:
     return "\n".join(lines)
 
 
-def run(name: str, seeds, quick: bool = False, unit_population: bool = False, jobs: int = 1) -> dict:
+def run(name: str, seeds, quick: bool = False, unit_population: bool = False, jobs: int = 1,
+        calibration_s: float | None = None) -> dict:
     """:func:`summarise` of :func:`run_seed` over ``seeds`` (``jobs`` worker processes)."""
-    args = [(name, quick, int(s), unit_population) for s in seeds]
+    args = [(name, quick, int(s), unit_population, calibration_s) for s in seeds]
     if jobs <= 1:
         return summarise([run_seed(a) for a in args])
     with ProcessPoolExecutor(jobs) as ex:
