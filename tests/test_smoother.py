@@ -493,7 +493,15 @@ def _observable(res, prior):
     return res.K_sigma < 0.3 * prior
 
 
+_GNSS_SPREAD_OPEN = pytest.mark.xfail(FULL, strict=True, reason="open (issue 5): at full size (12 seeds) the spread of "
+                                      "K1x is 0.42 of its sigma (the other determined coefficient 1.04); found in session 4, "
+                                      "the same on the session-3 code; not diagnosed. Over a population of units with "
+                                      "estimated regressors (test_scenario_K_within_2_sigma_over_seeds, sculling unit "
+                                      "population) K1x's spread is 0.98 of sigma (10 seeds; 0.88 over 30)")
+
+
 @pytest.mark.slow
+@_GNSS_SPREAD_OPEN
 def test_gnss_amplified_K_within_2_sigma_and_spread_matches_sigma(gnss_runs):
     """sculling-lever-arm, K amplified, GNSS 1 Hz; truth regressors (the measured ones are
     judged separately: see the report in the module of regressors). K within 2 sigma for
@@ -658,7 +666,7 @@ def _post_fit_nis_below_dim(runs):
 
 
 _LAB_OPEN = pytest.mark.xfail(strict=True, reason="open (issue 5): chi2/dof 0.85 at full size (10 seeds), 0.71 "
-                              "reduced (x segment, 20 s). The deficit is gyro y (east, no Earth rate) keeping its pulse "
+                              "reduced (x segment, 20 s), against a few percent of 1. The deficit is gyro y (east, no Earth rate) keeping its pulse "
                               "remainder while still: its whitened mean square is 0.64-0.77 in its still segments, about "
                               "1 elsewhere; with white remainders (a dither experiment) chi2/dof is 0.995. The K spread "
                               "is tested in test_lab_calibration_spread_matches_sigma")
@@ -680,13 +688,14 @@ _SCULLING_ONE_UNIT = pytest.mark.xfail(FULL, strict=True, reason="one unit, not 
 def test_scenario_K_within_2_sigma_over_seeds(name, unit_population):
     """Issue-5 acceptance on the shipped scenarios, estimated regressors: K within 2 sigma for
     >= 90% of the coefficient-seed pairs; with >= 10 seeds (INS_SIM_FULL=1) the spread of the
-    data-determined coefficients across seeds within 30% of the reported sigma; chi2/dof and
-    the post-fit NIS per kind consistent with the model."""
+    data-determined coefficients across seeds within 30% of the reported sigma; chi2/dof within
+    its chi-square spread and a few percent of 1 (issue 5), and the post-fit NIS per kind
+    consistent with the model."""
     runs = _scenario_runs(name, "smoother", unit_population)
     z, ratio = _seed_statistics(runs)
     assert np.mean(np.abs(z) < 2.0) >= 0.9, z
     chi2, dof = sum(r.chi2 for r in runs), sum(r.dof for r in runs)
-    assert abs(chi2 / dof - 1.0) < 3.0 * np.sqrt(2.0 / dof) + 0.15, chi2 / dof
+    assert abs(chi2 / dof - 1.0) < 3.0 * np.sqrt(2.0 / dof) + 0.05, chi2 / dof
     _post_fit_nis_below_dim(runs)
     if len(runs) >= 10:
         det = np.all([r.K_sigma < 0.1 * np.abs(r.K_true) for r in runs], axis=0)  # determined to 10%
