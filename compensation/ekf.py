@@ -136,7 +136,10 @@ class FilterDivergence(RuntimeError):
 @dataclass(frozen=True)
 class EkfConfig:
     """Filter design (SI units). ``dynamic_error``: ``None`` (no K states) or a model kind of
-    :mod:`ins_sim.sensors.dynamic_error`; its identifiable set is estimated."""
+    :mod:`ins_sim.sensors.dynamic_error`; its identifiable set is estimated. Priors:
+    ``sigma_accel_bias0_m_per_s2`` one number or three (body x, y, z, :func:`per_axis_sigma`),
+    ``sigma_gyro_matrix0`` one number or a 3x3 table (row: gyro, column: body axis) of which
+    the ``gyro_errors`` entries are used (:func:`gyro_matrix_sigma`)."""
 
     dynamic_error: str | None = "rigid"
     gyro_errors: str = "scale_factor"

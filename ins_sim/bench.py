@@ -6,19 +6,14 @@ With :mod:`ins_sim.cli` and :mod:`ins_sim.experiment` the only place that knows
 """
 from __future__ import annotations
 
-import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from .experiment.montecarlo import SPAWN
 from .experiment.scenario import Scenario, load_scenario
-
-#: Worker processes are spawned, not forked: forking a process whose OpenMP/TBB runtime
-#: (numba, gtsam) is already running is unsafe and aborts ("fork() called from a process
-#: already using GNU OpenMP").
-_SPAWN = multiprocessing.get_context("spawn")
 
 #: Scenarios of ``ins-sim bench --quick`` (each shortened by its ``[quick]`` table).
 QUICK = ("lab-calibration", "sculling-lever-arm-amplified", "field-isolator-amplified")
@@ -47,7 +42,7 @@ def run_bench(scenarios: list[Scenario], out_dir: str | Path | None = None, jobs
         out.mkdir(parents=True, exist_ok=True)
         specs = [({**sc.to_dict(), "_source": sc.source}, sc.seed, str(out / sc.name), True) for sc in scenarios]
         if jobs > 1:
-            with ProcessPoolExecutor(max_workers=jobs, mp_context=_SPAWN) as pool:
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=SPAWN) as pool:
                 futs = {pool.submit(one_run, *specs[i]): i for i in order}
                 for f in as_completed(futs):
                     done(futs[f], _load(out / scenarios[futs[f]].name, f.result(), scenarios[futs[f]].name))
@@ -59,7 +54,7 @@ def run_bench(scenarios: list[Scenario], out_dir: str | Path | None = None, jobs
         write_report(out)
     else:
         if jobs > 1:
-            with ProcessPoolExecutor(max_workers=jobs, mp_context=_SPAWN) as pool:
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=SPAWN) as pool:
                 futs = {pool.submit(_summary_only, scenarios[i].to_dict(), scenarios[i].source): i for i in order}
                 for f in as_completed(futs):
                     done(futs[f], f.result())

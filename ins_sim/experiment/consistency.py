@@ -161,9 +161,12 @@ def report(name: str, s: dict) -> str:
 
 def run(name: str, seeds, quick: bool = False, unit_population: bool = False, jobs: int = 1,
         calibration_s: float | None = None) -> dict:
-    """:func:`summarise` of :func:`run_seed` over ``seeds`` (``jobs`` worker processes)."""
+    """:func:`summarise` of :func:`run_seed` over ``seeds`` (``jobs`` worker processes,
+    spawned: see :data:`ins_sim.experiment.montecarlo.SPAWN`)."""
     args = [(name, quick, int(s), unit_population, calibration_s) for s in seeds]
     if jobs <= 1:
         return summarise([run_seed(a) for a in args])
-    with ProcessPoolExecutor(jobs) as ex:
+    from .montecarlo import SPAWN
+
+    with ProcessPoolExecutor(jobs, mp_context=SPAWN) as ex:
         return summarise(list(ex.map(run_seed, args)))

@@ -31,7 +31,7 @@ from .runner import atomic_write_text, dumps, run_scenario, write_run
 #: Worker processes are spawned, not forked: forking a process whose OpenMP/TBB runtime
 #: (numba, gtsam) is already running is unsafe and aborts ("fork() called from a process
 #: already using GNU OpenMP").
-_SPAWN = multiprocessing.get_context("spawn")
+SPAWN = multiprocessing.get_context("spawn")
 from .scenario import AMPLIFIED_SUFFIX, Scenario, scenario_from_dict
 
 
@@ -117,7 +117,7 @@ def run_batch(sc: Scenario, seeds: Iterable[int], batch_dir: str | Path, workers
         for a in args:
             record(one_run(*a))
     else:
-        with ProcessPoolExecutor(max_workers=workers or os.cpu_count(), mp_context=_SPAWN) as pool:
+        with ProcessPoolExecutor(max_workers=workers or os.cpu_count(), mp_context=SPAWN) as pool:
             futs = [pool.submit(one_run, *a) for a in args]
             try:
                 for f in as_completed(futs):
