@@ -58,16 +58,21 @@ def _partial_angle(W: np.ndarray, x: float) -> np.ndarray:
     return np.where(W == 0.0, x + 0.5, (np.exp(1j * Ws * x) - np.exp(-0.5j * Ws)) / (1j * Ws))
 
 
+def _real_imag(z: np.ndarray) -> np.ndarray:
+    """Real and imaginary parts stacked along axis 0 (complex least squares as a real one)."""
+    return np.concatenate([z.real, z.imag])
+
+
 #: design band (rad/sample) and the real least-squares matrix of the interval means over it
 _W_DESIGN = np.linspace(0.0, 2.0 * np.pi * PASS, 256)
-_A_DESIGN = np.concatenate([_interval_means(_W_DESIGN).real, _interval_means(_W_DESIGN).imag])
+_A_DESIGN = _real_imag(_interval_means(_W_DESIGN))
+_NORMAL = _A_DESIGN.T @ _A_DESIGN + _RIDGE * np.eye(_A_DESIGN.shape[1])
 
 
 def _fit(target: np.ndarray) -> np.ndarray:
     """Taps whose response to the interval means matches ``target`` over the design band, least
     squares with a small ridge (module docstring); read-only."""
-    A = _A_DESIGN
-    a = np.linalg.solve(A.T @ A + _RIDGE * np.eye(A.shape[1]), A.T @ np.concatenate([target.real, target.imag]))
+    a = np.linalg.solve(_NORMAL, _A_DESIGN.T @ _real_imag(target))
     a.setflags(write=False)
     return a
 
