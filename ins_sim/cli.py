@@ -180,13 +180,12 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     sc = _file_scenario(imu, args.imu)
     traj = R.trajectory_of(sc)
     meas = R.simulate_aiding(sc, traj, traj.earth)
-    k0, k1 = R.index_of(imu, sc.calibration_start_s), R.index_of(imu, sc.calibration_end_s)
+    cal, k0 = R.calibration_window(sc, imu)
     out, failed = {}, False
     for name in args.estimator or list(sc.estimators):
         if name not in R.ESTIMATORS:
             raise BadInput(f"calibrate: unknown estimator {name!r}; known: {', '.join(R.ESTIMATORS)}")
         try:
-            cal = imu.slice(k0, min(imu.n_intervals, k1 + R.MARGIN_INTERVALS))  # as the runner (look-ahead)
             res = R.ESTIMATORS[name](sc, cal, meas, R.true_state(imu, k0), traj.earth)
             out[name] = {"status": "ok", **R.estimator_metrics(res), "regime": R.regime(res), "wall_s": res.wall_s}
         except Exception as exc:

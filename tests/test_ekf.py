@@ -390,9 +390,8 @@ def test_gnss_aided_amplified_sculling_recovers_K1_of_the_excited_gyro():
     traj = rn.trajectory_of(sc)
     imu, _ = rn.simulate(sc, False, traj)
     ms = rn.simulate_aiding(sc, traj, traj.earth)
-    k1 = rn.index_of(imu, sc.calibration_end_s)
-    cal = imu.slice(0, k1 + rn.MARGIN_INTERVALS)
-    res = rn.run_ekf(sc, cal, ms, rn.true_state(imu, 0), traj.earth)
+    cal, k0 = rn.calibration_window(sc, imu)
+    res = rn.run_ekf(sc, cal, ms, rn.true_state(imu, k0), traj.earth)
     k, k_true, sig = res.K_hat[0, 0], res.K_true[0, 0], res.K_sigma[0, 0]
     assert abs(k - k_true) < 0.02 * abs(k_true) and abs(k - k_true) < 3 * sig, (k, k_true, sig)
     assert sig < 0.02 * abs(k_true)
@@ -458,7 +457,7 @@ def test_record_start_dynamic_error_is_held_by_the_initial_attitude_covariance()
     traj = rn.trajectory_of(sc)
     imu, _ = rn.simulate(sc, False, traj)
     ms = rn.simulate_aiding(sc, traj, traj.earth)
-    cal = imu.slice(0, rn.index_of(imu, sc.calibration_end_s) + rn.MARGIN_INTERVALS)
+    cal, _ = rn.calibration_window(sc, imu)
     res = AugmentedEkf(rn.ekf_config(sc, cal), traj.earth).run(cal, ms, rn.true_state(cal, 0))
     t_start = cal.t[0] + START_INTERVALS * cal.dt
     early = [r for r in res.rejected if r[0] < t_start]

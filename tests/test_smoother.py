@@ -619,8 +619,7 @@ def _scenario_cases(name, unit_population=False):
         unit = sc.with_unit_draw(np.random.default_rng([seed, 11])) if unit_population else sc
         imu, _ = runner.simulate(unit, False, traj)
         meas = runner.simulate_aiding(sc, traj, traj.earth)
-        k0, k1 = (runner.index_of(imu, t) for t in (sc.calibration_start_s, sc.calibration_end_s))
-        cal = imu.slice(k0, min(imu.n_intervals, k1 + runner.MARGIN_INTERVALS))
+        cal, k0 = runner.calibration_window(sc, imu)
         out.append((sc, cal, meas, runner.true_state(imu, k0), traj.earth))
     return tuple(out)
 

@@ -64,8 +64,7 @@ def run_seed(args: tuple[str, bool, int, bool, float | None]) -> dict:
     traj = rn.trajectory_of(sc)
     imu, _ = rn.simulate(unit, False, traj)
     ms = rn.simulate_aiding(sc, traj, traj.earth)
-    k0, k1 = rn.index_of(imu, sc.calibration_start_s), rn.index_of(imu, sc.calibration_end_s)
-    cal = imu.slice(k0, min(imu.n_intervals, k1 + rn.MARGIN_INTERVALS))
+    cal, k0 = rn.calibration_window(sc, imu)
     cfg = rn.ekf_config(sc, cal)
     from compensation.ekf import FilterDivergence
 

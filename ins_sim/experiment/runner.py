@@ -144,6 +144,14 @@ def index_of(imu: ImuData, t: float) -> int:
     return int(round(k))
 
 
+def calibration_window(sc: Scenario, imu: ImuData) -> tuple[ImuData, int]:
+    """The estimators' record and the index of its first interval in ``imu``: the calibration
+    window of ``sc`` with ``MARGIN_INTERVALS`` of IMU data (no aiding) past its end, so that
+    the regressor look-ahead reaches the window's last measurement."""
+    k0, k1 = index_of(imu, sc.calibration_start_s), index_of(imu, sc.calibration_end_s)
+    return imu.slice(k0, min(imu.n_intervals, k1 + MARGIN_INTERVALS)), k0
+
+
 def true_state(imu: ImuData, k: int) -> NavState:
     return NavState(imu.t[k], imu.pos[k], imu.v_n[k], imu.C_nb[k])
 
@@ -475,10 +483,8 @@ def run_scenario(sc: Scenario, progress: bool = False, imu: ImuData | None = Non
     # physics mode: a record whose trajectory ends within the strippers' latency of sc.end_s
     # ends that much early (simulate); the free-inertial window then ends with the record
     t_free_end = min(sc.end_s, float(imu.t[-1]))
-    k0, k1, k2 = (index_of(imu, t) for t in (sc.calibration_start_s, sc.calibration_end_s, t_free_end))
-    # the estimators get MARGIN_INTERVALS of IMU data (no aiding) past the calibration end, so
-    # the regressor look-ahead reaches the last measurement of the window
-    cal = imu.slice(k0, min(imu.n_intervals, k1 + MARGIN_INTERVALS))
+    k1, k2 = index_of(imu, sc.calibration_end_s), index_of(imu, t_free_end)
+    cal, k0 = calibration_window(sc, imu)
     estimates, est_summary = {}, {}
     for name in sc.estimators:
         t0 = time.perf_counter()
