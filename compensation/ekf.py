@@ -399,9 +399,8 @@ class AugmentedEkf:
         sig = np.concatenate([
             np.full(3, c.sigma_attitude0_rad), np.full(3, c.sigma_velocity0_m_per_s), np.full(3, c.sigma_position0_m),
             np.full(3, c.sigma_gyro_bias0_rad_per_s), np.asarray(c.sigma_accel_bias0_m_per_s2),
-            gyro_matrix_sigma("EkfConfig", c.sigma_gyro_matrix0, self.m_pairs), np.tile(k_prior_sigma(c.dynamic_error, c.sigma_K0_s2,
-                                                                                   c.sigma_K0_cross_s2,
-                                                                                   c.flexible_bending), 3),
+            gyro_matrix_sigma("EkfConfig", c.sigma_gyro_matrix0, self.m_pairs),
+            np.tile(k_prior_sigma(c.dynamic_error, c.sigma_K0_s2, c.sigma_K0_cross_s2, c.flexible_bending), 3),
         ]) / self.scales
         return np.diag(sig**2)
 
@@ -467,16 +466,17 @@ class AugmentedEkf:
         run.moving[:W] = True  # no history yet: the remainder may be drifting unseen
         run.busy = output_range(imu.dtheta, FIR_HALF_LENGTH, FIR_HALF_LENGTH) >= half_pulse
         self._w1_var = w1_noise_variance(dt, c.gyro_quantum_rad, c.arw_rad_per_sqrt_s) if regressors is None else 0.0
-        if self.p and regressors is None:
+        estimated = bool(self.p) and regressors is None  # regressors from the measured output
+        if estimated:
             w = rate_derivatives(imu.dtheta, dt)
             run.R_raw = gyro_regressors(c.dynamic_error, self.axes, *w, dt)
             kf.P[0:3, 0:3] += self._start_attitude_cov(w[0][:START_INTERVALS + FIR_HALF_LENGTH + 1], initial.C_nb)
         self._record(run)
         # the regressor estimate looks ahead FIR_HALF_LENGTH samples: the filter ends that early
-        usable = N - (FIR_HALF_LENGTH + 1 if self.p and regressors is None else 0)
+        usable = N - (FIR_HALF_LENGTH + 1 if estimated else 0)
         k_end = usable - (usable % group)
         epochs = np.floor((times - imu.t[0]) / dt / group + 1e-9).astype(int) * group
-        k_start = START_INTERVALS if self.p and regressors is None else 0
+        k_start = START_INTERVALS if estimated else 0
         for m, epoch in zip(measurements, epochs):
             if epoch < k_start:
                 run.rejected.append((m.t, m.kind, float("nan")))
