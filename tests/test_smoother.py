@@ -457,13 +457,18 @@ GNSS_T = 120.0 if FULL else 60.0
 
 SF_PRIOR = 5e-6  # gyro scale-factor prior, and the spread it is drawn with per seed
 ATT0, VEL0, POS0 = 2e-5, 0.01, 0.3  # initial-state prior sigmas, and the error drawn per seed
+#: K prior: K1 far wider than the physics (1e-5 s^2 amplified); the rigid cross terms K2, K3
+#: (``~ theta K1``, 20" dither-axis misalignments: 1e-4 K1) at 1e-3 of it, as the runner's
+#: tuning sets them (:func:`ins_sim.experiment.runner.tuning`)
+K1_PRIOR, K_CROSS_PRIOR = 1e-4, 1e-7
 
 
 def _gnss_runs(keyframe_s=1.0, dynamic_error="rigid"):
     """Monte Carlo over the priors: every quantity with a prior (initial state, turn-on biases,
     gyro scale factors) is drawn per seed from that prior, so that the spread of K across seeds
     can be compared with the reported sigma (a fixed confounder with a wide prior would make
-    sigma larger than the spread). K itself is fixed by physics (prior 1e-4 s^2, far wider)."""
+    sigma larger than the spread). K itself is fixed by physics (priors :data:`K1_PRIOR`,
+    :data:`K_CROSS_PRIOR`, wider than it)."""
     srcs = [aiding.AidingSource("gnss_position", 1.0, 0.3), aiding.AidingSource("gnss_velocity", 1.0, 0.01)]
     out = []
     for seed in GNSS_SEEDS:
@@ -471,7 +476,8 @@ def _gnss_runs(keyframe_s=1.0, dynamic_error="rigid"):
         cfg = _nav_grade(200.0, amplified=True, sf_ppm=draw.normal(0.0, SF_PRIOR * 1e6, 3))
         imu, meas, R_truth = _record("sculling-lever-arm", cfg, seed, GNSS_T, srcs)
         a = cfg.accels[0]
-        sc = _smoother_config(cfg, sigma_K0_s2=1e-4, keyframe_interval_s=keyframe_s, dynamic_error=dynamic_error,
+        sc = _smoother_config(cfg, sigma_K0_s2=K1_PRIOR, sigma_K0_cross_s2=K_CROSS_PRIOR,
+                              keyframe_interval_s=keyframe_s, dynamic_error=dynamic_error,
                               sigma_gyro_matrix0=SF_PRIOR, sigma_attitude0_rad=ATT0, sigma_velocity0_m_per_s=VEL0,
                               sigma_position0_m=POS0,
                               sigma_gyro_bias0_rad_per_s=cfg.gyros[0].bias_repeatability_deg_per_h * np.pi / 180 / 3600,
@@ -489,27 +495,23 @@ def gnss_runs():
     return _gnss_runs()
 
 
-def _observable(res, prior):
-    return res.K_sigma < 0.3 * prior
-
-
-_GNSS_SPREAD_OPEN = pytest.mark.xfail(FULL, strict=True, reason="open (issue 5): at full size (12 seeds) the spread of "
-                                      "K1x is 0.42 of its sigma (the other determined coefficient 1.04); found in session 4, "
-                                      "the same on the session-3 code; not diagnosed. Over a population of units with "
-                                      "estimated regressors (test_scenario_K_within_2_sigma_over_seeds, sculling unit "
-                                      "population) K1x's spread is 0.98 of sigma (10 seeds; 0.88 over 30)")
+def _observable(res):
+    """The coefficients the data determine: posterior sigma below 0.3 of the prior's."""
+    return res.K_sigma < 0.3 * np.array([K1_PRIOR, K_CROSS_PRIOR, K_CROSS_PRIOR])
 
 
 @pytest.mark.slow
-@_GNSS_SPREAD_OPEN
 def test_gnss_amplified_K_within_2_sigma_and_spread_matches_sigma(gnss_runs):
     """sculling-lever-arm, K amplified, GNSS 1 Hz; truth regressors (the measured ones are
     judged separately: see the report in the module of regressors). K within 2 sigma for
     >= 90% of coefficient-seed pairs; with >= 10 seeds, the spread of the data-determined
-    coefficients across seeds agrees with the reported sigma within 30%."""
+    coefficients across seeds agrees with the reported sigma within 30%. (With the cross
+    terms' prior at K1's, 1e-4 s^2, K2 of gyro y wandered to +-6e-5 s^2, six times K1x, and
+    K1x's sigma, linearised there, grew with it, 5e-8 to 2e-7 s^2 across seeds (correlation
+    0.997): its spread was 0.42 of the mean sigma.)"""
     z = np.array([(r.K_hat - r.K_true) / r.K_sigma for r in gnss_runs])
     assert np.mean(np.abs(z) < 2.0) >= 0.9, z
-    obs = np.all([_observable(r, 1e-4) for r in gnss_runs], axis=0)
+    obs = np.all([_observable(r) for r in gnss_runs], axis=0)
     assert obs[0, 0]  # K1 of the vibrating gyro is determined by the data
     if len(gnss_runs) >= 10:
         K = np.array([r.K_hat for r in gnss_runs])
@@ -535,7 +537,7 @@ def test_keyframe_spacing_does_not_bias_K(gnss_runs):
     """1 s and 0.1 s keyframes give K estimates that agree within their sigma."""
     fine = _gnss_runs(keyframe_s=0.1)
     for a, b in zip(gnss_runs, fine):
-        obs = _observable(a, 1e-4)
+        obs = _observable(a)
         assert np.all(np.abs(a.K_hat - b.K_hat)[obs] < a.K_sigma[obs]), (a.K_hat, b.K_hat)
 
 
