@@ -42,27 +42,32 @@ K_jq^2`` per gyro axis ``j`` as well, with ``K`` held at its value at the start 
 Gauss-Newton run (as the EKF's ``_injected_attitude_cov``). The reported attitude/velocity
 sigmas against truth include the same terms.
 
-White remainders are a moment match. A still or slowly turning gyro's remainder is a
-sawtooth, and under a *periodic* excitation sampled by commensurate aiding epochs (the
-integer-Hz tones of ``lab-calibration``: period 1 s, 100 Hz reference) a vibrating gyro's
-remainders repeat from period to period, decorrelated only by angle random walk and by the
-Earth-rate drift per period. Then the K errors do not average like white noise: the least
-squares K1 error from the remainders alone, over random initial remainders, is 0.56 / 2.69 /
-0.51 of the white prediction for x / y / z on ``lab-calibration`` (y sees no Earth rate:
-its pattern repeats for ~15 s; x, z drift 0.44 pulse per period, anti-correlating
-successive periods) and 0.97 / 0.99 / 1.12 with the tone frequencies scaled by ``1 +
-1/sqrt(1000)`` (the period then no multiple of the reference interval). A still gyro
+White remainders are a moment match, right when the readout renews the remainder every
+interval: the dither-subtracted readout (``triad.gyro_readout = "randomised"``,
+:mod:`ins_sim.sensors.gyro_model`, as the physics gyro's ``pickoff_subtraction`` stripping)
+gives chi2/dof 0.97 on ``lab-calibration`` (10 seeds). The counts of whole dither
+periods (``"carried"``, the shipped scenarios) keep the remainder while the angle stands
+still. A still or slowly turning gyro's remainder is then a sawtooth, and under a *periodic*
+excitation sampled by commensurate aiding epochs (integer-Hz tones, period 1 s, 100 Hz
+reference) a vibrating gyro's remainders repeat from period to period, decorrelated only by
+angle random walk and by the Earth-rate drift per period: the least squares K1 error from
+the remainders alone, over random initial remainders, is 0.56 / 2.69 / 0.51 of the white
+prediction for x / y / z (y sees no Earth rate: its pattern repeats for ~15 s; x, z drift
+0.44 pulse per period, anti-correlating successive periods) and 0.97 / 0.99 / 1.12 with the
+tone frequencies scaled by ``1 + 1/sqrt(1000)`` (the period then no multiple of the
+reference interval; ``lab-calibration``'s tones are off integer Hz since). A still gyro
 with no Earth rate (y, east, on ``lab-calibration``) emits no pulse for seconds: its output
 is flat, so its integrated angle error stays constant until a pulse boundary is crossed
 (its angle random walk and remainder change together), where the model has angle-random-
 walk process noise plus white ``q^2/12``: its whitened attitude residuals have mean square
-0.64 / 0.77 in its still segments (1.0 on the vibrating and Earth-rate axes), the chi2
-deficit of that scenario. Two Gaussian models of
-the remainders' correlation were tried and left out: the prior sawtooth correlation was
+0.64 / 0.77 in its still segments (1.0 on the vibrating and Earth-rate axes), and chi2/dof
+is 0.85: conservative, with K's spread across seeds matching its sigma
+(``tests/test_smoother.py``: ``test_lab_calibration_chi2_matches_dof_with_white_remainders``,
+``test_lab_calibration_spread_matches_sigma``). Two Gaussian models of the carried
+remainders' correlation were tried and left out: the prior sawtooth correlation was
 over-confident (chi2/dof up to 1.9: the pulses the output emits tell where a boundary was
 crossed, the prior does not), and chains between pulses with an unknown drift, one keyframe
-at a time, moved the deficit to the Earth-rate axes (mean square 0.57). See ``_LAB_OPEN`` in
-``tests/test_smoother.py``.
+at a time, moved the deficit to the Earth-rate axes (mean square 0.57).
 
 Solver. Gauss-Newton driven from Python: every iteration re-preintegrates the whole record
 with the current biases, gyro error matrix and K (numba, linear in the record length), linearises

@@ -11,7 +11,7 @@ from ins_sim.motion import MotionChunk
 from ins_sim.sensors import dynamic_error as de
 from ins_sim.sensors.accelerometer import Accelerometer, gauss_markov_reference
 from ins_sim.sensors.config import ARCSEC, DEG_PER_H, UG, AccelConfig, GyroConfig, load_sensor_config
-from ins_sim.sensors.gyro_model import ModelGyro, quantize_carry_reference
+from ins_sim.sensors.gyro_model import ModelGyro, quantize_carry_reference, randomised_readout_reference
 from ins_sim.sensors.triad import SensorTriad, gyro_axes_b
 
 FULL = os.environ.get("INS_SIM_FULL") == "1"
@@ -87,6 +87,15 @@ def test_quantize_reference_carries_the_remainder():
     assert abs(p.sum() + rem - (0.25 + x.sum())) < 1e-9
 
 
+def test_randomised_readout_reference_by_hand():
+    """Three intervals by hand: r0 = 0.3, x = (0.5, 0.4, 0.9) pulses -> r = 0.8, 0.2 (p = 1),
+    0.1 (p = 1); u = (0.1, 0.9, 0.5): rho = floor(r + u) - u = -0.1, 0.1, -0.5; increments
+    p + rho - rho_prev from rho_0 = 0.25."""
+    inc, r, rho = randomised_readout_reference(np.array([0.5, 0.4, 0.9]), 0.3, np.array([0.1, 0.9, 0.5]), 0.25)
+    np.testing.assert_allclose(inc, [-0.35, 1.2, 0.4], atol=1e-12)
+    assert abs(r - 0.1) < 1e-12 and abs(rho + 0.5) < 1e-12
+
+
 def test_gauss_markov_reference_recursion():
     w = np.array([1.0, -2.0, 0.5])
     g, gN = gauss_markov_reference(w, 0.1, 0.9, 0.2)
@@ -112,6 +121,26 @@ def test_jit_gyro_equals_numpy_reference(kind):
         assert a.remainder == b.remainder
     if kind != "none":
         assert np.abs(oa.dyn_error).max() > 0
+
+
+def test_jit_randomised_readout_equals_reference_and_chunks():
+    """Randomised readout: JIT and numpy paths bit-identical chunk after chunk, and a chunked
+    run equal to the one-shot run (the readout's own stream and offset carried)."""
+    cfg = GyroConfig(arw_deg_per_sqrt_h=0.2, bias_deg_per_h=3.0, scale_factor_arcsec_per_pulse=0.1)
+    ch = vibration_chunk(3000, 1 / 200, amp=(2.0, 1.5, 1.8), freq_hz=(17.0, 23.0, 29.0))
+    a, b, one = (ModelGyro(cfg, np.random.default_rng(9), readout="randomised") for _ in range(3))
+    outs = []
+    for c in split(ch, [100, 2000]):
+        args = (c.dtheta_b, c.omega_dot_ib_b, c.omega_ddot_ib_b, c.omega_dddot_ib_b, c.dt)
+        oa, ob = a.process(*args), b.process_reference(*args)
+        np.testing.assert_array_equal(oa.dtheta, ob.dtheta)
+        np.testing.assert_array_equal(oa.pulses, ob.pulses)
+        assert a.remainder == b.remainder and a.readout_offset == b.readout_offset
+        outs.append(oa.dtheta)
+    full = one.process(ch.dtheta_b, ch.omega_dot_ib_b, ch.omega_ddot_ib_b, ch.omega_dddot_ib_b, ch.dt)
+    np.testing.assert_array_equal(np.concatenate(outs), full.dtheta)
+    with pytest.raises(ValueError, match="readout = 'dithered'.*carried"):
+        ModelGyro(cfg, np.random.default_rng(0), readout="dithered")
 
 
 def test_jit_accel_equals_numpy_reference():
@@ -191,6 +220,41 @@ def test_quantization_two_point_law_over_seeds():
         hi[m] = abs(e - hi_e) < abs(e - lo_e)
     k = hi.sum()
     assert stats.binom.ppf(1e-4, M, u) <= k <= stats.binom.ppf(1 - 1e-4, M, u)
+
+
+@pytest.mark.parametrize("rate_rad_s", [0.0, 3e-5])
+def test_randomised_readout_error_is_white_uniform_and_bounded(rate_rad_s):
+    """No noise or bias: a gyro at rest and one at about the Earth rate (3e-5 rad/s, 2.4"
+    pulses: one pulse per 0.4 s). The integrated output's error against the true angle stays
+    within one pulse for both readouts. Randomised: the error is (rho_k - r_k) - (rho_-1 -
+    r_0), the first term uniform on (-1, 0] pulses and independent per interval: KS test
+    against the uniform and lag-1..3 autocorrelations within 4/sqrt(n). Carried, for contrast:
+    at rest its error is one constant (spread 0) and at the slow rate a sawtooth of ``P`` =
+    pulse / (rate dt) samples per period, whose lag-1 autocorrelation is ``1 - 6/P`` (0.985)."""
+    n, dt = 20_000, 1e-3
+    cfg = GyroConfig(scale_factor_arcsec_per_pulse=2.42, dynamic_error_model="none")
+    sf = cfg.scale_factor_rad_per_pulse
+    ch = vibration_chunk(n, dt, amp=(0.0, 0.0, 0.0), rate=(rate_rad_s, 0.0, 0.0), f_amp=(0.0, 0.0, 0.0))
+    true = np.cumsum(ch.dtheta_b[:, 0])
+    args = (ch.dtheta_b, ch.omega_dot_ib_b, ch.omega_ddot_ib_b, ch.omega_dddot_ib_b, dt)
+    g = ModelGyro(cfg, np.random.default_rng(5), readout="randomised")
+    start = g.readout_offset - g.remainder  # rho_-1 - r_0, pulses
+    err = (np.cumsum(g.process(*args).dtheta) - true) / sf
+    assert np.all(np.abs(err) < 1.0)
+    e = err + start  # rho_k - r_k
+    assert stats.kstest(-e, "uniform").pvalue > 1e-3
+    c = e - e.mean()
+    for lag in (1, 2, 3):
+        assert abs(np.dot(c[:-lag], c[lag:]) / np.dot(c, c)) < 4.0 / np.sqrt(n), lag
+    carried = ModelGyro(cfg, np.random.default_rng(5))
+    err_c = (np.cumsum(carried.process(*args).dtheta) - true) / sf
+    assert np.all(np.abs(err_c) < 1.0)
+    if rate_rad_s == 0.0:
+        assert np.ptp(err_c) == 0.0
+    else:
+        cc = err_c - err_c.mean()
+        P = sf / (rate_rad_s * dt)
+        assert abs(np.dot(cc[:-1], cc[1:]) / np.dot(cc, cc) - (1.0 - 6.0 / P)) < 0.003
 
 
 # ------------------------------------------------------------------------ accelerometers
@@ -359,6 +423,27 @@ def test_physics_mode_triad_agrees_with_the_analytic_model():
     np.testing.assert_array_equal(ImuData.concatenate(parts).dtheta, out.dtheta)
     with pytest.raises(ValueError, match="multiple of"):
         SensorTriad(cfg, np.random.default_rng(4)).process(split(ch, [49])[0])
+
+
+def test_physics_pickoff_readout_error_is_white_like_the_randomised_model_readout():
+    """Independent check of the model gyro's ``"randomised"`` readout against the physics
+    gyro it stands for: a physics-mode triad at rest (no noise, bias or lock-in) with pickoff
+    subtraction, 20 s at 1 kHz. Gyro y (no Earth rate in the chunk) has an integrated
+    output error of variance 1/12 pulse^2 (the uniform remainder; bound from the uniform's
+    fourth moment, 4 standard errors) and lag-1..3 autocorrelations within 4/sqrt(n) of 0."""
+    over = {**QUIET, "triad.mode": "physics", "triad.stripping": "pickoff_subtraction", "triad.nav_rate_hz": 1000.0,
+            "gyro.lock_in_deg_per_s": 0.0}
+    cfg = load_sensor_config("navigation-grade", overrides=over)
+    ch = vibration_chunk(200_000, 1.0 / cfg.counter_rate_hz, amp=(0.0, 0.0, 0.0), f_amp=(0.0, 0.0, 0.0))
+    out = SensorTriad(cfg, np.random.default_rng(3)).process(ch)
+    e = np.cumsum(out.dtheta[:, 1] - out.dtheta_true[:, 1]) / cfg.gyros[1].scale_factor_rad_per_pulse
+    n = len(e)
+    assert n > 19_000
+    c = e - e.mean()
+    se = np.sqrt((1 / 80 - 1 / 144) / n)  # standard error of the variance of a uniform on one pulse
+    assert abs(np.mean(c**2) - 1 / 12) < 4 * se, (np.mean(c**2), 1 / 12, se)
+    for lag in (1, 2, 3):
+        assert abs(np.dot(c[:-lag], c[lag:]) / np.dot(c, c)) < 4.0 / np.sqrt(n), lag
 
 
 @pytest.mark.parametrize("method", ["whole_period", "fir", "pickoff_subtraction"])

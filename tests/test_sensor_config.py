@@ -89,6 +89,8 @@ BAD = [
     ({"accel.y.bias_correlation_time_s": 0.0}, ["accel.y.bias_correlation_time_s", "0.0"]),
     ({"triad.mode": "fast"}, ["triad.mode", "'fast'", "model", "physics"]),
     ({"triad.stripping": "magic"}, ["triad.stripping", "'magic'", "whole_period"]),
+    ({"triad.gyro_readout": "sync"}, ["triad.gyro_readout", "'sync'", "carried", "randomised"]),
+    ({"triad.mode": "physics", "triad.gyro_readout": "randomised"}, ["triad.gyro_readout", "'randomised'", "model mode only"]),
     ({"triad.nav_rate_hz": 300.0}, ["triad.counter_rate_hz", "integer multiple", "300"]),
     ({"triad.counter_rate_hz": 3000.0}, ["triad.counter_rate_hz", "3000.0", ">= 4500", "harmonics", "520 Hz dither", "Nyquist"]),
     ({"triad.counter_rate_hz": 6000.0, "gyro.z.natural_frequency_hz": 900.0}, ["triad.counter_rate_hz", "6000.0", ">= 7200", "900 Hz dither"]),

@@ -3,7 +3,7 @@
 TOML layout (units in the key names; see ``ins_sim/presets/navigation-grade.toml``)::
 
     name = "navigation-grade"
-    [triad]    mode, nav_rate_hz, counter_rate_hz, stripping
+    [triad]    mode, nav_rate_hz, counter_rate_hz, stripping, gyro_readout
     [gyro]     keys shared by the three gyros
     [gyro.x]   per-gyro overrides (also [gyro.y], [gyro.z]); same keys as [gyro]
     [accel]    keys shared by the three accelerometers
@@ -36,6 +36,7 @@ AXES = ("x", "y", "z")
 DYNAMIC_ERROR_MODELS = ("none",) + _DYN_KINDS
 MODES = ("model", "physics")
 STRIPPING_METHODS = ("whole_period", "fir", "pickoff_subtraction")  # ins_sim.sensors.stripping
+GYRO_READOUTS = ("carried", "randomised")  # model mode: ins_sim.sensors.gyro_model
 MIN_DITHER_SEPARATION_HZ = 10.0
 DITHER_HARMONICS_BELOW_NYQUIST = 4
 
@@ -209,7 +210,11 @@ class AccelConfig:
 class TriadConfig:
     """Three gyros on body x, y, z (nominal (i,o,s) = (x,y,z), (y,z,x), (z,x,y)) and three
     accelerometers on x, y, z; output at ``nav_rate_hz``; physics mode counts at
-    ``counter_rate_hz`` and strips the dither with ``stripping``."""
+    ``counter_rate_hz`` and strips the dither with ``stripping``; model mode reads the
+    gyros out with ``gyro_readout`` (:mod:`ins_sim.sensors.gyro_model`: ``"carried"``, the
+    remainder of whole dither periods; ``"randomised"``, the dither-subtracted readout whose
+    remainder is white). Physics mode takes the readout from its stripping, so
+    ``gyro_readout`` must keep its default there."""
 
     name: str = "custom"
     gyros: tuple[GyroConfig, GyroConfig, GyroConfig] = (
@@ -222,6 +227,7 @@ class TriadConfig:
     nav_rate_hz: float = 200.0
     counter_rate_hz: float = 10000.0
     stripping: str = "fir"
+    gyro_readout: str = "carried"
 
     def __post_init__(self) -> None:
         if len(self.gyros) != 3 or not all(isinstance(g, GyroConfig) for g in self.gyros):
@@ -234,6 +240,10 @@ class TriadConfig:
             object.__setattr__(self, name, _check_number("triad", name, getattr(self, name), rng))
         _check_choice("triad.mode", self.mode, MODES)
         _check_choice("triad.stripping", self.stripping, STRIPPING_METHODS)
+        _check_choice("triad.gyro_readout", self.gyro_readout, GYRO_READOUTS)
+        if self.mode == "physics" and self.gyro_readout != GYRO_READOUTS[0]:
+            _fail("triad.gyro_readout", self.gyro_readout,
+                  f"model mode only; physics mode reads out through triad.stripping (keep {GYRO_READOUTS[0]!r})")
         models = [g.dynamic_error_model for g in self.gyros]
         for ax, m in zip(AXES[1:], models[1:]):
             if m != models[0]:
@@ -293,6 +303,7 @@ class TriadConfig:
                 "nav_rate_hz": self.nav_rate_hz,
                 "counter_rate_hz": self.counter_rate_hz,
                 "stripping": self.stripping,
+                "gyro_readout": self.gyro_readout,
             },
             "gyro": {ax: _plain(dataclasses.asdict(g)) for ax, g in zip(AXES, self.gyros)},
             "accel": {ax: _plain(dataclasses.asdict(a)) for ax, a in zip(AXES, self.accels)},
@@ -310,7 +321,7 @@ def _plain(d: dict) -> dict:
 
 _GYRO_KEYS = {f.name for f in fields(GyroConfig)}
 _ACCEL_KEYS = {f.name for f in fields(AccelConfig)}
-_TRIAD_KEYS = {"mode", "nav_rate_hz", "counter_rate_hz", "stripping"}
+_TRIAD_KEYS = {"mode", "nav_rate_hz", "counter_rate_hz", "stripping", "gyro_readout"}
 
 
 def _per_axis(section: str, table: Mapping[str, Any], keys: set[str]) -> list[dict]:

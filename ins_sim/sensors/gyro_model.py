@@ -16,10 +16,25 @@ Per navigation interval ``k`` (length ``dt``), for one gyro with input axis ``i`
 - quantization: ``SF`` rad per pulse; the fractional pulse remainder ``r`` is carried from
   interval to interval and across chunks (its initial value is drawn uniform in [0, 1)), so
   the counted angle never drifts from the true one by more than one pulse.
+- readout (``readout``, :data:`ins_sim.sensors.config.GYRO_READOUTS`): ``"carried"`` emits
+  the counted pulses, ``dtheta_k = SF p_k`` — the counts of whole dither periods (the
+  physics gyro's ``whole_period`` stripping), whose remainder changes only as the input
+  angle does: a gyro at rest holds one remainder for seconds. ``"randomised"`` emits the
+  readout of the counted angle with the dither subtracted, as the physics gyro's
+  ``pickoff_subtraction`` stripper does: the dither sweeps tens of pulses per counter sample,
+  so the remainder it leaves is uniform and independent from interval to interval (that
+  stripper's integrated output error at rest, 20 s at 1 kHz: 0.288 pulse RMS against
+  ``1/sqrt(12)`` = 0.289, autocorrelations at lags 1-3 within ``2/sqrt(n)`` of 0,
+  ``tests/test_model_triad.py``; the ``fir`` stripper's: 0.12 pulse, lag-1 0.81). Modelled
+  as subtractive dither, ``rho_k = floor(r_k + u_k) - u_k`` pulses with ``u_k`` iid uniform
+  on [0, 1) (Lipshitz, Wannamaker & Vanderkooy 1992: the error ``rho_k - r_k`` is uniform on
+  (-1, 0] and independent of the input), ``dtheta_k = SF (p_k + rho_k - rho_{k-1})``: the
+  integrated output is still within one pulse of the counted angle, and its error is white.
 
 Randomness comes from the gyro's own Generator, in a fixed order (turn-on bias, initial
-remainder, then one normal per interval), so a record cut into chunks gives bit-identical
-output to the one-shot run.
+remainder, then one normal per interval; a randomised readout draws its ``u_k`` from a
+Generator seeded from it after the remainder), so a record cut into chunks gives
+bit-identical output to the one-shot run.
 """
 from __future__ import annotations
 
@@ -29,7 +44,7 @@ import numpy as np
 from numba import njit
 
 from ins_sim.sensors import dynamic_error as de
-from ins_sim.sensors.config import DEG_PER_H, GyroConfig
+from ins_sim.sensors.config import DEG_PER_H, GYRO_READOUTS, GyroConfig
 
 
 def quantize_carry_reference(x: np.ndarray, r0: float) -> tuple[np.ndarray, float]:
@@ -44,6 +59,23 @@ def quantize_carry_reference(x: np.ndarray, r0: float) -> tuple[np.ndarray, floa
         r -= p
         out[k] = int(p)
     return out, r
+
+
+def randomised_readout_reference(x: np.ndarray, r0: float, u: np.ndarray, rho0: float) -> tuple[np.ndarray, float, float]:
+    """Readout increments (pulses, float) of the running sum ``r0 + cumsum(x)`` with the
+    subtractive-dither readout ``rho_k = floor(r_k + u_k) - u_k`` (module docstring):
+    ``p_k + rho_k - rho_{k-1}``; returns ``(increments, r, rho)``. Pure-Python reference of the
+    randomised readout inside :func:`gyro_kernel`."""
+    out = np.empty(len(x))
+    r, rho_prev = float(r0), float(rho0)
+    for k, xk in enumerate(np.asarray(x, dtype=float)):
+        r += float(xk)
+        p = np.floor(r)
+        r -= p
+        rho = np.floor(r + u[k]) - u[k]
+        out[k] = p + rho - rho_prev
+        rho_prev = rho
+    return out, r, rho_prev
 
 
 def dynamic_coefficients(cfg: GyroConfig) -> np.ndarray:
@@ -70,7 +102,8 @@ def dynamic_coefficients(cfg: GyroConfig) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True)
-def gyro_kernel(axes, dtheta_b, w1_b, w2_b, w3_b, wts, order, dt, one_sfe, bias_dt, noise_std, normals, sf, r0):
+def gyro_kernel(axes, dtheta_b, w1_b, w2_b, w3_b, wts, order, dt, one_sfe, bias_dt, noise_std, normals, sf, r0, u,
+                rho0):
     """One chunk of :class:`ModelGyro` in a single pass (JIT path).
 
     Projects the body-frame inputs on the gyro axes, forms the integrated dynamic error from
@@ -78,8 +111,10 @@ def gyro_kernel(axes, dtheta_b, w1_b, w2_b, w3_b, wts, order, dt, one_sfe, bias_
     (same operations, same order: potentials P0..P5 differenced, A and R4 by the Hermite
     trapezoid with their derivatives A', R4'), adds scale factor, bias and the ARW
     ``noise_std * normals`` (``normals`` empty: none) and counts pulses with the remainder
-    carried. ``order`` (0-3) is the highest derivative read. Returns
-    ``(pulses, dtheta = pulses * sf, dyn_error, remainder)``.
+    carried. ``order`` (0-3) is the highest derivative read. ``u`` empty: the carried
+    readout, ``dtheta = pulses * sf``; else the randomised readout with these ``u_k`` and the
+    previous readout offset ``rho0`` (module docstring). Returns ``(pulses, dtheta,
+    dyn_error, remainder, rho)``.
 
     The loop starts at ``k = -1`` to fill the basis values of grid point 0; the projections
     use the operation order of ``triad.project`` (bit-identical to the numpy path).
@@ -95,6 +130,8 @@ def gyro_kernel(axes, dtheta_b, w1_b, w2_b, w3_b, wts, order, dt, one_sfe, bias_
     a20, a21, a22 = axes[2, 0], axes[2, 1], axes[2, 2]
     w0, w1, w2, w3, w4, w5, w6, w7 = wts[0], wts[1], wts[2], wts[3], wts[4], wts[5], wts[6], wts[7]
     has_noise = normals.shape[0] > 0
+    randomised = u.shape[0] > 0
+    rho_prev = rho0
     # Basis values at the previous grid point: P0..P5, A, A', R4, R4'.
     q0 = q1 = q2 = q3 = q4 = q5 = q6 = q7 = q8 = q9 = 0.0
     r = r0
@@ -147,14 +184,20 @@ def gyro_kernel(axes, dtheta_b, w1_b, w2_b, w3_b, wts, order, dt, one_sfe, bias_
         p = np.floor(r)
         r -= p
         pulses[k] = np.int64(p)
-        dtheta[k] = p * sf
-    return pulses, dtheta, dyn, r
+        if randomised:
+            rho = np.floor(r + u[k]) - u[k]
+            dtheta[k] = (p + rho - rho_prev) * sf
+            rho_prev = rho
+        else:
+            dtheta[k] = p * sf
+    return pulses, dtheta, dyn, r, rho_prev
 
 
 @dataclass(frozen=True)
 class GyroOutput:
-    """One chunk of one gyro: ``pulses`` (N,) int64, ``dtheta`` = pulses * SF (N,) rad, and the
-    true integrated dynamic error ``dyn_error`` (N,) rad (before scale factor)."""
+    """One chunk of one gyro: the counter's ``pulses`` (N,) int64, the readout ``dtheta`` (N,)
+    rad (``pulses * SF`` for the carried readout), and the true integrated dynamic error
+    ``dyn_error`` (N,) rad (before scale factor)."""
 
     pulses: np.ndarray
     dtheta: np.ndarray
@@ -169,9 +212,13 @@ class ModelGyro:
     cfg : GyroConfig
     rng : numpy.random.Generator, owned by this gyro from now on.
     axes_b : (3, 3) rows i, o, s of this gyro in body axes (default: the body axes).
+    readout : one of :data:`ins_sim.sensors.config.GYRO_READOUTS` (module docstring).
     """
 
-    def __init__(self, cfg: GyroConfig, rng: np.random.Generator, axes_b: np.ndarray | None = None):
+    def __init__(self, cfg: GyroConfig, rng: np.random.Generator, axes_b: np.ndarray | None = None,
+                 readout: str = "carried"):
+        if readout not in GYRO_READOUTS:
+            raise ValueError(f"readout = {readout!r} is not allowed: expected one of {list(GYRO_READOUTS)}")
         self.cfg = cfg
         self._rng = rng
         self.axes_b = np.eye(3) if axes_b is None else np.ascontiguousarray(axes_b, dtype=float)
@@ -186,6 +233,12 @@ class ModelGyro:
         self.sf_rad_per_pulse = cfg.scale_factor_rad_per_pulse
         self.arw_rad_per_sqrt_s = cfg.arw_rad_per_sqrt_s
         self.remainder = float(rng.uniform())
+        self.readout = readout
+        self._readout_rng = np.random.default_rng(int(rng.integers(2**63))) if readout == "randomised" else None
+        self.readout_offset = 0.0  # rho of the previous epoch, pulses (module docstring)
+        if self._readout_rng is not None:
+            u0 = self._readout_rng.random()
+            self.readout_offset = float(np.floor(self.remainder + u0) - u0)
 
     @property
     def K_identifiable(self) -> np.ndarray:
@@ -195,13 +248,17 @@ class ModelGyro:
     def _normals(self, n: int) -> np.ndarray:
         return self._rng.standard_normal(n) if self.arw_rad_per_sqrt_s > 0.0 else np.zeros(0)
 
+    def _readout_u(self, n: int) -> np.ndarray:
+        return self._readout_rng.random(n) if self._readout_rng is not None else np.zeros(0)
+
     def process(self, dtheta_b: np.ndarray, w1_b: np.ndarray, w2_b: np.ndarray, w3_b: np.ndarray, dt: float) -> GyroOutput:
         """One chunk from body-frame inputs: ``dtheta_b`` (N, 3) exact increments, ``w1_b,
         w2_b, w3_b`` (N+1, 3) first to third derivatives of ``omega_ib_b`` (JIT path)."""
-        pulses, dtheta, dyn, self.remainder = gyro_kernel(
+        n = len(dtheta_b)
+        pulses, dtheta, dyn, self.remainder, self.readout_offset = gyro_kernel(
             self.axes_b, dtheta_b, w1_b, w2_b, w3_b, self._wts, self.order, dt, 1.0 + self.scale_factor_error,
-            self.bias_rad_s * dt, self.arw_rad_per_sqrt_s * np.sqrt(dt), self._normals(len(dtheta_b)),
-            self.sf_rad_per_pulse, self.remainder,
+            self.bias_rad_s * dt, self.arw_rad_per_sqrt_s * np.sqrt(dt), self._normals(n),
+            self.sf_rad_per_pulse, self.remainder, self._readout_u(n), self.readout_offset,
         )
         return GyroOutput(pulses=pulses, dtheta=dtheta, dyn_error=dyn)
 
@@ -223,5 +280,10 @@ class ModelGyro:
         normals = self._normals(n)
         if len(normals):
             x = x + (self.arw_rad_per_sqrt_s * np.sqrt(dt)) * normals
-        pulses, self.remainder = quantize_carry_reference(x / self.sf_rad_per_pulse, self.remainder)
-        return GyroOutput(pulses=pulses, dtheta=pulses * self.sf_rad_per_pulse, dyn_error=dyn)
+        u = self._readout_u(n)
+        r0 = self.remainder
+        pulses, self.remainder = quantize_carry_reference(x / self.sf_rad_per_pulse, r0)
+        if len(u) == 0:
+            return GyroOutput(pulses=pulses, dtheta=pulses * self.sf_rad_per_pulse, dyn_error=dyn)
+        inc, _, self.readout_offset = randomised_readout_reference(x / self.sf_rad_per_pulse, r0, u, self.readout_offset)
+        return GyroOutput(pulses=pulses, dtheta=inc * self.sf_rad_per_pulse, dyn_error=dyn)

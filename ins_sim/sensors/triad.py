@@ -9,7 +9,7 @@ motion in its own axes, ``omega_ios = gyro_axes_b[j] @ omega_ib_b`` (and the sam
 derivatives and the exact increments; the axes are fixed in the body).
 
 Modes. ``"model"``: the chunk must be on the navigation grid (``nav_rate_hz``); each gyro is a
-:class:`~ins_sim.sensors.gyro_model.ModelGyro`. ``"physics"``: the chunk must be on the
+:class:`~ins_sim.sensors.gyro_model.ModelGyro` read out as ``gyro_readout`` says. ``"physics"``: the chunk must be on the
 counter grid (``counter_rate_hz``, whole navigation intervals); each gyro is a
 :class:`PhysicsGyro` (``RlgPhysics`` + the configured dither stripper of
 ``ins_sim.sensors.stripping``, decimating to the navigation rate); the accelerometers run on
@@ -190,7 +190,8 @@ class SensorTriad:
         self.accels = [Accelerometer(c, s, ax) for c, s, ax in zip(config.accels, streams[3:], self.accel_axes_b)]
         self.kind = config.gyros[0].dynamic_error_model
         if config.mode == "model":
-            self.gyros = [ModelGyro(c, s, ax) for c, s, ax in zip(config.gyros, streams[:3], self.gyro_axes_b)]
+            self.gyros = [ModelGyro(c, s, ax, config.gyro_readout)
+                          for c, s, ax in zip(config.gyros, streams[:3], self.gyro_axes_b)]
             self._grid_dt = 1.0 / config.nav_rate_hz
         else:
             self.gyros = [PhysicsGyro(c, config, s) for c, s in zip(config.gyros, streams[:3])]
