@@ -189,6 +189,28 @@ def test_flexible_coefficient_priors_have_the_physical_scale():
     assert np.all(sig <= 100.0 * K_true.max(axis=0)), (K_true, sig)
 
 
+def test_runner_k_prior_of_the_rigid_cross_terms_scales_with_dither_axis_misalignment():
+    """The runner's K prior for the rigid model (sculling x100, navigation grade, dither-axis
+    misalignments 10-20"): the true K2 = theta_s K1, K3 = -theta_o K1 of every gyro lie within
+    3 sigma of the zero-mean prior, and their sigma is at most 10x the largest of them (at
+    1e-3 of K1's sigma it was 31x, and the EKF's heading sigma grew from 110 to 210 urad in 60 s
+    against errors of 15-75 urad)."""
+    from types import SimpleNamespace
+
+    from compensation.ekf import k_prior_sigma
+    from ins_sim.experiment import runner as rn
+    from ins_sim.experiment.scenario import load_scenario
+
+    sc = load_scenario("sculling-lever-arm-amplified")
+    cfg = sc.sensor_config()
+    t = rn.tuning(sc, SimpleNamespace(metadata={"dynamic_error_model": "rigid"}))
+    sig = k_prior_sigma("rigid", t["sigma_K0_s2"], t["sigma_K0_cross_s2"], t["flexible_bending"])
+    K_true = np.abs(SensorTriad(cfg, np.random.default_rng(0)).K_true) * sc.amplification  # (3 gyros, 3)
+    assert np.all(K_true[:, 1:] > 0.0)
+    assert np.all(K_true <= 3.0 * sig), (K_true, sig)
+    assert np.all(sig[1:] <= 10.0 * K_true[:, 1:].max()), (K_true, sig)
+
+
 def test_compensator_inverts_the_sensor_model():
     rng = np.random.default_rng(4)
     true = rng.normal(size=(50, 3)) * 1e-3

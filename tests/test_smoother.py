@@ -458,9 +458,10 @@ GNSS_T = 120.0 if FULL else 60.0
 SF_PRIOR = 5e-6  # gyro scale-factor prior, and the spread it is drawn with per seed
 ATT0, VEL0, POS0 = 2e-5, 0.01, 0.3  # initial-state prior sigmas, and the error drawn per seed
 #: K prior: K1 far wider than the physics (1e-5 s^2 amplified); the rigid cross terms K2, K3
-#: (``~ theta K1``, 20" dither-axis misalignments: 1e-4 K1) at 1e-3 of it, as the runner's
+#: (``theta K1``) the preset's largest dither-axis misalignment (20") times it, as the runner's
 #: tuning sets them (:func:`ins_sim.experiment.runner.tuning`)
-K1_PRIOR, K_CROSS_PRIOR = 1e-4, 1e-7
+K1_PRIOR = 1e-4
+K_CROSS_PRIOR = 20.0 * ARCSEC * K1_PRIOR
 
 
 def _gnss_runs(keyframe_s=1.0, dynamic_error="rigid"):

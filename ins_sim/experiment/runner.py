@@ -218,8 +218,11 @@ def tuning(sc: Scenario, imu: ImuData) -> dict:
     accelerometer biases: :func:`_accel_bias_like_ug` per axis).
     K, prior mean 0: K1 sigma 3 x the largest nominal
     ``1/omega_n^2`` of the triad's flexures (PHYSICS.md §2.1; times the scenario's
-    amplification), the rigid cross terms K2, K3 (``~ theta K1``, dither-axis misalignment
-    ``theta`` ~20") 1e-3 of that. Accelerometer bias random walk: the short-term density of
+    amplification), the rigid cross terms ``K2 = theta_s K1``, ``K3 = -theta_o K1`` (eq 35,
+    :func:`ins_sim.sensors.dynamic_error.rigid_coefficients`) the largest dither-axis
+    misalignment ``|theta|`` of the triad (floor 1") times that. (At 1e-3 of K1's sigma, ~10
+    times this at the navigation grade's 20", the EKF's heading sigma on sculling x100 grew
+    from 110 to 210 urad in 60 s against errors of 15-75 urad.) Accelerometer bias random walk: the short-term density of
     the first-order Gauss-Markov bias instability, ``sigma sqrt(2 / tau)`` (left at the
     estimators' near-constant default, the 5 ug / 600 s instability of the navigation-grade
     preset made field-isolator's vertical velocity errors 3.5 times their reported sigma over its
@@ -232,6 +235,7 @@ def tuning(sc: Scenario, imu: ImuData) -> dict:
     a = max(cfg.accels, key=lambda x: x.vrw_m_per_s_per_sqrt_h)
     kind = imu.metadata.get("dynamic_error_model", "none")
     sigma_k1 = 3.0 * sc.amplification * max(1.0 / (2.0 * math.pi * x.natural_frequency_hz) ** 2 for x in cfg.gyros)
+    theta_rad = max(max(max(abs(t) for t in x.dither_axis_misalignment_arcsec) for x in cfg.gyros), 1.0) * ARCSEC
     f_b = [(x.bending_natural_frequency_o_hz, x.bending_damping_ratio_o) for x in cfg.gyros] + \
           [(x.bending_natural_frequency_s_hz, x.bending_damping_ratio_s) for x in cfg.gyros]
     bending = (max(1.0 / (2.0 * math.pi * f) ** 2 for f, _ in f_b), max(2.0 * xi / (2.0 * math.pi * f) for f, xi in f_b))
@@ -249,7 +253,7 @@ def tuning(sc: Scenario, imu: ImuData) -> dict:
                                                   for x in cfg.accels), 1e-7),
         sigma_gyro_matrix0=_gyro_matrix_magnitude(cfg.gyros),
         sigma_K0_s2=sigma_k1,
-        sigma_K0_cross_s2=1e-3 * sigma_k1,
+        sigma_K0_cross_s2=theta_rad * sigma_k1,
         flexible_bending=bending,
     )
 
