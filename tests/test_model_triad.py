@@ -124,8 +124,9 @@ def test_jit_gyro_equals_numpy_reference(kind):
 
 
 def test_jit_randomised_readout_equals_reference_and_chunks():
-    """Randomised readout: JIT and numpy paths bit-identical chunk after chunk, and a chunked
-    run equal to the one-shot run (the readout's own stream and offset carried)."""
+    """Randomised readout: JIT and numpy paths bit-identical chunk after chunk, a chunked run
+    equal to the one-shot run (the readout's own stream and offset carried), and the same
+    counter pulses as the carried readout of the same seed (its stream leaves the noise's)."""
     cfg = GyroConfig(arw_deg_per_sqrt_h=0.2, bias_deg_per_h=3.0, scale_factor_arcsec_per_pulse=0.1)
     ch = vibration_chunk(3000, 1 / 200, amp=(2.0, 1.5, 1.8), freq_hz=(17.0, 23.0, 29.0))
     a, b, one = (ModelGyro(cfg, np.random.default_rng(9), readout="randomised") for _ in range(3))
@@ -139,6 +140,9 @@ def test_jit_randomised_readout_equals_reference_and_chunks():
         outs.append(oa.dtheta)
     full = one.process(ch.dtheta_b, ch.omega_dot_ib_b, ch.omega_ddot_ib_b, ch.omega_dddot_ib_b, ch.dt)
     np.testing.assert_array_equal(np.concatenate(outs), full.dtheta)
+    carried = ModelGyro(cfg, np.random.default_rng(9)).process(ch.dtheta_b, ch.omega_dot_ib_b, ch.omega_ddot_ib_b,
+                                                                ch.omega_dddot_ib_b, ch.dt)
+    np.testing.assert_array_equal(carried.pulses, full.pulses)  # the same noise, read out two ways
     with pytest.raises(ValueError, match="readout = 'dithered'.*carried"):
         ModelGyro(cfg, np.random.default_rng(0), readout="dithered")
 

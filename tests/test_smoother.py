@@ -762,19 +762,15 @@ def test_start_edge_rotation_and_end_cut():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("gyro_readout", [None, "randomised"], ids=["shipped-carried", "randomised"])
-def test_lab_calibration_spread_matches_sigma(gyro_readout):
-    """Issue-5 K acceptance on ``lab-calibration`` (the runner's stages, estimated regressors),
-    with the shipped readout (remainders carried) and with the dither-subtracted one (white
-    remainders, :mod:`ins_sim.sensors.gyro_model`): K within 2 sigma for >= 90% of the
-    coefficient-seed pairs and, with >= 10 seeds, the spread of the determined coefficients
-    within 30% of the reported sigma (with the profile's tones at integer Hz the remainders
-    repeated and it was 0.38-1.49; the tones are now off integer Hz, see the trajectory).
-    Reduced (the x segment, 20 s, two seeds, too few pairs for a 90% rule): K1 of the vibrated
-    gyro x, the one coefficient determined there, within 3 sigma on each seed. (The still
-    gyros' K1, half determined there, reach -3.3 sigma with carried remainders, and +8 with
-    white ones: their regressors are then differentiated readout noise, errors in variables.)"""
-    runs = _scenario_runs("lab-calibration", "smoother", gyro_readout=gyro_readout)
+def test_lab_calibration_spread_matches_sigma():
+    """Issue-5 K acceptance on ``lab-calibration`` (the runner's stages, estimated regressors): K
+    within 2 sigma for >= 90% of the coefficient-seed pairs and, with >= 10 seeds, the spread
+    of the determined coefficients within 30% of the reported sigma (with the profile's tones
+    at integer Hz the remainders repeated and it was 0.38-1.49; the tones are now off integer
+    Hz, see the trajectory). Reduced (the x segment, 20 s, two seeds, too few pairs for a 90%
+    rule): K1 of the vibrated gyro x, the one coefficient determined there, within 3 sigma on
+    each seed (the still gyros' K1, half determined there, reach -3.3 sigma on both profiles)."""
+    runs = _scenario_runs("lab-calibration", "smoother")
     z, ratio = _seed_statistics(runs)
     det = np.all([r.K_sigma < 0.1 * np.abs(r.K_true) for r in runs], axis=0)  # determined to 10%
     assert det[0, 0]
@@ -787,17 +783,32 @@ def test_lab_calibration_spread_matches_sigma(gyro_readout):
 
 @pytest.mark.slow
 def test_lab_calibration_chi2_matches_dof_with_white_remainders():
-    """Issue-5 chi2 on ``lab-calibration``, the same seeds and motion read out two ways. The
+    """Issue-5 chi2 on ``lab-calibration``, the same motion and noise read out two ways. The
     smoother's quantization model is white ``q^2/12`` (module docstring of the smoother). With
-    the dither-subtracted readout the remainders are white: chi2/dof within its chi-square
-    spread and a few percent of 1, post-fit NIS consistent. With the shipped readout the
-    still east gyro holds one remainder for seconds, which the white model over-counts:
-    chi2/dof below 1 by far more than its spread (0.85 at full size, 0.66-0.71 reduced; the
-    K statistics are unaffected, :func:`test_lab_calibration_spread_matches_sigma`)."""
+    the dither-subtracted readout (``triad.gyro_readout = "randomised"``) the remainders are
+    white: chi2/dof within its chi-square spread and a few percent of 1, post-fit NIS
+    consistent, and K right: with >= 10 seeds the normalised errors of the determined K1
+    (sum of squares over seeds) inside the chi-square 99% interval and >= 90% of all pairs
+    within 2 sigma; reduced, K1 of the vibrated gyro x within 3 sigma (the still gyros' K1,
+    half determined on the x segment, read +8 sigma there: their regressors are then
+    differentiated readout noise, errors in variables). With the shipped readout the still
+    east gyro holds one remainder for seconds, which the white model over-counts: chi2/dof
+    below 1 by far more than its spread (0.85 at full size, 0.66-0.71 reduced; the K
+    statistics are unaffected, :func:`test_lab_calibration_spread_matches_sigma`)."""
+    from scipy import stats
+
     white = _scenario_runs("lab-calibration", "smoother", gyro_readout="randomised")
     chi2, dof = sum(r.chi2 for r in white), sum(r.dof for r in white)
     assert abs(chi2 / dof - 1.0) < 3.0 * np.sqrt(2.0 / dof) + 0.05, chi2 / dof
     _post_fit_nis_below_dim(white)
+    z, _ = _seed_statistics(white)
+    if len(white) < 10:
+        assert np.all(np.abs(z[:, 0, 0]) < 3.0), z[:, 0, 0]
+    else:
+        det = np.all([r.K_sigma < 0.1 * np.abs(r.K_true) for r in white], axis=0)
+        q, n = float(np.sum(z[:, det] ** 2)), int(z[:, det].size)
+        assert stats.chi2.ppf(0.005, n) < q < stats.chi2.ppf(0.995, n), (q, n)
+        assert np.mean(np.abs(z) < 2.0) >= 0.9, z
     shipped = _scenario_cases("lab-calibration")[0][0]
     assert load_sensor_config(shipped.sensor_preset, overrides=shipped.sensor_overrides).gyro_readout == "carried"
     carried = _scenario_runs("lab-calibration", "smoother")

@@ -33,8 +33,8 @@ Per navigation interval ``k`` (length ``dt``), for one gyro with input axis ``i`
 
 Randomness comes from the gyro's own Generator, in a fixed order (turn-on bias, initial
 remainder, then one normal per interval; a randomised readout draws its ``u_k`` from a
-Generator seeded from it after the remainder), so a record cut into chunks gives
-bit-identical output to the one-shot run.
+child Generator spawned from it, so both readouts see the same noise), so a record cut into
+chunks gives bit-identical output to the one-shot run.
 """
 from __future__ import annotations
 
@@ -234,7 +234,7 @@ class ModelGyro:
         self.arw_rad_per_sqrt_s = cfg.arw_rad_per_sqrt_s
         self.remainder = float(rng.uniform())
         self.readout = readout
-        self._readout_rng = np.random.default_rng(int(rng.integers(2**63))) if readout == "randomised" else None
+        self._readout_rng = rng.spawn(1)[0] if readout == "randomised" else None  # leaves rng's stream as it is
         self.readout_offset = 0.0  # rho of the previous epoch, pulses (module docstring)
         if self._readout_rng is not None:
             u0 = self._readout_rng.random()
