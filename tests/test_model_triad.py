@@ -11,7 +11,7 @@ from ins_sim.motion import MotionChunk
 from ins_sim.sensors import dynamic_error as de
 from ins_sim.sensors.accelerometer import Accelerometer, gauss_markov_reference
 from ins_sim.sensors.config import ARCSEC, DEG_PER_H, UG, AccelConfig, GyroConfig, load_sensor_config
-from ins_sim.sensors.gyro_model import ModelGyro, quantize_carry_reference, randomised_readout_reference
+from ins_sim.sensors.gyro_model import ModelGyro, carry_reference, quantize_carry_reference, randomised_readout_reference
 from ins_sim.sensors.triad import SensorTriad, gyro_axes_b
 
 FULL = os.environ.get("INS_SIM_FULL") == "1"
@@ -91,9 +91,12 @@ def test_randomised_readout_reference_by_hand():
     """Three intervals by hand: r0 = 0.3, x = (0.5, 0.4, 0.9) pulses -> r = 0.8, 0.2 (p = 1),
     0.1 (p = 1); u = (0.1, 0.9, 0.5): rho = floor(r + u) - u = -0.1, 0.1, -0.5; increments
     p + rho - rho_prev from rho_0 = 0.25."""
-    inc, r, rho = randomised_readout_reference(np.array([0.5, 0.4, 0.9]), 0.3, np.array([0.1, 0.9, 0.5]), 0.25)
+    p, r = carry_reference(np.array([0.5, 0.4, 0.9]), 0.3)
+    np.testing.assert_array_equal(p, [0, 1, 1])
+    np.testing.assert_allclose(r, [0.8, 0.2, 0.1], atol=1e-12)
+    inc, rho = randomised_readout_reference(p, r, np.array([0.1, 0.9, 0.5]), 0.25)
     np.testing.assert_allclose(inc, [-0.35, 1.2, 0.4], atol=1e-12)
-    assert abs(r - 0.1) < 1e-12 and abs(rho + 0.5) < 1e-12
+    assert abs(rho + 0.5) < 1e-12
 
 
 def test_gauss_markov_reference_recursion():
@@ -226,6 +229,13 @@ def test_quantization_two_point_law_over_seeds():
     assert stats.binom.ppf(1e-4, M, u) <= k <= stats.binom.ppf(1 - 1e-4, M, u)
 
 
+def _assert_uncorrelated(e: np.ndarray) -> None:
+    """Autocorrelations of ``e`` (mean removed) at lags 1-3 within 4/sqrt(n) of 0 (white)."""
+    c = e - e.mean()
+    for lag in (1, 2, 3):
+        assert abs(np.dot(c[:-lag], c[lag:]) / np.dot(c, c)) < 4.0 / np.sqrt(len(c)), lag
+
+
 @pytest.mark.parametrize("rate_rad_s", [0.0, 3e-5])
 def test_randomised_readout_error_is_white_uniform_and_bounded(rate_rad_s):
     """No noise or bias: a gyro at rest and one at about the Earth rate (3e-5 rad/s, 2.4"
@@ -247,9 +257,7 @@ def test_randomised_readout_error_is_white_uniform_and_bounded(rate_rad_s):
     assert np.all(np.abs(err) < 1.0)
     e = err + start  # rho_k - r_k
     assert stats.kstest(-e, "uniform").pvalue > 1e-3
-    c = e - e.mean()
-    for lag in (1, 2, 3):
-        assert abs(np.dot(c[:-lag], c[lag:]) / np.dot(c, c)) < 4.0 / np.sqrt(n), lag
+    _assert_uncorrelated(e)
     carried = ModelGyro(cfg, np.random.default_rng(5))
     err_c = (np.cumsum(carried.process(*args).dtheta) - true) / sf
     assert np.all(np.abs(err_c) < 1.0)
@@ -446,8 +454,7 @@ def test_physics_pickoff_readout_error_is_white_like_the_randomised_model_readou
     c = e - e.mean()
     se = np.sqrt((1 / 80 - 1 / 144) / n)  # standard error of the variance of a uniform on one pulse
     assert abs(np.mean(c**2) - 1 / 12) < 4 * se, (np.mean(c**2), 1 / 12, se)
-    for lag in (1, 2, 3):
-        assert abs(np.dot(c[:-lag], c[lag:]) / np.dot(c, c)) < 4.0 / np.sqrt(n), lag
+    _assert_uncorrelated(e)
 
 
 @pytest.mark.parametrize("method", ["whole_period", "fir", "pickoff_subtraction"])

@@ -660,6 +660,11 @@ def _seed_statistics(runs):
     return z, K.std(axis=0, ddof=1) / np.mean([r.K_sigma for r in runs], axis=0)
 
 
+def _determined(runs):
+    """(3, p): the coefficients determined to 10% (sigma below a tenth of |K|) on every run."""
+    return np.all([r.K_sigma < 0.1 * np.abs(r.K_true) for r in runs], axis=0)
+
+
 def _post_fit_nis_below_dim(runs):
     """Post-fit NIS: its mean per kind is ``3 - influence`` (module docstring of the smoother),
     so below 3 up to the chi-square spread of the mean, and not far below (the influences sum
@@ -695,7 +700,7 @@ def test_scenario_K_within_2_sigma_over_seeds(name, unit_population):
     assert abs(chi2 / dof - 1.0) < 3.0 * np.sqrt(2.0 / dof) + 0.05, chi2 / dof
     _post_fit_nis_below_dim(runs)
     if len(runs) >= 10:
-        det = np.all([r.K_sigma < 0.1 * np.abs(r.K_true) for r in runs], axis=0)  # determined to 10%
+        det = _determined(runs)
         assert np.any(det)
         assert np.all(np.abs(ratio[det] - 1.0) < 0.3), ratio
 
@@ -772,7 +777,7 @@ def test_lab_calibration_spread_matches_sigma():
     each seed (the still gyros' K1, half determined there, reach -3.3 sigma on both profiles)."""
     runs = _scenario_runs("lab-calibration", "smoother")
     z, ratio = _seed_statistics(runs)
-    det = np.all([r.K_sigma < 0.1 * np.abs(r.K_true) for r in runs], axis=0)  # determined to 10%
+    det = _determined(runs)
     assert det[0, 0]
     if len(runs) < 10:
         assert np.all(np.abs(z[:, 0, 0]) < 3.0), z[:, 0, 0]
@@ -805,7 +810,7 @@ def test_lab_calibration_chi2_matches_dof_with_white_remainders():
     if len(white) < 10:
         assert np.all(np.abs(z[:, 0, 0]) < 3.0), z[:, 0, 0]
     else:
-        det = np.all([r.K_sigma < 0.1 * np.abs(r.K_true) for r in white], axis=0)
+        det = _determined(white)
         q, n = float(np.sum(z[:, det] ** 2)), int(z[:, det].size)
         assert stats.chi2.ppf(0.005, n) < q < stats.chi2.ppf(0.995, n), (q, n)
         assert np.mean(np.abs(z) < 2.0) >= 0.9, z

@@ -222,8 +222,8 @@ def tuning(sc: Scenario, imu: ImuData) -> dict:
     :func:`ins_sim.sensors.dynamic_error.rigid_coefficients`) the largest dither-axis
     misalignment ``|theta|`` of the triad (floor 1") times that. (At 1e-3 of K1's sigma, ~10
     times this at the navigation grade's 20", the EKF's heading sigma on sculling x100 grew
-    from 110 to 210 urad in 60 s against errors of 15-75 urad.) Accelerometer bias random walk: the short-term density of
-    the first-order Gauss-Markov bias instability, ``sigma sqrt(2 / tau)`` (left at the
+    from 110 to 210 urad in 60 s against errors of 15-75 urad.) Accelerometer bias random
+    walk: the short-term density of the first-order Gauss-Markov bias instability, ``sigma sqrt(2 / tau)`` (left at the
     estimators' near-constant default, the 5 ug / 600 s instability of the navigation-grade
     preset made field-isolator's vertical velocity errors 3.5 times their reported sigma over its
     30 min). EKF propagation steps of ``EKF_STEP_SAMPLES`` rounded up
@@ -235,7 +235,7 @@ def tuning(sc: Scenario, imu: ImuData) -> dict:
     a = max(cfg.accels, key=lambda x: x.vrw_m_per_s_per_sqrt_h)
     kind = imu.metadata.get("dynamic_error_model", "none")
     sigma_k1 = 3.0 * sc.amplification * max(1.0 / (2.0 * math.pi * x.natural_frequency_hz) ** 2 for x in cfg.gyros)
-    theta_rad = max(max(max(abs(t) for t in x.dither_axis_misalignment_arcsec) for x in cfg.gyros), 1.0) * ARCSEC
+    theta_rad = max(max(abs(t) for x in cfg.gyros for t in x.dither_axis_misalignment_arcsec), 1.0) * ARCSEC
     f_b = [(x.bending_natural_frequency_o_hz, x.bending_damping_ratio_o) for x in cfg.gyros] + \
           [(x.bending_natural_frequency_s_hz, x.bending_damping_ratio_s) for x in cfg.gyros]
     bending = (max(1.0 / (2.0 * math.pi * f) ** 2 for f, _ in f_b), max(2.0 * xi / (2.0 * math.pi * f) for f, xi in f_b))

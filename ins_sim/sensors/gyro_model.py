@@ -47,35 +47,37 @@ from ins_sim.sensors import dynamic_error as de
 from ins_sim.sensors.config import DEG_PER_H, GYRO_READOUTS, GyroConfig
 
 
-def quantize_carry_reference(x: np.ndarray, r0: float) -> tuple[np.ndarray, float]:
-    """Integer pulses of the running sum ``r0 + cumsum(x)`` (in pulses), remainder carried:
-    ``r += x_k; p_k = floor(r); r -= p_k``; returns ``(p, r)`` with ``0 <= r < 1``.
-    Pure-Python reference of the counting inside :func:`gyro_kernel` and the accelerometer's."""
-    out = np.empty(len(x), dtype=np.int64)
+def carry_reference(x: np.ndarray, r0: float) -> tuple[np.ndarray, np.ndarray]:
+    """Integer pulses of the running sum ``r0 + cumsum(x)`` (in pulses) and the remainder after
+    each interval: ``r += x_k; p_k = floor(r); r -= p_k``, ``0 <= r_k < 1``. Pure-Python
+    reference of the counting inside :func:`gyro_kernel` and the accelerometer's."""
+    pulses = np.empty(len(x), dtype=np.int64)
+    rem = np.empty(len(x))
     r = float(r0)
     for k, xk in enumerate(np.asarray(x, dtype=float)):
         r += float(xk)
         p = np.floor(r)
         r -= p
-        out[k] = int(p)
-    return out, r
+        pulses[k], rem[k] = int(p), r
+    return pulses, rem
 
 
-def randomised_readout_reference(x: np.ndarray, r0: float, u: np.ndarray, rho0: float) -> tuple[np.ndarray, float, float]:
-    """Readout increments (pulses, float) of the running sum ``r0 + cumsum(x)`` with the
-    subtractive-dither readout ``rho_k = floor(r_k + u_k) - u_k`` (module docstring):
-    ``p_k + rho_k - rho_{k-1}``; returns ``(increments, r, rho)``. Pure-Python reference of the
-    randomised readout inside :func:`gyro_kernel`."""
-    out = np.empty(len(x))
-    r, rho_prev = float(r0), float(rho0)
-    for k, xk in enumerate(np.asarray(x, dtype=float)):
-        r += float(xk)
-        p = np.floor(r)
-        r -= p
-        rho = np.floor(r + u[k]) - u[k]
-        out[k] = p + rho - rho_prev
-        rho_prev = rho
-    return out, r, rho_prev
+def quantize_carry_reference(x: np.ndarray, r0: float) -> tuple[np.ndarray, float]:
+    """:func:`carry_reference` with only the final remainder: ``(p, r)``."""
+    pulses, rem = carry_reference(x, r0)
+    return pulses, float(rem[-1]) if len(rem) else float(r0)
+
+
+def randomised_readout_reference(pulses: np.ndarray, remainders: np.ndarray, u: np.ndarray,
+                                 rho0: float) -> tuple[np.ndarray, float]:
+    """Readout increments (pulses, float) of the counts ``pulses`` with remainders
+    ``remainders`` (:func:`carry_reference`) under the subtractive-dither readout ``rho_k =
+    floor(r_k + u_k) - u_k`` (module docstring): ``p_k + rho_k - rho_{k-1}`` from ``rho0``;
+    returns ``(increments, rho)``. Numpy reference of the randomised readout inside
+    :func:`gyro_kernel`."""
+    rho = np.floor(remainders + u) - u
+    inc = pulses + rho - np.concatenate([[rho0], rho[:-1]])
+    return inc, float(rho[-1]) if len(rho) else float(rho0)
 
 
 def dynamic_coefficients(cfg: GyroConfig) -> np.ndarray:
@@ -264,7 +266,8 @@ class ModelGyro:
 
     def process_reference(self, dtheta_b: np.ndarray, w1_b: np.ndarray, w2_b: np.ndarray, w3_b: np.ndarray, dt: float) -> GyroOutput:
         """Same as :meth:`process` through the numpy path (:mod:`dynamic_error`, numpy
-        projections, :func:`quantize_carry_reference`); bit-identical, for tests."""
+        projections, :func:`carry_reference`, :func:`randomised_readout_reference`); bit-identical,
+        for tests."""
         ax = self.axes_b
 
         def ios(v):
@@ -280,10 +283,10 @@ class ModelGyro:
         normals = self._normals(n)
         if len(normals):
             x = x + (self.arw_rad_per_sqrt_s * np.sqrt(dt)) * normals
+        pulses, rem = carry_reference(x / self.sf_rad_per_pulse, self.remainder)
+        self.remainder = float(rem[-1]) if n else self.remainder
         u = self._readout_u(n)
-        r0 = self.remainder
-        pulses, self.remainder = quantize_carry_reference(x / self.sf_rad_per_pulse, r0)
         if len(u) == 0:
             return GyroOutput(pulses=pulses, dtheta=pulses * self.sf_rad_per_pulse, dyn_error=dyn)
-        inc, _, self.readout_offset = randomised_readout_reference(x / self.sf_rad_per_pulse, r0, u, self.readout_offset)
+        inc, self.readout_offset = randomised_readout_reference(pulses, rem, u, self.readout_offset)
         return GyroOutput(pulses=pulses, dtheta=inc * self.sf_rad_per_pulse, dyn_error=dyn)
