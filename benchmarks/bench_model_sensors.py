@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from ins_sim.motion import MotionChunk
+from ins_sim.core.motion import MotionChunk
 from ins_sim.sensors.config import load_sensor_config
 from ins_sim.sensors.triad import SensorTriad
 

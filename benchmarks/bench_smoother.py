@@ -15,11 +15,12 @@ import numpy as np
 
 from compensation import aiding
 from compensation.smoother import BatchSmoother, SmootherConfig
-from ins_sim import earth as E
-from ins_sim.imu_data import ImuData
-from ins_sim.sensors.config import UG, load_sensor_config
+from ins_sim.core import earth as E
+from ins_sim.core.imu_data import ImuData
+from ins_sim.core.units import UG
+from ins_sim.sensors.config import load_sensor_config
 from ins_sim.sensors.triad import SensorTriad
-from ins_sim.strapdown import NavState
+from ins_sim.core.nav_state import NavState
 from trajectories import Trajectory, catalogue_path
 
 

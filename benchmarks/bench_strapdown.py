@@ -10,9 +10,10 @@ import time
 
 import numpy as np
 
-from ins_sim.earth import WGS84, FlatEarth
-from ins_sim.rotations import euler_to_dcm
-from ins_sim.strapdown import CONING_SAMPLES, NavState, Strapdown
+from ins_sim.core.earth import WGS84, FlatEarth
+from ins_sim.core.rotations import euler_to_dcm
+from ins_sim.core.nav_state import NavState
+from ins_sim.strapdown.mechanization import CONING_SAMPLES, Strapdown
 
 RATE_HZ = 200.0
 

@@ -1,5 +1,5 @@
 """EKF consistency over Monte Carlo seeds on a shipped scenario (issue 4 acceptance); the
-statistics are :mod:`ins_sim.experiment.consistency`.
+statistics are :mod:`ins_sim.app.consistency`.
 
     python benchmarks/ekf_consistency.py lab-calibration --seeds 30 [--jobs 2] [--quick]
     python benchmarks/ekf_consistency.py sculling-lever-arm-amplified --seeds 30 [--unit-population]
@@ -11,8 +11,8 @@ import json
 import time
 from pathlib import Path
 
-from ins_sim.experiment.consistency import report, run
-from ins_sim.experiment.runner import atomic_write_text
+from ins_sim.app.consistency import report, run
+from ins_sim.app.runner import atomic_write_text
 
 
 def main() -> None:
@@ -23,7 +23,7 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--quick", action="store_true", help="the scenario's [quick] windows")
     ap.add_argument("--unit-population", action="store_true",
-                    help="draw the unit's scale factors and misalignments per seed (ins_sim.experiment.consistency)")
+                    help="draw the unit's scale factors and misalignments per seed (ins_sim.app.consistency)")
     ap.add_argument("--json", help="also write the summary here")
     args = ap.parse_args()
     t0 = time.perf_counter()

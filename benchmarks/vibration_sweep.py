@@ -54,7 +54,8 @@ from scipy.optimize import brentq
 from ins_sim.sensors import dynamic_error as de
 from ins_sim.sensors.config import TriadConfig, load_sensor_config
 from ins_sim.sensors.rlg_physics import RlgPhysics
-from ins_sim.sensors.triad import SensorTriad, physics_params, project_ios
+from ins_sim.sensors.geometry import project_ios
+from ins_sim.sensors.triad import SensorTriad, physics_params
 from trajectories import Trajectory, parse_spec
 
 REPO = Path(__file__).resolve().parents[1]

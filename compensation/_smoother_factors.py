@@ -29,8 +29,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ins_sim import earth as E
-from ins_sim.rotations import attitude_error_n, dcm_to_rotvec, rotvec_to_dcm, skew
+from ins_sim.core import earth as E
+from ins_sim.core.rotations import attitude_error_n, dcm_to_rotvec, rotvec_to_dcm, skew
 
 from . import aiding
 

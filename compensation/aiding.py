@@ -26,8 +26,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ins_sim import earth as E
-from ins_sim.rotations import attitude_error_n, rotvec_to_dcm, rotvec_to_dcm3, skew3
+from ins_sim.core import earth as E
+from ins_sim.core.rotations import attitude_error_n, rotvec_to_dcm, rotvec_to_dcm3, skew3
 
 from .ins_error_model import DR, DV, N_NAV, PHI
 
@@ -131,7 +131,7 @@ def _attitude_at(C_nb: np.ndarray, omega_nb_b: np.ndarray, tau: float) -> np.nda
 def offset_residual(pos: np.ndarray, d_n: np.ndarray, z: np.ndarray) -> np.ndarray:
     """``(pos moved by the NED vector d_n) - z`` in NED metres at ``z`` (lla on WGS-84; arrays
     ``(..., 3)``), exact through ECEF: ``C_en(z)^T (r_e(pos) + C_en(pos) d_n - r_e(z))``,
-    :func:`ins_sim.earth.ned_to_lla` and :func:`ins_sim.metrics.position_error_n` in one pass
+    :func:`ins_sim.core.earth.ned_to_lla` and :func:`ins_sim.core.metrics.position_error_n` in one pass
     without the inverse ``ecef_to_lla``."""
     both = np.stack([np.asarray(pos, dtype=float), np.asarray(z, dtype=float)])
     r_e = E.lla_to_ecef(both)

@@ -21,7 +21,7 @@ mean is the ``sinc``). In-band error (:func:`response_error`): below 1e-4 of the
 
 Sensor errors reach the interpolated rate through the same taps: with the compensated
 increments ``dtheta_m - b_g dt - R_m K`` (:func:`compensation.ekf.compensate`) a residual
-sensor error ``s`` (``d_omega dt = b_g dt + M dtheta + R K``, :mod:`compensation._ekf_jit`)
+sensor error ``s`` (``d_omega dt = b_g dt + M dtheta + R K``, :mod:`compensation._ekf_kernels`)
 shifts it by ``D s`` (:func:`sensitivity`). The dynamic error is what makes this matter:
 ``K1 omega''`` is 0.012 rad/s for 20-60 Hz isolator vibration (28 rad/s^2 rms) with K x10,
 0.02 m/s through a 1.8 m lever arm, as large as the GNSS velocity noise.

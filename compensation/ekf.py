@@ -61,7 +61,7 @@ Propagation over a step of ``M`` IMU samples (``propagation_samples``): navigati
 ``Phi = I + F T + (F T)^2 / 2`` with ``F`` (:func:`~compensation.ins_error_model.nav_error_matrix`)
 at the step's middle epoch and mean specific force; sensor columns accumulated sample by
 sample, the velocity response mirroring the strapdown's sculling terms
-(``compensation._ekf_jit.sensor_columns``); process noise ``Q = diag(q) T`` from angle
+(``compensation._ekf_kernels.sensor_columns``); process noise ``Q = diag(q) T`` from angle
 and velocity random walk and bias random walks (first order in ``T``).
 
 Measurements (:mod:`compensation.aiding`) are applied at the last coning-group epoch at or
@@ -85,14 +85,16 @@ from filterpy.kalman import KalmanFilter
 from scipy.ndimage import maximum_filter1d, minimum_filter1d
 from scipy.stats import chi2
 
-from ins_sim import earth as E
-from ins_sim.imu_data import ImuData
-from ins_sim.metrics import NavErrors, nav_errors
-from ins_sim.rotations import rotvec_to_dcm3
-from ins_sim.strapdown import CONING_SAMPLES, NavState, Strapdown
+from ins_sim.core import earth as E
+from ins_sim.core.imu_data import ImuData
+from ins_sim.core.metrics import NavErrors, nav_errors
+from ins_sim.core.rotations import rotvec_to_dcm3
+from ins_sim.core.nav_state import NavState
+from ins_sim.sensors.geometry import NOMINAL_GYRO_AXES
+from ins_sim.strapdown.mechanization import CONING_SAMPLES, Strapdown
 
 from . import aiding, body_rate
-from ._ekf_jit import propagate_step
+from ._ekf_kernels import propagate_step
 from .ins_error_model import N_NAV
 from .fixed_point import compensated_regressors
 from .regressors import FIR_HALF_LENGTH, FIR_PASS, gyro_regressors, rate_derivatives, w1_noise_variance
@@ -124,10 +126,6 @@ GYRO_ERRORS = {
     "scale_factor": ((0, 0), (1, 1), (2, 2)),
     "full": ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1)),
 }
-NOMINAL_GYRO_AXES = (((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
-                     ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0)),
-                     ((0.0, 0.0, 1.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)))
-
 
 class FilterDivergence(RuntimeError):
     """The filter's covariance or innovations say its estimate can no longer be trusted."""
@@ -619,7 +617,7 @@ class AugmentedEkf:
 
     def _propagate(self, run: _Run, imu: ImuData, target: int) -> None:
         """Strapdown and covariance propagation from ``run.k`` to the IMU epoch ``target``
-        (:func:`~compensation._ekf_jit.propagate_step`, then filterpy's ``predict``)."""
+        (:func:`~compensation._ekf_kernels.propagate_step`, then filterpy's ``predict``)."""
         c, dt = self.config, imu.dt
         while run.k < target:
             m_end = min(run.k + c.propagation_samples, target)

@@ -2,7 +2,7 @@
 
 Navigation error state ``e = [phi_n, dv_n, dr_n]`` (9):
 
-- ``phi_n`` rad: attitude error in the convention of :mod:`ins_sim.rotations`,
+- ``phi_n`` rad: attitude error in the convention of :mod:`ins_sim.core.rotations`,
   ``C_nb_est = (I - [phi_n x]) C_nb_true``;
 - ``dv_n = v_est - v_true`` m/s;
 - ``dr_n`` m: position error, estimated minus true, in NED metres at the true position
@@ -27,14 +27,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ins_sim import earth as E
+from ins_sim.core import earth as E
 
 #: Indices of the navigation error blocks.
 PHI, DV, DR = slice(0, 3), slice(3, 6), slice(6, 9)
 N_NAV = 9
 
 
-#: normal gravity's gradient, compiled from :func:`ins_sim.earth.normal_gravity_gradient` itself
+#: normal gravity's gradient, compiled from :func:`ins_sim.core.earth.normal_gravity_gradient` itself
 _gravity_gradient = njit(cache=True)(E.normal_gravity_gradient)
 
 

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from ins_sim.sensors import dynamic_error as de
-from ins_sim.sensors.triad import project_ios
+from ins_sim.sensors.geometry import project_ios
 
 #: Half-length L of the band-limited differentiator (2L increments per estimate).
 FIR_HALF_LENGTH = 16

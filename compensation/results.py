@@ -5,7 +5,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ins_sim.metrics import NavErrors
+from ins_sim.core.metrics import NavErrors
 
 
 @dataclass(frozen=True)

@@ -135,12 +135,13 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-from ins_sim import earth as E
-from ins_sim.imu_data import ImuData
-from ins_sim.metrics import nav_errors, position_error_n
-from ins_sim.rotations import attitude_error_n, rotvec_to_dcm
+from ins_sim.core import earth as E
+from ins_sim.core.imu_data import ImuData
+from ins_sim.core.metrics import nav_errors, position_error_n
+from ins_sim.core.rotations import attitude_error_n, rotvec_to_dcm
 from ins_sim.sensors.dynamic_error import IDENTIFIABLE_NAMES
-from ins_sim.strapdown import NavState
+from ins_sim.core.nav_state import NavState
+from ins_sim.sensors.geometry import NOMINAL_GYRO_AXES
 
 from . import aiding, body_rate
 from ._smoother_marginals import chain_marginals
@@ -159,10 +160,6 @@ SCALES = {"phi": 1e-6, "v": 1e-4, "r": 1e-2, "b_g": 1e-9, "b_a": 1e-5, "M": 1e-6
 
 #: Floor of the edge rotations' prior sigma (rad), for records without dynamics.
 EDGE_SIGMA_FLOOR_RAD = 1e-9
-
-_NOMINAL_AXES = ((( 1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
-                 ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0)),
-                 ((0.0, 0.0, 1.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)))
 
 
 @dataclass(frozen=True)
@@ -195,7 +192,7 @@ class SmootherConfig:
     accel_quantum_m_per_s: float = 0.0
     max_iterations: int = 15
     rel_tolerance: float = 1e-7
-    gyro_axes_b: tuple = _NOMINAL_AXES
+    gyro_axes_b: tuple = NOMINAL_GYRO_AXES
 
     def __post_init__(self) -> None:
         if self.dynamic_error is not None and self.dynamic_error not in IDENTIFIABLE_NAMES:

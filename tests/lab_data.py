@@ -2,9 +2,10 @@
 import numpy as np
 
 from compensation import aiding
-from ins_sim import earth as E
-from ins_sim.imu_data import ImuData
-from ins_sim.sensors.config import ARCSEC, load_sensor_config
+from ins_sim.core import earth as E
+from ins_sim.core.imu_data import ImuData
+from ins_sim.core.units import ARCSEC
+from ins_sim.sensors.config import load_sensor_config
 from ins_sim.sensors.triad import SensorTriad
 from trajectories import Trajectory
 

@@ -5,8 +5,8 @@ import pytest
 
 from compensation import body_rate
 from compensation.aiding import AidingSource, Measurement, predict, rate_jacobian, simulate
-from ins_sim import earth as E
-from ins_sim.rotations import euler_to_dcm, rotvec_to_dcm
+from ins_sim.core import earth as E
+from ins_sim.core.rotations import euler_to_dcm, rotvec_to_dcm
 
 POS = np.array([np.radians(45.0), np.radians(7.0), 120.0])
 V = np.array([12.0, -3.0, 0.5])

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from ins_sim.cli import EXIT_BAD_INPUT, EXIT_OK, main
-from ins_sim.bench import QUICK
+from ins_sim.app.cli import EXIT_BAD_INPUT, EXIT_OK, main
+from ins_sim.app.bench import QUICK
 
 from tiny_scenario import tiny_scenario
 
@@ -31,7 +31,7 @@ def test_quick_bench_runs_end_to_end_and_prints_the_table(capsys):
             k1 = -math.cos(th[j][0] / 206264.806) * math.cos(th[j][1] / 206264.806) / (2 * math.pi * f_n[j]) ** 2
             assert r["metrics"]["K_true"][j][0] == pytest.approx(amp * k1, rel=1e-12)
         assert set(r["wall_s"]) >= {"simulate", "aiding", "free_inertial"} and all(v > 0 for v in r["wall_s"].values())
-    from ins_sim.experiment.report import format_table, table_rows
+    from ins_sim.app.report import format_table, table_rows
 
     text = format_table(table_rows(list(runs.values())))  # what the command prints without --json
     assert "pos raw m" in text and all(n in text for n in QUICK)
@@ -43,7 +43,7 @@ def test_simulate_navigate_calibrate(tmp_path, capsys):
     f = tmp_path / "imu.npz"
     assert main(["simulate", str(sc), "--out", str(f), "--json", "--quiet"]) == EXIT_OK
     info = json.loads(capsys.readouterr().out)
-    from ins_sim.experiment.runner import MARGIN_INTERVALS
+    from ins_sim.app.runner import MARGIN_INTERVALS
 
     n = 600 + MARGIN_INTERVALS  # 3 s at 200 Hz and the margin past the free-inertial window
     assert info["n_intervals"] == n and info["rate_hz"] == pytest.approx(200.0)

@@ -1,5 +1,5 @@
 """EKF consistency over seeds on the shipped scenarios (issue 4 acceptance), with the statistics
-of :mod:`ins_sim.experiment.consistency`: per-epoch attitude NEES and per-kind NIS averaged over
+of :mod:`ins_sim.app.consistency`: per-epoch attitude NEES and per-kind NIS averaged over
 seeds against the chi-square band of that average, NEES of the determined K. Reduced in CI
 (4 seeds: ``lab-calibration``'s quick window, the first 300 s of ``field-isolator``);
 ``INS_SIM_FULL=1``: 30 seeds, full windows (``benchmarks/ekf_consistency.py`` prints the
@@ -11,7 +11,7 @@ import os
 
 import pytest
 
-from ins_sim.experiment.consistency import run
+from ins_sim.app.consistency import run
 
 FULL = os.environ.get("INS_SIM_FULL") == "1"
 

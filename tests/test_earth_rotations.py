@@ -2,9 +2,10 @@
 import numpy as np
 import pytest
 
-from ins_sim import earth as E
-from ins_sim import rotations as R
-from ins_sim.strapdown import NavState, integrate
+from ins_sim.core import earth as E
+from ins_sim.core import rotations as R
+from ins_sim.core.nav_state import NavState
+from ins_sim.strapdown.mechanization import integrate
 
 
 def test_wgs84_normal_gravity_published_values():

@@ -8,11 +8,12 @@ import pytest
 from compensation import aiding
 from compensation.ekf import AugmentedEkf, EkfConfig, FilterDivergence, compensate
 from compensation.regressors import differentiator_gain, measured_regressors, rate_derivatives, truth_regressors
-from ins_sim import earth as E
-from ins_sim.imu_data import ImuData
-from ins_sim.sensors.config import ARCSEC, DEG_PER_SQRT_H, load_sensor_config
+from ins_sim.core import earth as E
+from ins_sim.core.imu_data import ImuData
+from ins_sim.core.units import ARCSEC, DEG_PER_SQRT_H
+from ins_sim.sensors.config import load_sensor_config
 from ins_sim.sensors.triad import SensorTriad
-from ins_sim.strapdown import NavState
+from ins_sim.core.nav_state import NavState
 from trajectories import Trajectory
 
 from lab_data import lab_record, table_record
@@ -175,8 +176,8 @@ def test_flexible_coefficient_priors_have_the_physical_scale():
     from types import SimpleNamespace
 
     from compensation.ekf import k_prior_sigma
-    from ins_sim.experiment import runner as rn
-    from ins_sim.experiment.scenario import load_scenario
+    from ins_sim.app import runner as rn
+    from ins_sim.app.scenario import load_scenario
 
     sc = load_scenario("missile")
     cfg = sc.sensor_config()
@@ -198,8 +199,8 @@ def test_runner_k_prior_of_the_rigid_cross_terms_scales_with_dither_axis_misalig
     from types import SimpleNamespace
 
     from compensation.ekf import k_prior_sigma
-    from ins_sim.experiment import runner as rn
-    from ins_sim.experiment.scenario import load_scenario
+    from ins_sim.app import runner as rn
+    from ins_sim.app.scenario import load_scenario
 
     sc = load_scenario("sculling-lever-arm-amplified")
     cfg = sc.sensor_config()
@@ -317,7 +318,7 @@ def test_rigid_compensation_kernel_recovers_the_true_increments():
     plus the dynamic error ``A omega'' dt`` of K x100 (the output 28% too large at 20 Hz) go
     through the kernel and come out as the true increments (closed form) to 1e-4 of the error
     removed; the kernel's operator form matches the regressors times K."""
-    from compensation.ekf import NOMINAL_GYRO_AXES
+    from ins_sim.sensors.geometry import NOMINAL_GYRO_AXES
     from compensation.fixed_point import (apply_kernel, compensated_regressors, rigid_compensation_kernel,
                                           rigid_dynamic_error_operator)
     from compensation.regressors import FIR_HALF_LENGTH
@@ -369,7 +370,7 @@ def test_compensator_expands_the_fixed_point_to_second_order():
     at K is second order in ``K - K_lin`` (quarters when the step halves) and below the
     ``w^4 dK^2 |dtheta|`` bound of the EKF's recompute rule at the strongest tone, while
     using the stale regressors as they are (``R(K_lin) K``) leaves a first-order error."""
-    from compensation.ekf import NOMINAL_GYRO_AXES
+    from ins_sim.sensors.geometry import NOMINAL_GYRO_AXES
     from compensation.fixed_point import compensated_regressors
 
     axes, dt, N = np.array(NOMINAL_GYRO_AXES), 1 / 400.0, 2000
@@ -405,8 +406,8 @@ def test_gnss_aided_amplified_sculling_recovers_K1_of_the_excited_gyro():
     gated. With the one-step regressor correction K1 came out 9.5% high (10 sigma)."""
     from scipy.stats import chi2
 
-    from ins_sim.experiment import runner as rn
-    from ins_sim.experiment.scenario import load_scenario
+    from ins_sim.app import runner as rn
+    from ins_sim.app.scenario import load_scenario
 
     sc = load_scenario("sculling-lever-arm-amplified")
     traj = rn.trajectory_of(sc)
@@ -433,10 +434,10 @@ def test_sensor_columns_match_the_strapdowns_response(coning):
     and position with the columns times the error (first order: to 2e-3 of the response).
     Before the columns mirrored the strapdown's sculling terms, the K1 velocity response was
     off by 1%, which biased K1 by as much on the amplified sculling scenario."""
-    from compensation._ekf_jit import sensor_columns
-    from compensation.ekf import NOMINAL_GYRO_AXES
-    from ins_sim.metrics import nav_errors
-    from ins_sim.strapdown import CONING_SAMPLES, Strapdown, increment_coefficients
+    from compensation._ekf_kernels import sensor_columns
+    from ins_sim.sensors.geometry import NOMINAL_GYRO_AXES
+    from ins_sim.core.metrics import nav_errors
+    from ins_sim.strapdown.mechanization import CONING_SAMPLES, Strapdown, increment_coefficients
 
     rate, n = 400.0, 240
     traj = Trajectory.from_catalogue("sculling-lever-arm")
@@ -472,8 +473,8 @@ def test_record_start_dynamic_error_is_held_by_the_initial_attitude_covariance()
     stopped itself at t = 0.6 s. The attitude error stays within 4 sigma at every epoch
     before the first update, and the excited gyros' K1 ends within 3 sigma."""
     from compensation.ekf import START_INTERVALS
-    from ins_sim.experiment import runner as rn
-    from ins_sim.experiment.scenario import load_scenario
+    from ins_sim.app import runner as rn
+    from ins_sim.app.scenario import load_scenario
 
     sc = load_scenario("quadrature-vibration-amplified", quick=True)
     traj = rn.trajectory_of(sc)

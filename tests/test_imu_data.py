@@ -7,8 +7,8 @@ import os
 import numpy as np
 import pytest
 
-from ins_sim.imu_data import FORMAT, FORMAT_VERSION, ImuData
-from ins_sim.motion import MotionChunk
+from ins_sim.core.imu_data import FORMAT, FORMAT_VERSION, ImuData
+from ins_sim.core.motion import MotionChunk
 from ins_sim.sensors.config import load_sensor_config
 from ins_sim.sensors.triad import SensorTriad
 

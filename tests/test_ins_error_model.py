@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from compensation.ins_error_model import N_NAV, nav_error_matrix, sensor_input_matrices
-from ins_sim import earth as E
-from ins_sim.metrics import position_error_n
-from ins_sim.rotations import attitude_error_n, euler_to_dcm, rotvec_to_dcm, skew
+from ins_sim.core import earth as E
+from ins_sim.core.metrics import position_error_n
+from ins_sim.core.rotations import attitude_error_n, euler_to_dcm, rotvec_to_dcm, skew
 
 
 def _deriv(earth, C, v, pos, w_b, f_b):

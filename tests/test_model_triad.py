@@ -7,12 +7,14 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from ins_sim.motion import MotionChunk
+from ins_sim.core.motion import MotionChunk
 from ins_sim.sensors import dynamic_error as de
 from ins_sim.sensors.accelerometer import Accelerometer, gauss_markov_reference
-from ins_sim.sensors.config import ARCSEC, DEG_PER_H, UG, AccelConfig, GyroConfig, load_sensor_config
+from ins_sim.core.units import ARCSEC, DEG_PER_H, UG
+from ins_sim.sensors.config import AccelConfig, GyroConfig, load_sensor_config
 from ins_sim.sensors.gyro_model import ModelGyro, carry_reference, quantize_carry_reference, randomised_readout_reference
-from ins_sim.sensors.triad import SensorTriad, gyro_axes_b
+from ins_sim.sensors.geometry import gyro_axes_b
+from ins_sim.sensors.triad import SensorTriad
 
 FULL = os.environ.get("INS_SIM_FULL") == "1"
 G = 9.80665
@@ -430,7 +432,7 @@ def test_physics_mode_triad_agrees_with_the_analytic_model():
     assert np.abs(resid).max() < 3 * sf
     tri = SensorTriad(cfg, np.random.default_rng(4))
     parts = [tri.process(c) for c in split(ch, [50, 5000])]
-    from ins_sim.imu_data import ImuData
+    from ins_sim.core.imu_data import ImuData
 
     np.testing.assert_array_equal(ImuData.concatenate(parts).dtheta, out.dtheta)
     with pytest.raises(ValueError, match="multiple of"):
@@ -477,7 +479,7 @@ def test_physics_mode_output_is_aligned_with_its_truth(method):
     parts = [tri.process(c) for c in split(ch, [50, 7000])]
     lat = tri.latency_intervals
     assert parts[0].n_intervals == (1 if lat == 0 else 0)
-    from ins_sim.imu_data import ImuData
+    from ins_sim.core.imu_data import ImuData
 
     out = ImuData.concatenate(parts)
     assert 400 - lat <= out.n_intervals <= 400

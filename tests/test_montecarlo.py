@@ -5,8 +5,8 @@ import json
 
 import pytest
 
-from ins_sim.experiment import montecarlo as MC
-from ins_sim.experiment.scenario import load_scenario
+from ins_sim.app import montecarlo as MC
+from ins_sim.app.scenario import load_scenario
 
 from tiny_scenario import tiny_scenario
 

@@ -4,9 +4,9 @@ import re
 
 import numpy as np
 
-from ins_sim import bench
-from ins_sim.experiment.report import write_report
-from ins_sim.experiment.scenario import load_scenario
+from ins_sim.app import bench
+from ins_sim.app.report import write_report
+from ins_sim.app.scenario import load_scenario
 
 from tiny_scenario import tiny_scenario
 

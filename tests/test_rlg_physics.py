@@ -7,8 +7,8 @@ import pytest
 from numba import njit
 from scipy.signal import hilbert
 
-from ins_sim.sensors.rlg_physics import (DEG_PER_H, DEG_PER_SQRT_H, RlgPhysics,
-                                         RlgPhysicsParams, count_pulses)
+from ins_sim.core.units import DEG_PER_H, DEG_PER_SQRT_H
+from ins_sim.sensors.rlg_physics import RlgPhysics, RlgPhysicsParams, count_pulses
 from ins_sim.sensors.stream_pool import block_edges, run_streams
 from ins_sim.sensors.stripping import make_stripper
 
@@ -602,7 +602,7 @@ def test_run_streams_reraises_a_job_error():
 def test_physics_triad_threads_do_not_change_the_output():
     """SensorTriad physics mode (navigation-grade preset, lock-in on) through run_streams:
     bit-identical for 1, 2 and 3 threads, chunk after chunk."""
-    from ins_sim.motion import MotionChunk
+    from ins_sim.core.motion import MotionChunk
     from ins_sim.sensors.config import load_sensor_config
     from ins_sim.sensors.triad import SensorTriad
 

@@ -7,8 +7,8 @@ import tomllib
 import numpy as np
 import pytest
 
-from ins_sim import earth as E
-from ins_sim.navigation import navigate_chunks
+from ins_sim.core import earth as E
+from ins_sim.strapdown.free_inertial import navigate_chunks
 from trajectories import Trajectory, catalogue_path, parse_spec
 
 FULL = os.environ.get("INS_SIM_FULL") == "1"

@@ -6,9 +6,9 @@ import tomllib
 import numpy as np
 import pytest
 
-from ins_sim.experiment import scenario as S
-from ins_sim.experiment.runner import amplify, free_inertial_metrics, navigate
-from ins_sim.imu_data import ImuData
+from ins_sim.app import scenario as S
+from ins_sim.app.runner import amplify, free_inertial_metrics, navigate
+from ins_sim.core.imu_data import ImuData
 
 SCENARIOS_MD = ("static", "accel-ramps", "vibration-sweep", "coning", "inphase-vibration", "quadrature-vibration",
                 "sculling-lever-arm", "lab-calibration", "field-isolator", "missile")
@@ -98,7 +98,7 @@ def test_amplification_scales_the_dynamic_error_and_leaves_the_rest():
 def test_free_inertial_navigation_of_a_constant_gyro_bias_tilts_linearly():
     """Flat Earth, at rest, an x-gyro bias b: closed forms |phi| = b t, |dv| = g b t^2 / 2,
     |dr| = g b t^3 / 6 (small angles; no Schuler feedback on the flat Earth)."""
-    from ins_sim.earth import FlatEarth
+    from ins_sim.core.earth import FlatEarth
 
     earth = FlatEarth(9.81)
     n, dt, b = 2000, 0.01, 1e-5
@@ -120,7 +120,7 @@ def test_free_inertial_navigation_of_a_constant_gyro_bias_tilts_linearly():
 def test_allan_record_streams_on_with_the_same_sensor_streams(tmp_path):
     """Past the kept record only the gyro error is kept; its first part is bit-identical to
     the kept record's own error (same streams, chunks carried), amplified or not."""
-    from ins_sim.experiment.runner import MARGIN_INTERVALS, simulate
+    from ins_sim.app.runner import MARGIN_INTERVALS, simulate
 
     p = tmp_path / "a.toml"
     p.write_text("""

@@ -18,12 +18,13 @@ from compensation.ekf import GYRO_ERRORS, compensate
 from compensation.regressors import truth_regressors
 from lab_data import lab_record
 from compensation.smoother import BatchSmoother, SmootherConfig
-from ins_sim import earth as E
-from ins_sim.imu_data import ImuData
-from ins_sim.rotations import dcm_to_rotvec, euler_to_dcm, rotvec_to_dcm
-from ins_sim.sensors.config import ARCSEC, UG, load_sensor_config
+from ins_sim.core import earth as E
+from ins_sim.core.imu_data import ImuData
+from ins_sim.core.rotations import dcm_to_rotvec, euler_to_dcm, rotvec_to_dcm
+from ins_sim.core.units import ARCSEC, UG
+from ins_sim.sensors.config import load_sensor_config
 from ins_sim.sensors.triad import SensorTriad
-from ins_sim.strapdown import NavState
+from ins_sim.core.nav_state import NavState
 from trajectories import Trajectory
 
 FULL = os.environ.get("INS_SIM_FULL") == "1"
@@ -389,7 +390,7 @@ def test_lab_calibration_misalignments_lower_chi2_far_beyond_their_dof():
     sigmas, what six parameters without signal would take) on every seed."""
     from dataclasses import replace
 
-    from ins_sim.experiment import runner
+    from ins_sim.app import runner
 
     for sc, *rest in _scenario_cases("lab-calibration"):
         chi2 = {}
@@ -459,7 +460,7 @@ SF_PRIOR = 5e-6  # gyro scale-factor prior, and the spread it is drawn with per 
 ATT0, VEL0, POS0 = 2e-5, 0.01, 0.3  # initial-state prior sigmas, and the error drawn per seed
 #: K prior: K1 far wider than the physics (1e-5 s^2 amplified); the rigid cross terms K2, K3
 #: (``theta K1``) the preset's largest dither-axis misalignment (20") times it, as the runner's
-#: tuning sets them (:func:`ins_sim.experiment.runner.tuning`)
+#: tuning sets them (:func:`ins_sim.app.runner.tuning`)
 K1_PRIOR = 1e-4
 K_CROSS_PRIOR = 20.0 * ARCSEC * K1_PRIOR
 
@@ -581,9 +582,9 @@ def test_lab_calibration_K1_from_measured_regressors():
     of lab-calibration; from raw output the (f/f_n)^2 inflation biased it by ~7%."""
     from compensation.ekf import EkfConfig
     from compensation.smoother import BatchSmoother, SmootherConfig
-    from ins_sim import earth as E
-    from ins_sim.sensors.config import ARCSEC, DEG_PER_SQRT_H
-    from ins_sim.strapdown import NavState
+    from ins_sim.core import earth as E
+    from ins_sim.core.units import ARCSEC, DEG_PER_SQRT_H
+    from ins_sim.core.nav_state import NavState
 
     imu, ms, _, cfg = lab_record(0, 20.0)
     g = cfg.gyros[0]
@@ -603,7 +604,7 @@ SCENARIO_SEEDS = list(range(10)) if FULL else [0, 1]
 @functools.lru_cache(maxsize=None)
 def _scenario_cases(name, unit_population=False, gyro_readout=None):
     """The calibration windows of ``name`` as the runner's stages make them
-    (``ins_sim.experiment.runner``: ``simulate``, ``simulate_aiding``, the window with its
+    (``ins_sim.app.runner``: ``simulate``, ``simulate_aiding``, the window with its
     margin, the true initial state), the scenario seed replaced per run: ``[(sc, cal, meas,
     initial, earth)]``; reduced: ``[quick]`` windows at the scenario's own nav rate.
     ``unit_population``: each seed simulates another unit of the preset
@@ -611,8 +612,8 @@ def _scenario_cases(name, unit_population=False, gyro_readout=None):
     ``gyro_readout``: the sensors' ``triad.gyro_readout`` in place of the scenario's."""
     from dataclasses import replace
 
-    from ins_sim.experiment import runner
-    from ins_sim.experiment.scenario import load_scenario
+    from ins_sim.app import runner
+    from ins_sim.app.scenario import load_scenario
 
     base = load_scenario(name)
     out = []
@@ -637,12 +638,12 @@ _SHARED_EKF_KEYS = ("gyro_errors", "sigma_gyro_matrix0")
 
 @functools.lru_cache(maxsize=None)
 def _scenario_runs(name, estimator="smoother", unit_population=False, gyro_readout=None):
-    """``estimator`` as the runner runs it (:data:`ins_sim.experiment.runner.ESTIMATORS`: tuning,
+    """``estimator`` as the runner runs it (:data:`ins_sim.app.runner.ESTIMATORS`: tuning,
     measured regressors with the fixed-point pass) on :func:`_scenario_cases`; the smoother
     with the scenario's ``[ekf]`` gyro error model (:data:`_SHARED_EKF_KEYS`)."""
     from dataclasses import replace
 
-    from ins_sim.experiment import runner
+    from ins_sim.app import runner
 
     out = []
     for sc, *rest in _scenario_cases(name, unit_population, gyro_readout):
@@ -748,7 +749,7 @@ def test_start_edge_rotation_and_end_cut():
     keyframes after the first then has no offset (mean within 3 of its sigma); the keyframes
     end ``FIR_HALF_LENGTH`` intervals before the record, and a measurement after that is
     rejected."""
-    from ins_sim.experiment import runner
+    from ins_sim.app import runner
     from compensation.regressors import FIR_HALF_LENGTH as L
 
     name = "sculling-lever-arm-amplified"

@@ -4,15 +4,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ins_sim.earth import WGS84, FlatEarth, lla_to_ned
-from ins_sim.rotations import attitude_error_n, euler_to_dcm, rotvec_to_dcm
-from ins_sim.strapdown import (
-    CONING_SAMPLES,
-    NavState,
-    Strapdown,
-    increment_coefficients,
-    integrate,
-)
+from ins_sim.core.earth import WGS84, FlatEarth, lla_to_ned
+from ins_sim.core.rotations import attitude_error_n, euler_to_dcm, rotvec_to_dcm
+from ins_sim.core.nav_state import NavState
+from ins_sim.strapdown.mechanization import CONING_SAMPLES, Strapdown, increment_coefficients, integrate
 
 LLA0 = np.array([np.radians(45.0), np.radians(10.0), 100.0])
 C0 = euler_to_dcm(np.array([0.1, -0.2, 0.7]))

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 from scipy.integrate import quad_vec
 
-from ins_sim import earth as E
-from ins_sim.rotations import dcm_to_rotvec
+from ins_sim.core import earth as E
+from ins_sim.core.rotations import dcm_to_rotvec
 from trajectories import Trajectory
 from trajectories import jet as J
 from trajectories.jet import Jet

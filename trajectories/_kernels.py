@@ -280,7 +280,7 @@ def _rates_kernel(c_nb, pos, v_n, m, n, wgs84, g_flat, consts, w_out, f_out):
     ``f_b = C^T (dv_n/dt + (2 omega_ie_n + omega_en_n) x v_n - g_n)`` with ``omega_ie_n``,
     ``omega_en_n`` as :func:`.earth_jets.frame_rates` (T&W eq 3.87) and
     ``g_n = [0, 0, gamma(lat, h)]``, WGS-84 normal gravity as
-    :func:`ins_sim.earth.normal_gravity` (TR8350.2 eq 4-1, 4-3) on jets; on the flat Earth
+    :func:`ins_sim.core.earth.normal_gravity` (TR8350.2 eq 4-1, 4-3) on jets; on the flat Earth
     (``wgs84`` false) the frame rates vanish and ``g = g_flat``. ``consts`` is
     :data:`_EARTH_CONSTS`.
     """

@@ -1,11 +1,11 @@
 """Earth-model relations evaluated on jets, so positions, velocities and frame rates carry
-exact time derivatives. Same formulas as :mod:`ins_sim.earth` (which works on plain arrays).
+exact time derivatives. Same formulas as :mod:`ins_sim.core.earth` (which works on plain arrays).
 
 Vectors are lists of three scalar jets ``[north, east, down]`` (or ``[lat, lon, h]``).
 """
 from __future__ import annotations
 
-from ins_sim import earth as E
+from ins_sim.core import earth as E
 
 from . import jet as J
 from .jet import Jet
@@ -23,7 +23,7 @@ def _radii(lat: Jet) -> tuple[Jet, Jet]:
 
 
 def position_rate(kind: str, pos: Vec, v_n: Vec) -> Vec:
-    """``d pos / dt`` (see :meth:`ins_sim.earth.Wgs84.position_rate`)."""
+    """``d pos / dt`` (see :meth:`ins_sim.core.earth.Wgs84.position_rate`)."""
     if kind == "flat":
         return list(v_n)
     lat, h = pos[0], pos[2]

@@ -21,7 +21,7 @@ from functools import cached_property
 
 import numpy as np
 
-from ins_sim.rotations import euler_to_dcm, skew
+from ins_sim.core.rotations import euler_to_dcm, skew
 
 from . import jet as J
 from .jet import Jet

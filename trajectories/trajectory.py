@@ -57,9 +57,9 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from ins_sim import earth as E
-from ins_sim.motion import MotionChunk
-from ins_sim.rotations import skew
+from ins_sim.core import earth as E
+from ins_sim.core.motion import MotionChunk
+from ins_sim.core.rotations import skew
 
 from . import earth_jets as EJ
 from . import jet as J
@@ -234,7 +234,7 @@ class Truth:
 
 
 def _euler_dcm(roll: Jet, pitch: Jet, yaw: Jet) -> Jet:
-    """``Rz(yaw) Ry(pitch) Rx(roll)`` on jets (see :func:`ins_sim.rotations.euler_to_dcm`)."""
+    """``Rz(yaw) Ry(pitch) Rx(roll)`` on jets (see :func:`ins_sim.core.rotations.euler_to_dcm`)."""
     sr, cr = J.sin_cos(roll)
     sp, cp = J.sin_cos(pitch)
     sy, cy = J.sin_cos(yaw)

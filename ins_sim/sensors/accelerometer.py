@@ -28,7 +28,8 @@ import math
 import numpy as np
 from numba import njit
 
-from ins_sim.sensors.config import UG, M_PER_S_PER_SQRT_H, AccelConfig
+from ins_sim.core.units import M_PER_S_PER_SQRT_H, UG
+from ins_sim.sensors.config import AccelConfig
 from ins_sim.sensors.gyro_model import quantize_carry_reference
 
 

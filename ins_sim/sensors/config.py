@@ -29,6 +29,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
+from ins_sim.core.units import ARCSEC, DEG_PER_SQRT_H
 from ins_sim.sensors.dynamic_error import KINDS as _DYN_KINDS
 from ins_sim.sensors.rlg_physics import MIN_COUNTER_RATE_HZ
 
@@ -40,11 +41,6 @@ GYRO_READOUTS = ("carried", "randomised")  # model mode: ins_sim.sensors.gyro_mo
 MIN_DITHER_SEPARATION_HZ = 10.0
 DITHER_HARMONICS_BELOW_NYQUIST = 4
 
-ARCSEC = math.pi / (180.0 * 3600.0)
-DEG_PER_H = math.pi / 180.0 / 3600.0
-DEG_PER_SQRT_H = math.pi / 180.0 / 60.0  # deg/sqrt(h) -> rad/sqrt(s)
-UG = 9.80665e-6
-M_PER_S_PER_SQRT_H = 1.0 / 60.0  # m/s/sqrt(h) -> m/s/sqrt(s)
 
 # field: (low, high), inclusive.
 GYRO_RANGES: dict[str, tuple[float, float]] = {

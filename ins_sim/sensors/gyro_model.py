@@ -44,7 +44,8 @@ import numpy as np
 from numba import njit
 
 from ins_sim.sensors import dynamic_error as de
-from ins_sim.sensors.config import DEG_PER_H, GYRO_READOUTS, GyroConfig
+from ins_sim.core.units import DEG_PER_H
+from ins_sim.sensors.config import GYRO_READOUTS, GyroConfig
 
 
 def carry_reference(x: np.ndarray, r0: float) -> tuple[np.ndarray, np.ndarray]:

@@ -47,11 +47,10 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numba import njit
 
+from ins_sim.core.units import ARCSEC, DEG_PER_H, DEG_PER_SQRT_H
+
 from .flexure import dither_at, drive_noise_sigma, foh_discretization, quasi_static_state
 
-ARCSEC = np.pi / (180.0 * 3600.0)
-DEG_PER_H = np.pi / (180.0 * 3600.0)
-DEG_PER_SQRT_H = np.pi / 180.0 / 60.0
 
 #: Lock-in integration window: fully integrate the Adler equation where
 #: ``|a| < max(LOCKIN_WINDOW_ACC * sqrt(|a'|), LOCKIN_WINDOW_B * b)``; outside, a near-identity

@@ -40,12 +40,14 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from ins_sim.imu_data import ImuData
-from ins_sim.motion import MotionChunk
-from ins_sim.rotations import rotvec_to_dcm
+from ins_sim.core.imu_data import ImuData
+from ins_sim.core.motion import MotionChunk
+from ins_sim.core.rotations import rotvec_to_dcm
 from ins_sim.sensors import dynamic_error as de
 from ins_sim.sensors.accelerometer import Accelerometer
-from ins_sim.sensors.config import ARCSEC, DEG_PER_H, GyroConfig, TriadConfig
+from ins_sim.core.units import ARCSEC, DEG_PER_H
+from ins_sim.sensors.config import GyroConfig, TriadConfig
+from ins_sim.sensors.geometry import accel_axes_b, gyro_axes_b, project_ios
 from ins_sim.sensors.gyro_model import ModelGyro, dynamic_coefficients
 from ins_sim.sensors.rlg_physics import RlgPhysics, RlgPhysicsParams
 from ins_sim.sensors.stream_pool import block_edges, run_streams
@@ -54,41 +56,9 @@ from ins_sim.sensors.stripping import make_stripper
 #: grid-point truth an ImuData carries (held with the pending intervals in physics mode)
 _POINT_FIELDS = ("t", "pos", "v_n", "C_nb")
 
-NOMINAL_GYRO_AXES = np.array(
-    [
-        [[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]],
-        [[0, 1.0, 0], [0, 0, 1.0], [1.0, 0, 0]],
-        [[0, 0, 1.0], [1.0, 0, 0], [0, 1.0, 0]],
-    ]
-)
-"""Rows i, o, s of gyro x, y, z in body axes before misalignment."""
-
 #: Physics mode: time blocks per gyro and chunk for the load-balanced threading (3 gyros on 2
 #: threads: 2 blocks give a makespan of 1.5 gyro-chunks instead of 2).
 PHYSICS_BLOCKS = 2
-
-
-def gyro_axes_b(misalignment_rad: np.ndarray) -> np.ndarray:
-    """``(3, 3, 3)``: for each gyro the rows i, o, s in body axes (see module docstring)."""
-    m = np.asarray(misalignment_rad, dtype=float)
-    return np.stack([NOMINAL_GYRO_AXES[j] @ rotvec_to_dcm(m[j]).T for j in range(3)])
-
-
-def accel_axes_b(misalignment_rad: np.ndarray) -> np.ndarray:
-    """``(3, 3)``: row ``j`` is accelerometer ``j``'s sensitive axis in body axes."""
-    m = np.asarray(misalignment_rad, dtype=float)
-    return np.stack([rotvec_to_dcm(m[j])[:, j] for j in range(3)])
-
-
-def project(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``v @ u`` for one axis ``u`` (3,) and vectors ``v`` (N, 3), written out element-wise
-    (no BLAS) so the result does not depend on the array length (chunking invariance)."""
-    return u[0] * v[:, 0] + u[1] * v[:, 1] + u[2] * v[:, 2]
-
-
-def project_ios(axes: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``(N, 3)`` components of ``v`` along the rows of ``axes`` (3, 3)."""
-    return np.stack([project(axes[a], v) for a in range(3)], axis=1)
 
 
 def _seed_record(rng: np.random.Generator) -> dict:

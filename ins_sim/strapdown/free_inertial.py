@@ -6,10 +6,10 @@ from collections.abc import Callable, Iterable
 
 import numpy as np
 
-from .earth import EarthModel
-from .metrics import NavErrors, nav_errors
-from .motion import MotionChunk
-from .strapdown import NavState, Strapdown
+from ins_sim.core.earth import EarthModel
+from ins_sim.core.metrics import NavErrors, nav_errors
+from ins_sim.core.motion import MotionChunk
+from .mechanization import NavState, Strapdown
 
 Increments = Callable[[MotionChunk], tuple[np.ndarray, np.ndarray]]
 

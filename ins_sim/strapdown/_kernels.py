@@ -1,7 +1,7 @@
 """Numba kernel of the strapdown integrator: the same algorithm as the numpy reference path.
 
 :mod:`ins_sim.strapdown` documents the equations; this module only inlines them for speed
-(the Earth-model maths of :mod:`ins_sim.earth` included, one branch per Earth kind) and is
+(the Earth-model maths of :mod:`ins_sim.core.earth` included, one branch per Earth kind) and is
 tested against the reference path to round-off. Nothing here validates its inputs: the
 public API in :mod:`ins_sim.strapdown` does that.
 """
@@ -12,7 +12,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .earth import A, E2, F, GAMMA_E, M_RATIO, RATE, SOMIGLIANA_K
+from ins_sim.core.earth import A, E2, F, GAMMA_E, M_RATIO, RATE, SOMIGLIANA_K
 
 #: Earth kinds understood by the kernel.
 EARTH_FLAT = 0

@@ -1,7 +1,7 @@
 """``ImuData``: the triad's output stream (increments) with the truth needed to evaluate it.
 
 A chunk covers the grid points ``t_0 .. t_N`` and the ``N`` intervals between them, like
-:class:`ins_sim.motion.MotionChunk`; consecutive chunks share their boundary point.
+:class:`ins_sim.core.motion.MotionChunk`; consecutive chunks share their boundary point.
 
 File format (``.npz``, written by :meth:`ImuData.save`, read by :meth:`ImuData.load`;
 ``numpy.load(path, allow_pickle=False)`` reads it too). Arrays, SI units:

@@ -1,7 +1,7 @@
 """Navigation-error metrics: estimated against true position, velocity and attitude.
 
 Position errors are expressed in the local NED frame at the true position (exact, through
-ECEF on WGS-84); attitude errors use the phi-angle convention of :mod:`ins_sim.rotations`.
+ECEF on WGS-84); attitude errors use the phi-angle convention of :mod:`ins_sim.core.rotations`.
 """
 from __future__ import annotations
 

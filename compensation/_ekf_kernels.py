@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ins_sim._strapdown_jit import EARTH_FLAT, _quat_dcm, run_groups
+from ins_sim.strapdown._kernels import EARTH_FLAT, _quat_dcm, run_groups
 
 from .ins_error_model import N_NAV, nav_error_kernel
 
@@ -100,7 +100,7 @@ def propagate_step(dtheta, dv, R, R_eff, K, K_lin, b_g, b_a, M, dt,
 
     1. the compensator, ``dtheta_c = (I + M)^-1 (dtheta - b_g dt - dyn)``, ``dv_c = dv - b_a dt``
        with ``dyn = R K + (R_eff - R)(K - K_lin)`` (:func:`compensation.ekf.compensate`);
-    2. the strapdown (:func:`ins_sim._strapdown_jit.run_groups`; ``q``, ``v``, ``pos`` are the
+    2. the strapdown (:func:`ins_sim.strapdown._kernels.run_groups`; ``q``, ``v``, ``pos`` are the
        integrator's live state, updated in place);
     3. the transition ``Phi``: navigation block ``I + F T + (F T)^2 / 2`` with ``F``
        (:func:`~compensation.ins_error_model.nav_error_kernel`) at the step's middle epoch

@@ -44,12 +44,13 @@ from typing import Callable
 import numpy as np
 from scipy.stats import chi2
 
-from ins_sim.earth import EarthModel
-from ins_sim.imu_data import ImuData
-from ins_sim.metrics import NavErrors, nav_errors
-from ins_sim.sensors.config import ARCSEC, DEG_PER_H, DEG_PER_SQRT_H, M_PER_S_PER_SQRT_H, UG
+from ins_sim.core.earth import EarthModel
+from ins_sim.core.imu_data import ImuData
+from ins_sim.core.metrics import NavErrors, nav_errors
+from ins_sim.core.units import ARCSEC, DEG_PER_H, DEG_PER_SQRT_H, M_PER_S_PER_SQRT_H, UG
 from ins_sim.sensors.triad import SensorTriad
-from ins_sim.strapdown import CONING_SAMPLES, NavState, Strapdown
+from ins_sim.core.nav_state import NavState
+from ins_sim.strapdown.mechanization import CONING_SAMPLES, Strapdown
 
 from .scenario import Scenario, ScenarioError
 
@@ -319,7 +320,7 @@ def output_regressors(kind: str, dtheta: np.ndarray, dt: float, K: np.ndarray) -
     ``a (f/f_n)^2`` of the motion (28% at 20 Hz with K x100), and compensating with the *true*
     K through them injected more error than it removed in several amplified scenarios. A rigid
     K of the unphysical sign (an estimate) has no inverse: raw-output regressors then."""
-    from compensation.ekf import NOMINAL_GYRO_AXES
+    from ins_sim.sensors.geometry import NOMINAL_GYRO_AXES
     from compensation.fixed_point import compensated_regressors
     from compensation.regressors import measured_regressors
 

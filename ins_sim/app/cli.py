@@ -19,7 +19,7 @@ class BadInput(Exception):
 
 
 def _print_json(obj) -> None:
-    from .experiment.runner import dumps
+    from .runner import dumps
 
     print(dumps(obj))
 
@@ -33,7 +33,7 @@ def _bar(total: int, desc: str, quiet: bool):
 
 
 def _scenario(name: str, quick: bool = False, seed: int | None = None):
-    from .experiment.scenario import load_scenario
+    from .scenario import load_scenario
 
     sc = load_scenario(name, quick=quick)
     return sc.with_seed(seed) if seed is not None else sc
@@ -71,7 +71,7 @@ def _cmd_trajectories(args: argparse.Namespace) -> int:
 
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
-    from .experiment import scenario as S
+    from . import scenario as S
 
     if args.action == "list":
         rows = [S.load_scenario(n) for n in S.names()]
@@ -91,7 +91,7 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
 # ------------------------------------------------------------------ simulate / navigate / calibrate
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from .experiment.runner import simulate_imu
+    from .runner import simulate_imu
 
     sc = _scenario(args.scenario, args.quick, args.seed)
     imu = simulate_imu(sc, progress=not (args.quiet or args.json))
@@ -104,7 +104,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _load_imu(path: str):
-    from .imu_data import ImuData
+    from ins_sim.core.imu_data import ImuData
 
     p = Path(path)
     if not p.is_file():
@@ -118,8 +118,8 @@ def _load_imu(path: str):
 def _file_scenario(imu, path: str):
     from dataclasses import replace
 
-    from .experiment.montecarlo import _strip
-    from .experiment.scenario import scenario_from_dict
+    from .montecarlo import _strip
+    from .scenario import scenario_from_dict
 
     d = imu.metadata.get("scenario")
     if d is None:
@@ -128,7 +128,7 @@ def _file_scenario(imu, path: str):
 
 
 def _window(imu, start: float | None, end: float | None):
-    from .experiment.runner import index_of
+    from .runner import index_of
 
     k0 = index_of(imu, imu.t[0] if start is None else start)
     k1 = index_of(imu, imu.t[-1] if end is None else end)
@@ -148,8 +148,8 @@ def _cmd_navigate(args: argparse.Namespace) -> int:
     else:
         if not args.imu:
             raise BadInput("navigate: give an IMU data file (from 'ins-sim simulate') or --trajectory NAME")
-        from .experiment.runner import free_inertial_variants, navigate
-        from .earth import earth_from_name
+        from .runner import free_inertial_variants, navigate
+        from ins_sim.core.earth import earth_from_name
 
         imu = _load_imu(args.imu)
         sc = _file_scenario(imu, args.imu)
@@ -174,7 +174,7 @@ def _cmd_navigate(args: argparse.Namespace) -> int:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from .experiment import runner as R
+    from . import runner as R
 
     imu = _load_imu(args.imu)
     sc = _file_scenario(imu, args.imu)
@@ -206,7 +206,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 # ------------------------------------------------------------------ bench / montecarlo / report
 def _cmd_bench(args: argparse.Namespace) -> int:
     from . import bench
-    from .experiment.report import format_table, table_rows
+    from .report import format_table, table_rows
 
     from dataclasses import replace
 
@@ -250,7 +250,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_montecarlo(args: argparse.Namespace) -> int:
-    from .experiment.montecarlo import aggregate, run_batch
+    from .montecarlo import aggregate, run_batch
 
     sc = _scenario(args.scenario, args.quick)
     seeds = list(range(args.first_seed, args.first_seed + args.runs))
@@ -277,7 +277,7 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from .experiment.report import write_report
+    from .report import write_report
 
     if not Path(args.results).is_dir():
         raise BadInput(f"report: {args.results!r} is not a results folder")
@@ -404,7 +404,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     from trajectories import SpecError
 
-    from .experiment.scenario import ScenarioError
+    from .scenario import ScenarioError
 
     args = build_parser().parse_args(argv)
     if getattr(args, "scheduler", None) and not args.scheduler.startswith(("tcp://", "tls://", "inproc://", "ws://")):

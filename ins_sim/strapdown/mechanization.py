@@ -50,7 +50,7 @@ order or better in every term):
 - attitude ``q_m = q(-zeta) * q_{m-1} * q(phi)`` (Savage 1998 part 1, eq 13-18).
 
 The reference path below is plain numpy calling the Earth model's own methods; the numba
-path (:mod:`ins_sim._strapdown_jit`) inlines the same maths and is tested against it. The
+path (:mod:`ins_sim.strapdown._kernels`) inlines the same maths and is tested against it. The
 numba path forms the attitude update as ``q + (small change)`` (quaternions minus identity),
 so that a static or slowly turning system does not collect a systematic rounding drift
 (~1e-17 rad per update otherwise, i.e. micrometres of position over 10 minutes).
@@ -64,9 +64,10 @@ from fractions import Fraction
 
 import numpy as np
 
-from . import _strapdown_jit as jit
-from .earth import WGS84, EarthModel, FlatEarth, Wgs84
-from .rotations import dcm_to_quat, quat_multiply, quat_to_dcm, rotvec_to_quat
+from . import _kernels as jit
+from ins_sim.core.earth import WGS84, EarthModel, FlatEarth, Wgs84
+from ins_sim.core.nav_state import NavSolution, NavState
+from ins_sim.core.rotations import dcm_to_quat, quat_multiply, quat_to_dcm, rotvec_to_quat
 
 #: Allowed coning-correction names and the number of samples per update interval.
 CONING_SAMPLES = {"none": 1, "two-sample": 2, "three-sample": 3}
@@ -151,58 +152,9 @@ def _check_coning(coning: str) -> int:
     return CONING_SAMPLES[coning]
 
 
-@dataclass(frozen=True)
-class NavState:
-    """Navigation state at one epoch.
-
-    ``t`` s; ``pos`` (3,) lla (rad, rad, m) on WGS-84 or NED metres on the flat Earth;
-    ``v_n`` (3,) m/s relative to the Earth in NED; ``C_nb`` (3, 3) attitude (``v_n = C_nb v_b``),
-    orthonormal to 1e-9 with determinant +1.
-    """
-
-    t: float
-    pos: np.ndarray
-    v_n: np.ndarray
-    C_nb: np.ndarray
-
-    def __post_init__(self) -> None:
-        t = float(self.t)
-        if not np.isfinite(t):
-            raise ValueError(f"NavState.t = {self.t!r}: must be finite")
-        object.__setattr__(self, "t", t)
-        for name, shape in (("pos", (3,)), ("v_n", (3,)), ("C_nb", (3, 3))):
-            arr = np.array(getattr(self, name), dtype=float)
-            if arr.shape != shape:
-                raise ValueError(f"NavState.{name} has shape {arr.shape}: expected {shape}")
-            if not np.all(np.isfinite(arr)):
-                raise ValueError(f"NavState.{name} = {arr.tolist()}: all entries must be finite")
-            arr.setflags(write=False)
-            object.__setattr__(self, name, arr)
-        c = self.C_nb
-        ortho = float(np.max(np.abs(c @ c.T - np.eye(3))))
-        if ortho > 1e-9 or np.linalg.det(c) < 0.0:
-            raise ValueError(
-                f"NavState.C_nb is not a rotation matrix (max |C C^T - I| = {ortho:.3g}, "
-                f"det = {np.linalg.det(c):.6g}): need orthonormal to 1e-9 with det +1"
-            )
-
-
-@dataclass(frozen=True)
-class NavSolution:
-    """Navigation output at ``K`` epochs: ``t`` (K,), ``pos`` (K, 3), ``v_n`` (K, 3), ``C_nb`` (K, 3, 3)."""
-
-    t: np.ndarray
-    pos: np.ndarray
-    v_n: np.ndarray
-    C_nb: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.t)
-
-
 def _check_earth(earth: object) -> None:
     if not isinstance(earth, (Wgs84, FlatEarth)):
-        raise ValueError(f"earth = {earth!r}: must be an ins_sim.earth.Wgs84 or FlatEarth instance")
+        raise ValueError(f"earth = {earth!r}: must be an ins_sim.core.earth.Wgs84 or FlatEarth instance")
 
 
 class Strapdown:
@@ -278,7 +230,7 @@ class Strapdown:
 
     def kernel_state(self) -> tuple:
         """``(n, B, P, w, earth_kind, g_flat, q, v, pos)``: what
-        :func:`ins_sim._strapdown_jit.run_groups` needs to integrate whole update intervals
+        :func:`ins_sim.strapdown._kernels.run_groups` needs to integrate whole update intervals
         from within another numba kernel (with ``dt``), with the live state arrays ``q``, ``v``, ``pos`` (it
         updates them in place). The caller then reports the samples it used with
         :meth:`advanced`. Only with no samples pending (raises ValueError otherwise)."""
@@ -299,7 +251,7 @@ class Strapdown:
     def correct(self, phi_n: np.ndarray, dv_n: np.ndarray, pos: np.ndarray) -> None:
         """Closed-loop feedback at the current epoch: remove an estimated attitude error
         ``phi_n`` (``C_nb <- exp([phi_n x]) C_nb``, the phi convention of
-        :mod:`ins_sim.rotations`), subtract ``dv_n`` and set the position to ``pos``.
+        :mod:`ins_sim.core.rotations`), subtract ``dv_n`` and set the position to ``pos``.
 
         Only between update epochs (no samples pending), so the correction applies to a
         well-defined state.

@@ -2,7 +2,7 @@
 
 Run by ``benchmarks/ekf_consistency.py`` (the full counts) and by ``tests/test_consistency.py``
 (reduced in CI). Each seed runs the scenario's own sensors, aiding and EKF
-(:mod:`ins_sim.experiment.runner` stages 1-3) on its calibration window, from the true initial
+(:mod:`ins_sim.app.runner` stages 1-3) on its calibration window, from the true initial
 state perturbed by a draw from the filter's prior (:func:`perturbed_initial`). Following
 Bar-Shalom, Li & Kirubarajan (2001, §5.4), at every filter epoch the attitude NEES is averaged
 over the N seeds and compared with the two-sided 95% band of ``chi2(3N)/N``; the same for the
@@ -36,9 +36,9 @@ def perturbed_initial(true, cfg, earth, rng: np.random.Generator):
     from its prior (``x_0 ~ N(x_hat_0, P_0)``: a NEES test needs the truth to be a draw from
     the filter's prior; started from the true state, an unobservable heading keeps its prior
     sigma against a zero error and the attitude NEES reads 0.5 on a consistent filter)."""
-    from ins_sim import earth as E
-    from ins_sim.rotations import rotvec_to_dcm
-    from ins_sim.strapdown import NavState
+    from ins_sim.core import earth as E
+    from ins_sim.core.rotations import rotvec_to_dcm
+    from ins_sim.core.nav_state import NavState
 
     phi = rng.normal(0.0, cfg.sigma_attitude0_rad, 3)
     dv = rng.normal(0.0, cfg.sigma_velocity0_m_per_s, 3)
@@ -53,8 +53,8 @@ def run_seed(args: tuple[str, bool, int, bool, float | None]) -> dict:
     length that replaces the scenario's (None: the scenario's own)."""
     from dataclasses import replace
 
-    from ins_sim.experiment import runner as rn
-    from ins_sim.experiment.scenario import load_scenario
+    from ins_sim.app import runner as rn
+    from ins_sim.app.scenario import load_scenario
 
     name, quick, seed, unit_population, calibration_s = args
     sc = load_scenario(name, quick=quick).with_seed(seed)
@@ -161,7 +161,7 @@ def report(name: str, s: dict) -> str:
 def run(name: str, seeds, quick: bool = False, unit_population: bool = False, jobs: int = 1,
         calibration_s: float | None = None) -> dict:
     """:func:`summarise` of :func:`run_seed` over ``seeds`` (``jobs`` worker processes,
-    spawned: see :data:`ins_sim.experiment.montecarlo.SPAWN`)."""
+    spawned: see :data:`ins_sim.app.montecarlo.SPAWN`)."""
     args = [(name, quick, int(s), unit_population, calibration_s) for s in seeds]
     if jobs <= 1:
         return summarise([run_seed(a) for a in args])

@@ -1,7 +1,7 @@
 """Benchmarks: run scenarios end to end and tabulate raw vs compensated free-inertial errors;
 and the error-free-IMU navigation check of the strapdown (``run_ideal``).
 
-With :mod:`ins_sim.cli` and :mod:`ins_sim.experiment` the only place that knows
+With :mod:`ins_sim.app.cli` and :mod:`ins_sim.app` the only place that knows
 ``trajectories``, ``compensation`` and the base of ``ins_sim`` together.
 """
 from __future__ import annotations
@@ -12,8 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from .experiment.montecarlo import SPAWN
-from .experiment.scenario import Scenario, load_scenario
+from .montecarlo import SPAWN
+from .scenario import Scenario, load_scenario
 
 #: Scenarios of ``ins-sim bench --quick`` (each shortened by its ``[quick]`` table).
 QUICK = ("lab-calibration", "sculling-lever-arm-amplified", "field-isolator-amplified")
@@ -25,8 +25,8 @@ def run_bench(scenarios: list[Scenario], out_dir: str | Path | None = None, jobs
     ``out_dir/<scenario>/`` (summary.json, timeseries.npz, plots) and a report to
     ``out_dir/report.md``. A failed run gives ``{"scenario", "status": "failed", "message"}``
     and does not stop the others. Returns the summaries in the order given."""
-    from .experiment.montecarlo import one_run
-    from .experiment.runner import run_scenario
+    from .montecarlo import one_run
+    from .runner import run_scenario
 
     results: dict[int, dict] = {}
 
@@ -49,7 +49,7 @@ def run_bench(scenarios: list[Scenario], out_dir: str | Path | None = None, jobs
         else:
             for i, a in enumerate(specs):
                 done(i, _load(out / scenarios[i].name, one_run(*a), scenarios[i].name))
-        from .experiment.report import write_report
+        from .report import write_report
 
         write_report(out)
     else:
@@ -82,9 +82,9 @@ def _safe(fn, sc: Scenario) -> dict:
 def _summary_only(spec: dict, source: str) -> dict:
     from dataclasses import replace
 
-    from .experiment.montecarlo import _strip
-    from .experiment.runner import run_scenario
-    from .experiment.scenario import scenario_from_dict
+    from .montecarlo import _strip
+    from .runner import run_scenario
+    from .scenario import scenario_from_dict
 
     try:
         sc = replace(scenario_from_dict(_strip(spec), source), name=spec["name"],
@@ -105,7 +105,7 @@ def _load(run_dir: Path, rec: dict, name: str) -> dict:
 def resolve(names: list[str] | None, quick: bool) -> list[Scenario]:
     """Scenario objects for ``names`` (default: QUICK when ``quick``, else the whole catalogue
     with the amplified variants)."""
-    from .experiment.scenario import names as all_names
+    from .scenario import names as all_names
 
     chosen = names or (list(QUICK) if quick else all_names())
     return [load_scenario(n, quick=quick) for n in chosen]
@@ -130,8 +130,8 @@ def run_ideal(name: str, rate_hz: float, t_end: float | None, coning: str = "two
 
     from trajectories import Trajectory
 
-    from .earth import earth_from_name
-    from .navigation import navigate_chunks
+    from ins_sim.core.earth import earth_from_name
+    from ins_sim.strapdown.free_inertial import navigate_chunks
 
     traj = Trajectory.from_catalogue(name)
     earth = earth_from_name(traj.spec.earth, traj.spec.gravity_m_per_s2)

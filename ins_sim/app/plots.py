@@ -1,5 +1,5 @@
 """PNG plots of one run, from the arrays of its ``timeseries.npz`` (keys as in
-:func:`ins_sim.experiment.runner._timeseries`, ``/`` separated)."""
+:func:`ins_sim.app.runner._timeseries`, ``/`` separated)."""
 from __future__ import annotations
 
 from pathlib import Path
