@@ -9,6 +9,7 @@ each propagation step length. Prints samples/s and the ratio to the 100 k/s targ
 GNSS lever arm the updates also interpolate the compensated body rate and its Jacobian
 (:mod:`compensation.body_rate`).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -20,10 +21,10 @@ from compensation import aiding
 from compensation.ekf import AugmentedEkf, EkfConfig
 from ins_sim.core import earth as E
 from ins_sim.core.imu_data import ImuData
+from ins_sim.core.nav_state import NavState
 from ins_sim.core.units import ARCSEC, DEG_PER_SQRT_H
 from ins_sim.sensors.config import load_sensor_config
 from ins_sim.sensors.triad import SensorTriad
-from ins_sim.core.nav_state import NavState
 from trajectories import Trajectory
 
 
@@ -33,38 +34,62 @@ def main() -> None:
     ap.add_argument("--rate-hz", type=float, default=200.0)
     ap.add_argument("--gnss-hz", type=float, default=1.0)
     ap.add_argument("--steps", type=int, nargs="+", default=[20, 40, 100])
-    ap.add_argument("--lever-arm-m", type=float, nargs=3, default=[0.0, 0.0, 0.0], metavar=("X", "Y", "Z"),
-                    help="GNSS antenna lever arm in the body frame, m")
+    ap.add_argument(
+        "--lever-arm-m",
+        type=float,
+        nargs=3,
+        default=[0.0, 0.0, 0.0],
+        metavar=("X", "Y", "Z"),
+        help="GNSS antenna lever arm in the body frame, m",
+    )
     args = ap.parse_args()
     cfg = load_sensor_config("navigation-grade", overrides={"triad.nav_rate_hz": args.rate_hz})
     traj = Trajectory.from_catalogue("field-isolator")
-    imu = ImuData.concatenate([SensorTriad(cfg, np.random.default_rng(0)).process(c)
-                               for c in traj.iter_motion(args.rate_hz, chunk_s=20.0, t_end=args.seconds)])
+    imu = ImuData.concatenate(
+        [
+            SensorTriad(cfg, np.random.default_rng(0)).process(c)
+            for c in traj.iter_motion(args.rate_hz, chunk_s=20.0, t_end=args.seconds)
+        ]
+    )
 
     def truth(t):
         tr = traj.evaluate(np.asarray(t), 0)
         return tr.pos, tr.v_n, tr.C_nb, tr.omega[0]
 
     arm = tuple(args.lever_arm_m)
-    sources = [aiding.AidingSource("gnss_position", args.gnss_hz, 0.5, offset_s=0.37 / args.gnss_hz, lever_arm_b=arm),
-               aiding.AidingSource("gnss_velocity", args.gnss_hz, 0.02, offset_s=0.37 / args.gnss_hz, lever_arm_b=arm)]
+    sources = [
+        aiding.AidingSource("gnss_position", args.gnss_hz, 0.5, offset_s=0.37 / args.gnss_hz, lever_arm_b=arm),
+        aiding.AidingSource("gnss_velocity", args.gnss_hz, 0.02, offset_s=0.37 / args.gnss_hz, lever_arm_b=arm),
+    ]
     ms = aiding.simulate(sources, truth, args.seconds, E.WGS84, np.random.default_rng(1))
     g = cfg.gyros[0]
     init = NavState(0.0, imu.pos[0], imu.v_n[0], imu.C_nb[0])
-    print(f"record: {imu.n_intervals} IMU samples at {args.rate_hz:g} Hz, {len(ms)} GNSS measurements, "
-          f"lever arm {arm} m")
+    print(
+        f"record: {imu.n_intervals} IMU samples at {args.rate_hz:g} Hz, {len(ms)} GNSS measurements, lever arm {arm} m"
+    )
     for gyro_errors in ("scale_factor", "full"):
         for steps in args.steps:
-            ekf = AugmentedEkf(EkfConfig(dynamic_error="rigid", gyro_errors=gyro_errors, propagation_samples=steps,
-                                         sigma_attitude0_rad=1e-3, sigma_velocity0_m_per_s=0.1, sigma_position0_m=1.0,
-                                         arw_rad_per_sqrt_s=g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H,
-                                         gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC), E.WGS84)
+            ekf = AugmentedEkf(
+                EkfConfig(
+                    dynamic_error="rigid",
+                    gyro_errors=gyro_errors,
+                    propagation_samples=steps,
+                    sigma_attitude0_rad=1e-3,
+                    sigma_velocity0_m_per_s=0.1,
+                    sigma_position0_m=1.0,
+                    arw_rad_per_sqrt_s=g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H,
+                    gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC,
+                ),
+                E.WGS84,
+            )
             t0 = time.perf_counter()
             ekf.run(imu, ms, init)
             wall = time.perf_counter() - t0
             rate = imu.n_intervals / wall
-            print(f"{ekf.n:3d} states, step {steps:4d} samples: {wall:7.2f} s, {rate / 1e3:8.1f} k samples/s "
-                  f"({rate / 1e5:.2f} x the 100 k/s target)")
+            print(
+                f"{ekf.n:3d} states, step {steps:4d} samples: {wall:7.2f} s, {rate / 1e3:8.1f} k samples/s "
+                f"({rate / 1e5:.2f} x the 100 k/s target)"
+            )
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ sensors run on ``threads`` threads (noise draws and JIT kernels release the GIL)
 
     /work/venv-dev/bin/python benchmarks/bench_model_sensors.py [--samples N] [--chunk N]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -70,7 +71,9 @@ def main() -> None:
                 best = min(best, time.perf_counter() - t0)
             rate = args.samples / best
             verdict = "ok" if rate >= 5e6 else "MISSED"
-            print(f"  navigation-grade  threads={threads}  {kind:20s} {rate / 1e6:6.2f} M samples/s  ({best:.3f} s)  target 5 M/s: {verdict}")
+            print(
+                f"  navigation-grade  threads={threads}  {kind:20s} {rate / 1e6:6.2f} M samples/s  ({best:.3f} s)  target 5 M/s: {verdict}"
+            )
 
 
 if __name__ == "__main__":

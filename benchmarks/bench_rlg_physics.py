@@ -10,6 +10,7 @@ blocks (the split does not depend on ``--threads``, so the output is the same fo
     python benchmarks/bench_rlg_physics.py [--seconds 60] [--threads 2] [--lock-in 0.05]
         [--stripper fir] [--chunk 20000] [--pieces 2] [--bending]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -55,11 +56,22 @@ def main():
     ap.add_argument("--bending", action="store_true")
     args = ap.parse_args()
 
-    params = [RlgPhysicsParams(natural_frequency_hz=f, q_factor=150.0, dither_amplitude_arcsec=250.0,
-                               dither_noise_fraction=0.02, misalignment_o_rad=1e-4, misalignment_s_rad=-1e-4,
-                               bending_enabled=args.bending, scale_factor_error_ppm=2.0, bias_deg_per_h=0.003,
-                               arw_deg_per_sqrt_h=0.003, lock_in_deg_per_s=args.lock_in)
-              for f in (380.0, 440.0, 520.0)]
+    params = [
+        RlgPhysicsParams(
+            natural_frequency_hz=f,
+            q_factor=150.0,
+            dither_amplitude_arcsec=250.0,
+            dither_noise_fraction=0.02,
+            misalignment_o_rad=1e-4,
+            misalignment_s_rad=-1e-4,
+            bending_enabled=args.bending,
+            scale_factor_error_ppm=2.0,
+            bias_deg_per_h=0.003,
+            arw_deg_per_sqrt_h=0.003,
+            lock_in_deg_per_s=args.lock_in,
+        )
+        for f in (380.0, 440.0, 520.0)
+    ]
     rng = np.random.default_rng(2026)
     gyros = [RlgPhysics(p, g) for p, g in zip(params, rng.spawn(3))]
     strippers = [make_stripper(args.stripper, p) for p in params]
@@ -76,7 +88,8 @@ def main():
 
     def job(k, om, od, dth):
         def run(i0, i1):
-            return strippers[k].process(gyros[k].process(om[i0:i1 + 1], od[i0:i1 + 1], dth[i0:i1]))
+            return strippers[k].process(gyros[k].process(om[i0 : i1 + 1], od[i0 : i1 + 1], dth[i0:i1]))
+
         return run
 
     t_motion = 0.0
@@ -101,17 +114,25 @@ def main():
             i += n
     samples = 3 * n_total
     rate = samples / t_sensor
-    print(f"physics RLG triad: lock-in {args.lock_in} deg/s, stripper {args.stripper}, bending {args.bending}, "
-          f"threads {args.threads}, chunk {args.chunk}, pieces {args.pieces}")
+    print(
+        f"physics RLG triad: lock-in {args.lock_in} deg/s, stripper {args.stripper}, bending {args.bending}, "
+        f"threads {args.threads}, chunk {args.chunk}, pieces {args.pieces}"
+    )
     print(f"  {samples:,} gyro-samples ({args.seconds:g} s x 3 gyros at 10 kHz), {n_out} outputs per gyro")
-    print(f"  sensor + stripping: {t_sensor:.2f} s -> {rate / 1e6:.2f} M gyro-samples/s; "
-          f"1 h triad (108 M) extrapolated: {HOUR_GYRO_SAMPLES / rate:.1f} s (target <= 20 s)")
-    print(f"  sensor CPU time (all threads): {cpu_sensor:.2f} s = {cpu_sensor / t_sensor:.2f} cores busy on average; "
-          f"at {args.threads} fully used cores: {HOUR_GYRO_SAMPLES / samples * cpu_sensor / max(1, args.threads):.1f} s "
-          f"per 1 h triad")
+    print(
+        f"  sensor + stripping: {t_sensor:.2f} s -> {rate / 1e6:.2f} M gyro-samples/s; "
+        f"1 h triad (108 M) extrapolated: {HOUR_GYRO_SAMPLES / rate:.1f} s (target <= 20 s)"
+    )
+    print(
+        f"  sensor CPU time (all threads): {cpu_sensor:.2f} s = {cpu_sensor / t_sensor:.2f} cores busy on average; "
+        f"at {args.threads} fully used cores: {HOUR_GYRO_SAMPLES / samples * cpu_sensor / max(1, args.threads):.1f} s "
+        f"per 1 h triad"
+    )
     print(f"  synthetic motion (not part of the sensor): {t_motion:.2f} s")
-    print(f"  peak RSS: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB; "
-          f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} (wall figures need a quiet machine)")
+    print(
+        f"  peak RSS: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB; "
+        f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} (wall figures need a quiet machine)"
+    )
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@
 Run: ``python benchmarks/bench_strapdown.py [--hours H] [--python-samples N]``.
 Target (issue 2): >= 2 M samples/s for the numba path on WGS-84 with two-sample coning.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -11,8 +12,8 @@ import time
 import numpy as np
 
 from ins_sim.core.earth import WGS84, FlatEarth
-from ins_sim.core.rotations import euler_to_dcm
 from ins_sim.core.nav_state import NavState
+from ins_sim.core.rotations import euler_to_dcm
 from ins_sim.strapdown.mechanization import CONING_SAMPLES, Strapdown
 
 RATE_HZ = 200.0
@@ -27,8 +28,12 @@ def _increments(n: int, dt: float, seed: int = 0) -> tuple[np.ndarray, np.ndarra
 
 
 def _throughput(backend: str, earth, coning: str, dtheta, dv, dt: float, repeats: int) -> float:
-    s0 = NavState(0.0, np.array([0.7, 0.2, 300.0]) if earth is WGS84 else np.zeros(3),
-                  np.array([100.0, 10.0, 0.0]), euler_to_dcm(np.array([0.0, 0.0, 0.3])))
+    s0 = NavState(
+        0.0,
+        np.array([0.7, 0.2, 300.0]) if earth is WGS84 else np.zeros(3),
+        np.array([100.0, 10.0, 0.0]),
+        euler_to_dcm(np.array([0.0, 0.0, 0.3])),
+    )
     best = np.inf
     for _ in range(repeats):
         sd = Strapdown(s0, dt, earth, coning, backend)
@@ -44,7 +49,7 @@ def main() -> None:
     ap.add_argument("--python-samples", type=int, default=6000)
     args = ap.parse_args()
     dt = 1.0 / RATE_HZ
-    n = int(round(args.hours * 3600 * RATE_HZ))
+    n = round(args.hours * 3600 * RATE_HZ)
     n -= n % 6
     dtheta, dv = _increments(n, dt)
     n_py = args.python_samples - args.python_samples % 6

@@ -17,6 +17,7 @@ algorithm: ``Trajectory._truth_reference`` on the grid and Gauss-Legendre nodes,
 the first ``--reference-s`` seconds) and the ratio best-fast / reference. Other processes on
 the machine distort the multi-thread figure most; the load average is printed.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -51,8 +52,8 @@ def fast_rate(traj: Trajectory, t_end: float, chunk_s: float, rate_hz: float) ->
 
 def reference_rate(traj: Trajectory, t_end: float, chunk_s: float, rate_hz: float) -> float:
     """The pre-optimisation chunk: numpy jets on the grid (omega to 3rd order) + GL nodes."""
-    dt, per = 1.0 / rate_hz, int(round(chunk_s * rate_hz))
-    n_total = int(math.floor(t_end * rate_hz + 1e-9))
+    dt, per = 1.0 / rate_hz, round(chunk_s * rate_hz)
+    n_total = math.floor(t_end * rate_hz + 1e-9)
     t0 = time.perf_counter()
     k = 0
     while k < n_total:
@@ -75,13 +76,19 @@ def main() -> None:
     if args.motion is not None:
         scenarios = [(args.motion, Trajectory.from_catalogue(args.motion), args.hours * 3600.0)]
     else:
-        scenarios = [("benign-1h", Trajectory.from_toml(benign_spec(args.hours)), args.hours * 3600.0),
-                     ("sculling-lever-arm", Trajectory.from_catalogue("sculling-lever-arm"), None)]
+        scenarios = [
+            ("benign-1h", Trajectory.from_toml(benign_spec(args.hours)), args.hours * 3600.0),
+            ("sculling-lever-arm", Trajectory.from_catalogue("sculling-lever-arm"), None),
+        ]
     n_thr = numba.get_num_threads()
-    print(f"trajectory + increment generation, {args.rate_hz:g} Hz, chunks of {args.chunk_s:g} s, "
-          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cpus")
-    print(f"{'scenario':20s} {'span [s]':>9s} {'1 thread [k/s]':>15s} {f'{n_thr} threads [k/s]':>16s} "
-          f"{'reference [k/s]':>16s} {'ratio':>7s}")
+    print(
+        f"trajectory + increment generation, {args.rate_hz:g} Hz, chunks of {args.chunk_s:g} s, "
+        f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cpus"
+    )
+    print(
+        f"{'scenario':20s} {'span [s]':>9s} {'1 thread [k/s]':>15s} {f'{n_thr} threads [k/s]':>16s} "
+        f"{'reference [k/s]':>16s} {'ratio':>7s}"
+    )
     for name, traj, span in scenarios:
         span = traj.duration_s if span is None else min(span, traj.duration_s)
         fast_rate(traj, min(span, 1.0), args.chunk_s, args.rate_hz)  # compile / load the numba cache
@@ -90,8 +97,10 @@ def main() -> None:
             numba.set_num_threads(threads)
             rates.append(fast_rate(traj, span, args.chunk_s, args.rate_hz))
         ref = reference_rate(traj, min(span, args.reference_s), args.chunk_s, args.rate_hz)
-        print(f"{name:20s} {span:9.0f} {rates[0] / 1e3:15.0f} {rates[1] / 1e3:16.0f} {ref / 1e3:16.1f} "
-              f"{max(rates) / ref:7.1f}")
+        print(
+            f"{name:20s} {span:9.0f} {rates[0] / 1e3:15.0f} {rates[1] / 1e3:16.0f} {ref / 1e3:16.1f} "
+            f"{max(rates) / ref:7.1f}"
+        )
 
 
 if __name__ == "__main__":

@@ -37,6 +37,7 @@ Workman 3rd ed. 6.3.2), so the counter-grid closed form is ``sinc^2(f h) G_exact
 writes ``sweep.png``, ``sweep.json`` and the results section ``benchmarks/vibration_sweep.md``
 (atomically), and prints the table.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -53,8 +54,8 @@ from scipy.optimize import brentq
 
 from ins_sim.sensors import dynamic_error as de
 from ins_sim.sensors.config import TriadConfig, load_sensor_config
-from ins_sim.sensors.rlg_physics import RlgPhysics
 from ins_sim.sensors.geometry import project_ios
+from ins_sim.sensors.rlg_physics import RlgPhysics
 from ins_sim.sensors.triad import SensorTriad, physics_params
 from trajectories import Trajectory, parse_spec
 
@@ -114,8 +115,9 @@ def closed_form_ratio(f_hz, f_n_hz: float, zeta: float, h_s: float | None = None
 
 def predicted_departure_hz(f_n_hz: float, zeta: float, tol: float = AGREE_TOL, h_s: float | None = None) -> float:
     """Lowest ``f`` with ``|closed_form_ratio - 1| = tol`` (``r ~ sqrt(tol/(1+tol))`` for small zeta)."""
-    return brentq(lambda f: abs(closed_form_ratio(f, f_n_hz, zeta, h_s) - 1.0) - tol, 1e-6 * f_n_hz,
-                  0.9 * f_n_hz, xtol=1e-12)
+    return brentq(
+        lambda f: abs(closed_form_ratio(f, f_n_hz, zeta, h_s) - 1.0) - tol, 1e-6 * f_n_hz, 0.9 * f_n_hz, xtol=1e-12
+    )
 
 
 # ------------------------------------------------------------------------------ fitting
@@ -166,16 +168,21 @@ def vibration_trajectory(axis: str, f_hz: float, tm: Timing, accel: float = ACCE
         "description": "single-axis angular vibration at constant angular-acceleration amplitude",
         "earth": "flat",
         "initial": {},
-        "segment": [{
-            "kind": "angular_vibration", "axis": axis, "duration_s": tm.duration_s, "ramp_s": tm.ramp_s,
-            "tones": [{"frequency_hz": f_hz, "accel_amplitude_rad_per_s2": accel}],
-        }],
+        "segment": [
+            {
+                "kind": "angular_vibration",
+                "axis": axis,
+                "duration_s": tm.duration_s,
+                "ramp_s": tm.ramp_s,
+                "tones": [{"frequency_hz": f_hz, "accel_amplitude_rad_per_s2": accel}],
+            }
+        ],
     }
     return Trajectory(parse_spec(spec, source=spec["name"]))
 
 
 def settle_s(cfg: TriadConfig) -> float:
-    return SETTLE_TAU * max(2.0 * g.q_factor / g.natural_frequency_rad_s for g in cfg.gyros)
+    return SETTLE_TAU * max(2.0 * g.q_factor / g.natural_frequency_rad_per_s for g in cfg.gyros)
 
 
 def run_point(cfg: TriadConfig, axis: str, f_hz: float, seed: int = 0, chunk_s: float = 1.0) -> dict:
@@ -201,8 +208,10 @@ def run_point(cfg: TriadConfig, axis: str, f_hz: float, seed: int = 0, chunk_s: 
         t.append(ch.t[first:])
         ph, th, mo = np.empty((ch.n_intervals, 3)), np.empty((len(ch.t), 3)), np.empty((ch.n_intervals, 3))
         for j in range(3):
-            w = [project_ios(axes[j], v) for v in (ch.omega_ib_b, ch.omega_dot_ib_b, ch.omega_ddot_ib_b,
-                                                   ch.omega_dddot_ib_b)]
+            w = [
+                project_ios(axes[j], v)
+                for v in (ch.omega_ib_b, ch.omega_dot_ib_b, ch.omega_ddot_ib_b, ch.omega_dddot_ib_b)
+            ]
             dth = project_ios(axes[j], ch.dtheta_b)
             th[:, j] = rlgs[j].process(w[0], w[1], dth).flexure_dynamic_rad
             ph[:, j] = dth[:, 0]
@@ -216,9 +225,9 @@ def run_point(cfg: TriadConfig, axis: str, f_hz: float, seed: int = 0, chunk_s: 
         theta.append(th[first:])
         imu = triad.process(ch)
         nav_t.append(imu.t if k == 0 else imu.t[1:])
-        ide = np.stack([axes[j][0] @ imu.dtheta_true.T for j in range(3)], axis=1)
+        ide = np.stack([axes[j][0] @ imu.dtheta_true_b.T for j in range(3)], axis=1)
         ideal.append(ide)
-        out_minus_ideal.append(imu.dtheta - ide)
+        out_minus_ideal.append(imu.dtheta_b - ide)
     t = np.concatenate(t)
     phi = np.cumsum(np.concatenate(phi), axis=0)
     body = np.cumsum(np.concatenate([np.zeros(1)] + body))
@@ -242,9 +251,10 @@ def run_point(cfg: TriadConfig, axis: str, f_hz: float, seed: int = 0, chunk_s: 
         res["physics"][j] = fit_phasor(ts, theta[sel, j], f_hz) / z_in
         res["analytic"][j] = fit_phasor(ts, model[sel, j], f_hz) / z_in
         if nav_ok:
-            tn = nav_t[np.flatnonzero(nsel)[0]: np.flatnonzero(nsel)[-1] + 1]
-            res["end_to_end"][j] = (fit_increment_phasor(tn, omi[nsel_i, j], f_hz)
-                                    / fit_increment_phasor(tn, ideal[nsel_i, j], f_hz))
+            tn = nav_t[np.flatnonzero(nsel)[0] : np.flatnonzero(nsel)[-1] + 1]
+            res["end_to_end"][j] = fit_increment_phasor(tn, omi[nsel_i, j], f_hz) / fit_increment_phasor(
+                tn, ideal[nsel_i, j], f_hz
+            )
         else:
             res["end_to_end"][j] = complex("nan")
     return res
@@ -288,6 +298,7 @@ def departure_from_table(f, rel):
 def refine_departure(cfg: TriadConfig, j: int, f_lo: float, f_hi: float, iters: int = 3) -> float:
     """Secant on ``log|R - 1| = log tol`` in ``log f`` from the bracketing sweep points, each step a
     new measured run (gyro ``j`` about its own axis)."""
+
     def meas(f):
         r = run_point(cfg, AXES[j], f)
         return math.log(abs(r["physics"][j] / r["analytic"][j] - 1.0)) - math.log(AGREE_TOL)
@@ -321,15 +332,22 @@ def summarise(cfg: TriadConfig, sweep: dict, refine: bool = True) -> dict:
         else:
             meas_refined = float("nan")
         gyros[ax] = {
-            "f_n_hz": g.natural_frequency_hz, "zeta": zeta, "physics": gp, "analytic": ga, "end_to_end": ge,
+            "f_n_hz": g.natural_frequency_hz,
+            "zeta": zeta,
+            "physics": gp,
+            "analytic": ga,
+            "end_to_end": ge,
             "law": (f / g.natural_frequency_hz) ** 2,
             "closed_form": closed_form_gain(f, g.natural_frequency_hz, zeta),
             "closed_form_foh": closed_form_gain(f, g.natural_frequency_hz, zeta, h),
-            "ratio": ratio, "ratio_closed_form": closed_form_ratio(f, g.natural_frequency_hz, zeta),
+            "ratio": ratio,
+            "ratio_closed_form": closed_form_ratio(f, g.natural_frequency_hz, zeta),
             "ratio_closed_form_foh": closed_form_ratio(f, g.natural_frequency_hz, zeta, h),
-            "agree": rel <= AGREE_TOL, "departure_predicted_hz": pred,
+            "agree": rel <= AGREE_TOL,
+            "departure_predicted_hz": pred,
             "departure_predicted_foh_hz": predicted_departure_hz(g.natural_frequency_hz, zeta, h_s=h),
-            "departure_interpolated_hz": meas, "departure_measured_hz": meas_refined,
+            "departure_interpolated_hz": meas,
+            "departure_measured_hz": meas_refined,
         }
     cross = []
     for j, io in ((1, "s"), (2, "o")):
@@ -338,8 +356,16 @@ def summarise(cfg: TriadConfig, sweep: dict, refine: bool = True) -> dict:
         gp = np.array([r["physics"][j] for r in runs]) * to_body
         ga = np.array([r["analytic"][j] for r in runs]) * to_body
         zeta = 0.5 / cfg.gyros[j].q_factor
-        cross.append({"gyro": AXES[j], "axis": io, "physics": gp, "analytic": ga, "ratio": gp / ga,
-                      "ratio_closed_form": closed_form_ratio(f, cfg.gyros[j].natural_frequency_hz, zeta, h)})
+        cross.append(
+            {
+                "gyro": AXES[j],
+                "axis": io,
+                "physics": gp,
+                "analytic": ga,
+                "ratio": gp / ga,
+                "ratio_closed_form": closed_form_ratio(f, cfg.gyros[j].natural_frequency_hz, zeta, h),
+            }
+        )
     return {"f_hz": f, "gyros": gyros, "cross": cross}
 
 
@@ -351,7 +377,7 @@ def markdown(cfg: TriadConfig, s: dict, command: str) -> str:
     lines = [
         "# Vibration sweep: physics mode vs the analytic dynamic-error model",
         "",
-        f"Generated by `{command}` (issue 3, acceptance \"Vibration sweep\"; method and closed forms in the",
+        f'Generated by `{command}` (issue 3, acceptance "Vibration sweep"; method and closed forms in the',
         "docstring of `benchmarks/vibration_sweep.py`). Preset "
         f"`{cfg.name}` with ARW, lock-in, bias, scale-factor error and drive noise off, quantum "
         f"{cfg.gyros[0].scale_factor_arcsec_per_pulse:g} arcsec, counter rate {cfg.counter_rate_hz:g} Hz, "
@@ -383,15 +409,19 @@ def markdown(cfg: TriadConfig, s: dict, command: str) -> str:
                 f"| {fi:.2f} | {fi / g['f_n_hz']:.4f} | {abs(gp):.4e} | {abs(ga):.4e} | {g['law'][i]:.4e} | "
                 f"{abs(g['closed_form'][i]):.4e} | {abs(gp / g['closed_form_foh'][i] - 1.0):.1e} | "
                 f"{abs(rr):.4f} | {abs(rc):.4f} | {1e3 * np.angle(rr):+.3f} / {1e3 * np.angle(rc):+.3f} | {e2e} | "
-                f"{'agree within 5%' if g['agree'][i] else 'part'} |")
+                f"{'agree within 5%' if g['agree'][i] else 'part'} |"
+            )
         lines += [
             "",
             f"Departure (|R − 1| = 5%): closed-form prediction {g['departure_predicted_hz']:.2f} Hz "
             f"(r = {g['departure_predicted_hz'] / g['f_n_hz']:.4f}; {g['departure_predicted_foh_hz']:.2f} Hz with the "
             f"counter-grid FOH factor); measured {g['departure_interpolated_hz']:.2f} Hz "
             "by log-log interpolation of the sweep"
-            + (f", {g['departure_measured_hz']:.2f} Hz after secant refinement with extra runs."
-               if np.isfinite(g["departure_measured_hz"]) else "."),
+            + (
+                f", {g['departure_measured_hz']:.2f} Hz after secant refinement with extra runs."
+                if np.isfinite(g["departure_measured_hz"])
+                else "."
+            ),
             "",
         ]
     lines += [
@@ -401,13 +431,16 @@ def markdown(cfg: TriadConfig, s: dict, command: str) -> str:
         "dither axes of gyros y (x is its s axis) and z (x is its o axis); both models carry it through the "
         "same flexure, so the ratio follows the same closed form.",
         "",
-        "| f (Hz) | " + " | ".join(f"\\|G\\| physics gyro {c['gyro']} ({c['axis']}) | \\|R\\| meas / closed"
-                                 for c in s["cross"]) + " |",
+        "| f (Hz) | "
+        + " | ".join(f"\\|G\\| physics gyro {c['gyro']} ({c['axis']}) | \\|R\\| meas / closed" for c in s["cross"])
+        + " |",
         "|---:|" + "---:|---:|" * len(s["cross"]),
     ]
     for i, fi in enumerate(f):
-        cells = [f"{abs(c['physics'][i]):.3e} | {abs(c['ratio'][i]):.4f} / {abs(c['ratio_closed_form'][i]):.4f}"
-                 for c in s["cross"]]
+        cells = [
+            f"{abs(c['physics'][i]):.3e} | {abs(c['ratio'][i]):.4f} / {abs(c['ratio_closed_form'][i]):.4f}"
+            for c in s["cross"]
+        ]
         lines.append(f"| {fi:.2f} | " + " | ".join(cells) + " |")
     lines += [
         "",
@@ -431,6 +464,7 @@ def markdown(cfg: TriadConfig, s: dict, command: str) -> str:
 
 def plot(s: dict, path: Path) -> None:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -443,12 +477,24 @@ def plot(s: dict, path: Path) -> None:
         zeta = g["zeta"]
         a1.loglog(f, np.abs(g["physics"]), "o", color=c, label=f"physics, gyro {ax} (f_n {g['f_n_hz']:g} Hz)")
         a1.loglog(f, np.abs(g["analytic"]), "x", color=c, ms=8, label=f"analytic K1·ω̈, gyro {ax}")
-        a1.loglog(fd, np.abs(closed_form_gain(fd, g["f_n_hz"], zeta)), "-", color=c, lw=1,
-                  label="closed form r²/(1−r²+2jξr)" if ax == "x" else None)
+        a1.loglog(
+            fd,
+            np.abs(closed_form_gain(fd, g["f_n_hz"], zeta)),
+            "-",
+            color=c,
+            lw=1,
+            label="closed form r²/(1−r²+2jξr)" if ax == "x" else None,
+        )
         a1.loglog(fd, (fd / g["f_n_hz"]) ** 2, ":", color=c, lw=1, label="(f/f_n)²" if ax == "x" else None)
         a2.semilogx(f, np.abs(g["ratio"]), "o", color=c, label=f"measured, gyro {ax}")
-        a2.semilogx(fd, np.abs(closed_form_ratio(fd, g["f_n_hz"], zeta)), "-", color=c, lw=1,
-                    label="closed form 1/|1−r²+2jξr|" if ax == "x" else None)
+        a2.semilogx(
+            fd,
+            np.abs(closed_form_ratio(fd, g["f_n_hz"], zeta)),
+            "-",
+            color=c,
+            lw=1,
+            label="closed form 1/|1−r²+2jξr|" if ax == "x" else None,
+        )
         a2.axvline(g["departure_predicted_hz"], color=c, ls="--", lw=0.8)
     a2.axhspan(1 - AGREE_TOL, 1 + AGREE_TOL, color="0.9", label="±5%")
     a1.set_ylabel("|gain error| (error / input angle)")
@@ -490,6 +536,7 @@ def _jsonable(s: dict) -> dict:
         if isinstance(v, (np.floating, np.bool_)):
             return v.item()
         return v
+
     return conv(s)
 
 
@@ -497,8 +544,12 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--out", type=Path, default=REPO / "results" / "vibration-sweep", help="output folder")
     p.add_argument("--points", type=int, default=12, help="log-spaced frequencies 2-200 Hz")
-    p.add_argument("--md", type=Path, default=REPO / "benchmarks" / "vibration_sweep.md",
-                   help="results section (Markdown) to write")
+    p.add_argument(
+        "--md",
+        type=Path,
+        default=REPO / "benchmarks" / "vibration_sweep.md",
+        help="results section (Markdown) to write",
+    )
     p.add_argument("--no-refine", action="store_true", help="skip the extra runs that pin the departure")
     p.add_argument("--quiet", action="store_true")
     a = p.parse_args(argv)

@@ -23,6 +23,7 @@ biased at 20 Hz / 400 Hz, 20 samples a period). Position: trapezoidal in the vel
 
 Column layout: ``[b_g (3), b_a (3), M entries (len(m_pairs)), K (3p if use_k)]``.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -92,9 +93,30 @@ def sensor_columns(C, f_n, dtheta, R, dt, m_pairs, use_k, B):
 
 
 @njit(cache=True)
-def propagate_step(dtheta, dv, R, R_eff, K, K_lin, b_g, b_a, M, dt,
-                   n_group, B, P, w, earth_kind, g_flat, q, v, pos,
-                   m_pairs, use_k, scales):
+def propagate_step(
+    dtheta,
+    dv,
+    R,
+    R_eff,
+    K,
+    K_lin,
+    b_g,
+    b_a,
+    M,
+    dt,
+    n_group,
+    B,
+    P,
+    w,
+    earth_kind,
+    g_flat,
+    q,
+    v,
+    pos,
+    m_pairs,
+    use_k,
+    scales,
+):
     """One propagation step of the augmented EKF (:mod:`compensation.ekf`) over the samples of
     ``dtheta``, ``dv`` (whole update intervals of ``n_group``):
 

@@ -25,6 +25,7 @@ midpoint). The sensor dependence is ``dR(s) = dR Exp(J_R ds)``, ``dV + J_v ds``,
 ``g`` on the state (< 2e-7 relative) is left out of the Jacobians (the residual is exact, so
 Gauss-Newton still converges to the right point).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -52,8 +53,9 @@ def retract_position(earth: E.EarthModel, pos: np.ndarray, dr_n: np.ndarray) -> 
         return pos + dr_n
     r_m, r_n = E.principal_radii(pos[..., 0])
     h = pos[..., 2]
-    return pos + np.stack([dr_n[..., 0] / (r_m + h), dr_n[..., 1] / ((r_n + h) * np.cos(pos[..., 0])), -dr_n[..., 2]],
-                          axis=-1)
+    return pos + np.stack(
+        [dr_n[..., 0] / (r_m + h), dr_n[..., 1] / ((r_n + h) * np.cos(pos[..., 0])), -dr_n[..., 2]], axis=-1
+    )
 
 
 def jr_inv(r: np.ndarray) -> np.ndarray:
@@ -218,17 +220,16 @@ def body_rates(dtheta_w, R_w, taps, dt, bg, gyro_matrix, m_pairs, K):
     G = np.zeros((n, 3, 6 + n_m + 3 * p))
     G[:, :, 0:3] = -N
     for c, (i, j) in enumerate(m_pairs):
-        G[:, :, 6 + c] = -N[:, i][None, :] * w[:, j:j + 1]
+        G[:, :, 6 + c] = -N[:, i][None, :] * w[:, j : j + 1]
     if p:
         r = np.einsum("nm,nmjq->njq", taps, R_w) / dt
         col = 6 + n_m
         for j in range(3):
-            G[:, :, col + j * p:col + (j + 1) * p] = -N[None, :, j, None] * r[:, None, j, :]
+            G[:, :, col + j * p : col + (j + 1) * p] = -N[None, :, j, None] * r[:, None, j, :]
     return w, G
 
 
-def measurement_factors(kind: str, earth, z, R, lever_b, dt_m, pos_i, v_i, C_i, pre, tau_k, omega_b, G_w, var_w,
-                        f_b):
+def measurement_factors(kind: str, earth, z, R, lever_b, dt_m, pos_i, v_i, C_i, pre, tau_k, omega_b, G_w, var_w, f_b):
     """Whitened rows of ``n`` aiding measurements of one kind, each on its keyframe ``i``
     through a partial preintegration (``pre`` at the measurement's IMU epoch, ``tau_k`` s
     after the keyframe; ``dt_m`` s from that epoch to the measurement time; ``f_b`` the

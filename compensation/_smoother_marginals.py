@@ -10,6 +10,7 @@ covariance recovery; the same recursion as gtsam's Bayes-tree shortcuts):
 parents ``(x_{i+1}, s)``: ``Cov(x_i) = R_i^-1 R_i^-T + G_i P_i G_i^T``,
 ``Cov(x_i, s) = (G_i P_i)[:, s]``. The cost is linear in ``M``.
 """
+
 from __future__ import annotations
 
 import gtsam
@@ -44,7 +45,9 @@ def chain_marginals(bn: gtsam.GaussianBayesNet, x_keys: list[int], s_key: int | 
         parents, R, S = _blocks(c, dims)
         expect = ([x_keys[i + 1]] if i + 1 < len(x_keys) else []) + ([s_key] if s_key is not None else [])
         if sorted(parents) != sorted(expect):
-            raise RuntimeError(f"chain_marginals: conditional of key {x_keys[i]} has parents {parents}, expected {expect}")
+            raise RuntimeError(
+                f"chain_marginals: conditional of key {x_keys[i]} has parents {parents}, expected {expect}"
+            )
         Ri = np.linalg.inv(R)
         P = cov_s if i + 1 == len(x_keys) else joint
         if parents != expect:  # S's columns follow the conditional's key order: permute (x_{i+1}, s)

@@ -54,11 +54,11 @@ interval at the truth. Their sensor Jacobians are included (``B`` gains the ``[p
 noise covariance the correlation they create between neighbouring samples (relative size
 ``|dth|/12``) is left out.
 """
+
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
-
 
 #: Coning/sculling coefficients of the previous samples ``k-1, k-2, k-3`` (module docstring).
 CONING_C = np.array([113.0 / 840.0, -13.0 / 420.0, 1.0 / 280.0])
@@ -145,22 +145,53 @@ def _update_jacobian(J, E, Mu, Mw, Bth, Bvth, Bvv, Bpth, Bpv, Pth, Pvth, Pvv, G,
         else:
             h0 = h1 = h2 = h3 = h4 = h5 = 0.0
         for r in range(3):
-            phi = (E[0, r] * f0 + E[1, r] * f1 + E[2, r] * f2 + Bth[r, 0] * g0 + Bth[r, 1] * g1 + Bth[r, 2] * g2
-                   + Pth[r, 0] * h0 + Pth[r, 1] * h1 + Pth[r, 2] * h2)
-            vel = (J[3 + r, c] - (Mu[r, 0] * f0 + Mu[r, 1] * f1 + Mu[r, 2] * f2)
-                   + Bvth[r, 0] * g0 + Bvth[r, 1] * g1 + Bvth[r, 2] * g2 + Bvv[r, 0] * g3 + Bvv[r, 1] * g4 + Bvv[r, 2] * g5
-                   + Pvth[r, 0] * h0 + Pvth[r, 1] * h1 + Pvth[r, 2] * h2 + Pvv[r, 0] * h3 + Pvv[r, 1] * h4 + Pvv[r, 2] * h5)
-            pos = (J[6 + r, c] + dt * (v0 if r == 0 else v1 if r == 1 else v2)
-                   - (Mw[r, 0] * f0 + Mw[r, 1] * f1 + Mw[r, 2] * f2)
-                   + Bpth[r, 0] * g0 + Bpth[r, 1] * g1 + Bpth[r, 2] * g2 + Bpv[r, 0] * g3 + Bpv[r, 1] * g4 + Bpv[r, 2] * g5)
+            phi = (
+                E[0, r] * f0
+                + E[1, r] * f1
+                + E[2, r] * f2
+                + Bth[r, 0] * g0
+                + Bth[r, 1] * g1
+                + Bth[r, 2] * g2
+                + Pth[r, 0] * h0
+                + Pth[r, 1] * h1
+                + Pth[r, 2] * h2
+            )
+            vel = (
+                J[3 + r, c]
+                - (Mu[r, 0] * f0 + Mu[r, 1] * f1 + Mu[r, 2] * f2)
+                + Bvth[r, 0] * g0
+                + Bvth[r, 1] * g1
+                + Bvth[r, 2] * g2
+                + Bvv[r, 0] * g3
+                + Bvv[r, 1] * g4
+                + Bvv[r, 2] * g5
+                + Pvth[r, 0] * h0
+                + Pvth[r, 1] * h1
+                + Pvth[r, 2] * h2
+                + Pvv[r, 0] * h3
+                + Pvv[r, 1] * h4
+                + Pvv[r, 2] * h5
+            )
+            pos = (
+                J[6 + r, c]
+                + dt * (v0 if r == 0 else v1 if r == 1 else v2)
+                - (Mw[r, 0] * f0 + Mw[r, 1] * f1 + Mw[r, 2] * f2)
+                + Bpth[r, 0] * g0
+                + Bpth[r, 1] * g1
+                + Bpth[r, 2] * g2
+                + Bpv[r, 0] * g3
+                + Bpv[r, 1] * g4
+                + Bpv[r, 2] * g5
+            )
             J[r, c] = phi
             J[3 + r, c] = vel
             J[6 + r, c] = pos
 
 
 @njit(cache=True)
-def preintegrate(dtheta, dv, dt, R, kf, bg, ba, gyro_matrix, m_pairs, K, q_idx, q_int, q_th, q_v, with_cov,
-                 higher_order):
+def preintegrate(
+    dtheta, dv, dt, R, kf, bg, ba, gyro_matrix, m_pairs, K, q_idx, q_int, q_th, q_v, with_cov, higher_order
+):
     """Preintegrate every keyframe interval and record at the query samples.
 
     ``kf`` (M+1,) keyframe sample indices; ``bg, ba`` (M, 3) per-interval biases;

@@ -19,6 +19,7 @@ not fall on IMU samples: the model extrapolates the navigation state from the la
 epoch ``t_k`` to the measurement time with the current rates (first order in ``t - t_k``,
 which is below one IMU interval).
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -55,8 +56,13 @@ class Measurement:
         R = np.asarray(self.R, dtype=float)
         if R.shape != (3, 3) or not np.all(np.isfinite(R)):
             raise ValueError(f"{self.kind} measurement at t = {self.t} s: R must be a finite 3x3 matrix")
-        if not np.allclose(R, R.T, rtol=0.0, atol=1e-12 * np.abs(R).max()) or np.linalg.eigvalsh(0.5 * (R + R.T)).min() <= 0.0:
-            raise ValueError(f"{self.kind} measurement at t = {self.t} s: R = {R.tolist()} is not symmetric positive definite")
+        if (
+            not np.allclose(R, R.T, rtol=0.0, atol=1e-12 * np.abs(R).max())
+            or np.linalg.eigvalsh(0.5 * (R + R.T)).min() <= 0.0
+        ):
+            raise ValueError(
+                f"{self.kind} measurement at t = {self.t} s: R = {R.tolist()} is not symmetric positive definite"
+            )
 
 
 @dataclass(frozen=True)
@@ -93,8 +99,9 @@ class AidingSource:
 TruthFn = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]
 
 
-def simulate(sources: list[AidingSource], truth: TruthFn, t_end: float, earth: E.EarthModel,
-             rng: np.random.Generator) -> list[Measurement]:
+def simulate(
+    sources: list[AidingSource], truth: TruthFn, t_end: float, earth: E.EarthModel, rng: np.random.Generator
+) -> list[Measurement]:
     """Noisy measurements of each source up to ``t_end``, time-ordered.
 
     ``truth(t)`` returns ``(pos, v_n, C_nb, omega_nb_b)`` at the times ``t``.
@@ -140,8 +147,16 @@ def offset_residual(pos: np.ndarray, d_n: np.ndarray, z: np.ndarray) -> np.ndarr
     return (np.swapaxes(C[1], -1, -2) @ d_e[..., None])[..., 0]
 
 
-def predict(m: Measurement, earth: E.EarthModel, pos: np.ndarray, v_n: np.ndarray, C_nb: np.ndarray,
-            omega_nb_b: np.ndarray, a_n: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray]:
+def predict(
+    m: Measurement,
+    earth: E.EarthModel,
+    pos: np.ndarray,
+    v_n: np.ndarray,
+    C_nb: np.ndarray,
+    omega_nb_b: np.ndarray,
+    a_n: np.ndarray,
+    tau: float,
+) -> tuple[np.ndarray, np.ndarray]:
     """Residual ``dz = h(x_est) - z`` and Jacobian ``H`` (3x9) for the state at ``t_k = m.t - tau``.
 
     The state is carried to ``m.t`` with velocity ``v_n``, acceleration ``a_n`` and body rate

@@ -32,6 +32,7 @@ moment match, see :mod:`compensation.ekf`) at each epoch, ``w_m = (theta_m + e_(
 so ``var = q^2/12 sum_k c_k^2 / dt^2`` with ``c`` the differences of the zero-padded taps;
 angle random walk ``N`` (rad/sqrt(s)) adds ``N^2 sum a_m^2 / dt``.
 """
+
 from __future__ import annotations
 
 from functools import lru_cache
@@ -92,7 +93,7 @@ def partial_angle_weights(x: float) -> np.ndarray:
     to the time itself (``x`` as for :func:`weights`): ``sum_m c_m dtheta_m``. For a tone the
     target is ``int_(-1/2)^x e^(i W s) ds = (e^(i W x) - e^(-i W / 2)) / (i W)``, designed like
     :func:`weights` (:func:`partial_angle_error`)."""
-    return _partial_taps(int(round(float(x) * 1e6)))
+    return _partial_taps(round(float(x) * 1e6))
 
 
 def partial_angle_error(x: float, f_over_fs: np.ndarray) -> np.ndarray:
@@ -116,7 +117,7 @@ def mean_rate_weights(n_full: int, x: float, dt: float) -> np.ndarray:
     if not 0 <= n_full <= HALF:
         raise ValueError(f"n_full = {n_full}: must be in [0, {HALF}]")
     c = partial_angle_weights(x).copy()
-    c[HALF - n_full:HALF] += 1.0
+    c[HALF - n_full : HALF] += 1.0
     return c * dt / tau
 
 
@@ -131,7 +132,7 @@ def mean_rate_since(first: int, x: float, epoch: int, dt: float) -> tuple[np.nda
 def weights(x: float) -> np.ndarray:
     """Taps ``a (2 HALF + 1,)`` for the offset ``x`` (samples from the middle of the interval
     holding the time; cached per micro-sample of offset)."""
-    return _taps(int(round(float(x) * 1e6)))
+    return _taps(round(float(x) * 1e6))
 
 
 def response_error(x: float, f_over_fs: np.ndarray) -> np.ndarray:
@@ -155,8 +156,14 @@ def rate(dtheta_window: np.ndarray, a: np.ndarray, dt: float) -> np.ndarray:
     return a @ dtheta_window / dt
 
 
-def sensitivity(dtheta_window: np.ndarray, R_window: np.ndarray | None, a: np.ndarray, dt: float,
-                m_pairs: np.ndarray, gyro_input_axes_b: np.ndarray) -> np.ndarray:
+def sensitivity(
+    dtheta_window: np.ndarray,
+    R_window: np.ndarray | None,
+    a: np.ndarray,
+    dt: float,
+    m_pairs: np.ndarray,
+    gyro_input_axes_b: np.ndarray,
+) -> np.ndarray:
     """``D (3, 3 + n_m + 3p)``: change of the interpolated rate per unit residual sensor error
     ``s = [b_g (3), M entries (n_m), K (3p)]`` (the EKF's sensor states without the
     accelerometer bias): ``b_g -> I``, ``M_ik -> e_i omega_k``, ``K_jq -> u_j (a . R[:, j, q]) / dt``
@@ -171,12 +178,13 @@ def sensitivity(dtheta_window: np.ndarray, R_window: np.ndarray | None, a: np.nd
     if p:
         r = np.einsum("m,mjq->jq", a, R_window) / dt  # (3, p): interpolated rate regressors
         for g in range(3):
-            D[:, 3 + n_m + g * p:3 + n_m + (g + 1) * p] = np.outer(gyro_input_axes_b[g], r[g])
+            D[:, 3 + n_m + g * p : 3 + n_m + (g + 1) * p] = np.outer(gyro_input_axes_b[g], r[g])
     return D
 
 
-def noise_variance(a: np.ndarray, dt: float, quantum_rad: float, arw_rad_per_sqrt_s: float,
-                   skip_boundary: int | None = None) -> float:
+def noise_variance(
+    a: np.ndarray, dt: float, quantum_rad: float, arw_rad_per_sqrt_s: float, skip_boundary: int | None = None
+) -> float:
     """Variance (rad/s)^2 of each axis of the interpolated rate from pulse quantization and
     angle random walk (module docstring). ``skip_boundary``: a sample boundary of the window
     (``0 .. 2 HALF + 1``) whose remainder the caller accounts for elsewhere (the epoch a mean

@@ -73,6 +73,7 @@ quantile ``gate_probability`` (3 dof), rejections logged (``logging`` and the re
 ``max_consecutive_rejections`` rejections in a row, stops the run with
 :class:`FilterDivergence` saying why.
 """
+
 from __future__ import annotations
 
 import copy
@@ -88,15 +89,15 @@ from scipy.stats import chi2
 from ins_sim.core import earth as E
 from ins_sim.core.imu_data import ImuData
 from ins_sim.core.metrics import NavErrors, nav_errors
-from ins_sim.core.rotations import rotvec_to_dcm3
 from ins_sim.core.nav_state import NavState
+from ins_sim.core.rotations import rotvec_to_dcm3
 from ins_sim.sensors.geometry import NOMINAL_GYRO_AXES
 from ins_sim.strapdown.mechanization import CONING_SAMPLES, Strapdown
 
 from . import aiding, body_rate
 from ._ekf_kernels import propagate_step
-from .ins_error_model import N_NAV
 from .fixed_point import compensated_regressors
+from .ins_error_model import N_NAV
 from .regressors import FIR_HALF_LENGTH, FIR_PASS, gyro_regressors, rate_derivatives, w1_noise_variance
 from .results import EstimationResult
 
@@ -126,6 +127,7 @@ GYRO_ERRORS = {
     "scale_factor": ((0, 0), (1, 1), (2, 2)),
     "full": ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1)),
 }
+
 
 class FilterDivergence(RuntimeError):
     """The filter's covariance or innovations say its estimate can no longer be trusted."""
@@ -170,32 +172,60 @@ class EkfConfig:
         if self.gyro_errors not in GYRO_ERRORS:
             raise ValueError(f"EkfConfig.gyro_errors = {self.gyro_errors!r}: allowed {', '.join(GYRO_ERRORS)}")
         n = CONING_SAMPLES[self.coning]
-        if not (isinstance(self.propagation_samples, int) and self.propagation_samples >= n
-                and self.propagation_samples % n == 0):
-            raise ValueError(f"EkfConfig.propagation_samples = {self.propagation_samples!r}: must be a positive "
-                             f"multiple of {n} (samples per {self.coning} update)")
-        object.__setattr__(self, "sigma_accel_bias0_m_per_s2",
-                           per_axis_sigma("EkfConfig", "sigma_accel_bias0_m_per_s2", self.sigma_accel_bias0_m_per_s2))
+        if not (
+            isinstance(self.propagation_samples, int)
+            and self.propagation_samples >= n
+            and self.propagation_samples % n == 0
+        ):
+            raise ValueError(
+                f"EkfConfig.propagation_samples = {self.propagation_samples!r}: must be a positive "
+                f"multiple of {n} (samples per {self.coning} update)"
+            )
+        object.__setattr__(
+            self,
+            "sigma_accel_bias0_m_per_s2",
+            per_axis_sigma("EkfConfig", "sigma_accel_bias0_m_per_s2", self.sigma_accel_bias0_m_per_s2),
+        )
         gyro_matrix_sigma("EkfConfig", self.sigma_gyro_matrix0, ())
-        for name in ("sigma_attitude0_rad", "sigma_velocity0_m_per_s", "sigma_position0_m", "sigma_gyro_bias0_rad_per_s",
-                     "sigma_K0_s2"):
+        for name in (
+            "sigma_attitude0_rad",
+            "sigma_velocity0_m_per_s",
+            "sigma_position0_m",
+            "sigma_gyro_bias0_rad_per_s",
+            "sigma_K0_s2",
+        ):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0.0):
                 raise ValueError(f"EkfConfig.{name} = {v!r}: must be finite and > 0")
-        for name in ("arw_rad_per_sqrt_s", "vrw_m_per_s_per_sqrt_s", "gyro_bias_rw_rad_per_s_per_sqrt_s",
-                     "accel_bias_rw_m_per_s2_per_sqrt_s", "gyro_quantum_rad"):
+        for name in (
+            "arw_rad_per_sqrt_s",
+            "vrw_m_per_s_per_sqrt_s",
+            "gyro_bias_rw_rad_per_s_per_sqrt_s",
+            "accel_bias_rw_m_per_s2_per_sqrt_s",
+            "gyro_quantum_rad",
+        ):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0.0):
                 raise ValueError(f"EkfConfig.{name} = {v!r}: must be finite and >= 0")
         check_flexible_bending("EkfConfig", self.flexible_bending)
         if not (np.isfinite(self.quantization_memory_s) and self.quantization_memory_s > 0.0):
-            raise ValueError(f"EkfConfig.quantization_memory_s = {self.quantization_memory_s!r}: must be finite and > 0")
-        if self.sigma_K0_cross_s2 is not None and not (np.isfinite(self.sigma_K0_cross_s2) and self.sigma_K0_cross_s2 > 0.0):
-            raise ValueError(f"EkfConfig.sigma_K0_cross_s2 = {self.sigma_K0_cross_s2!r}: must be finite and > 0, or None")
+            raise ValueError(
+                f"EkfConfig.quantization_memory_s = {self.quantization_memory_s!r}: must be finite and > 0"
+            )
+        if self.sigma_K0_cross_s2 is not None and not (
+            np.isfinite(self.sigma_K0_cross_s2) and self.sigma_K0_cross_s2 > 0.0
+        ):
+            raise ValueError(
+                f"EkfConfig.sigma_K0_cross_s2 = {self.sigma_K0_cross_s2!r}: must be finite and > 0, or None"
+            )
         if not (isinstance(self.max_relinearizations, int) and 0 <= self.max_relinearizations <= 20):
-            raise ValueError(f"EkfConfig.max_relinearizations = {self.max_relinearizations!r}: must be an integer in [0, 20]")
+            raise ValueError(
+                f"EkfConfig.max_relinearizations = {self.max_relinearizations!r}: must be an integer in [0, 20]"
+            )
         if not (np.isfinite(self.relinearization_threshold) and self.relinearization_threshold > 0.0):
-            raise ValueError(f"EkfConfig.relinearization_threshold = {self.relinearization_threshold!r}: must be finite and > 0")
+            raise ValueError(
+                f"EkfConfig.relinearization_threshold = {self.relinearization_threshold!r}: must be finite and > 0"
+            )
         if not 0.5 < self.gate_probability < 1.0:
             raise ValueError(f"EkfConfig.gate_probability = {self.gate_probability!r}: must be in (0.5, 1)")
 
@@ -211,8 +241,9 @@ def per_axis_sigma(owner: str, name: str, value) -> tuple[float, float, float]:
     numbers), each finite and > 0, as a tuple of three floats."""
     v = np.asarray(value, dtype=float) if np.ndim(value) <= 1 else None
     if v is None or v.shape not in ((), (3,)) or not np.all(np.isfinite(v) & (v > 0.0)):
-        raise ValueError(f"{owner}.{name} = {value!r}: must be a number or three numbers (body x, y, z), "
-                         f"each finite and > 0")
+        raise ValueError(
+            f"{owner}.{name} = {value!r}: must be a number or three numbers (body x, y, z), each finite and > 0"
+        )
     return tuple(float(x) for x in np.broadcast_to(v, (3,)))
 
 
@@ -221,18 +252,22 @@ def gyro_matrix_sigma(owner: str, value, pairs) -> np.ndarray:
     ``sigma_gyro_matrix0``: one number for every entry or a 3x3 table, each finite and > 0."""
     v = np.asarray(value, dtype=float) if np.ndim(value) <= 2 else None
     if v is None or v.shape not in ((), (3, 3)) or not np.all(np.isfinite(v) & (v > 0.0)):
-        raise ValueError(f"{owner}.sigma_gyro_matrix0 = {value!r}: must be a number or a 3x3 table (rows: gyros "
-                         f"x, y, z; columns: body axes), each finite and > 0")
+        raise ValueError(
+            f"{owner}.sigma_gyro_matrix0 = {value!r}: must be a number or a 3x3 table (rows: gyros "
+            f"x, y, z; columns: body axes), each finite and > 0"
+        )
     table = np.broadcast_to(v, (3, 3))
     return np.array([table[i, j] for i, j in pairs])
 
 
 def check_flexible_bending(owner: str, bending) -> None:
     """``flexible_bending``: None or ``(compliance_s2, lag_s)``, both finite and > 0."""
-    if bending is not None and not (np.shape(bending) == (2,) and np.all(np.isfinite(bending))
-                                    and np.all(np.asarray(bending) > 0.0)):
-        raise ValueError(f"{owner}.flexible_bending = {bending!r}: must be None or (compliance_s2, lag_s), "
-                         f"both finite and > 0")
+    if bending is not None and not (
+        np.shape(bending) == (2,) and np.all(np.isfinite(bending)) and np.all(np.asarray(bending) > 0.0)
+    ):
+        raise ValueError(
+            f"{owner}.flexible_bending = {bending!r}: must be None or (compliance_s2, lag_s), both finite and > 0"
+        )
 
 
 def _offset(earth: E.EarthModel, pos: np.ndarray, d_n: np.ndarray) -> np.ndarray:
@@ -252,8 +287,9 @@ def n_coefficients(kind: str | None) -> int:
     return 0 if kind is None else len(IDENTIFIABLE_NAMES[kind])
 
 
-def k_prior_sigma(kind: str | None, sigma_K1: float, sigma_cross: float | None,
-                  bending: tuple[float, float] | None = None) -> np.ndarray:
+def k_prior_sigma(
+    kind: str | None, sigma_K1: float, sigma_cross: float | None, bending: tuple[float, float] | None = None
+) -> np.ndarray:
     """Prior 1-sigma of each identifiable coefficient of one gyro: ``sigma_K1`` for all, except
     the rigid model's K2, K3 (the dither-axis misalignment terms, ``K2 ~ theta K1`` with
     ``theta`` ~20": PHYSICS.md §3), which get ``sigma_cross`` when given. A prior 10x K1 on
@@ -274,7 +310,7 @@ def k_prior_sigma(kind: str | None, sigma_K1: float, sigma_cross: float | None,
     elif kind in ("flexible_corrected", "flexible_printed") and bending is not None:
         c, tau = bending
         sig[1:3] = sigma_K1 * c
-        sig[3 if kind == "flexible_printed" else 2:] = sigma_K1 * c * tau
+        sig[3 if kind == "flexible_printed" else 2 :] = sigma_K1 * c * tau
     return sig
 
 
@@ -285,13 +321,22 @@ def output_range(dtheta: np.ndarray, before: int, after: int) -> np.ndarray:
     size = before + after + 1
     # scipy's window for output k starts at k - size // 2 - origin; mode "nearest" repeats the end
     # epochs, which leaves the range of the part inside the record
-    kw = dict(size=size, axis=0, mode="nearest", origin=before - size // 2)
+    kw = {"size": size, "axis": 0, "mode": "nearest", "origin": before - size // 2}
     return maximum_filter1d(angle, **kw) - minimum_filter1d(angle, **kw)
 
 
-def compensate(dtheta: np.ndarray, dv: np.ndarray, dt: float, b_g: np.ndarray, b_a: np.ndarray,
-               M: np.ndarray, K: np.ndarray, R: np.ndarray | None, R_eff: np.ndarray | None = None,
-               K_lin: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def compensate(
+    dtheta: np.ndarray,
+    dv: np.ndarray,
+    dt: float,
+    b_g: np.ndarray,
+    b_a: np.ndarray,
+    M: np.ndarray,
+    K: np.ndarray,
+    R: np.ndarray | None,
+    R_eff: np.ndarray | None = None,
+    K_lin: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """The compensator: ``((I + M)^-1 (dtheta - b_g dt - R K), dv - b_a dt)`` (module docstring).
 
     ``M`` is the 3x3 gyro error matrix, ``R`` ``(N, 3, p)`` and ``K`` ``(3, p)``; R/K may be empty.
@@ -394,12 +439,20 @@ class AugmentedEkf:
     # ----------------------------------------------------------------------------------
     def _initial_covariance(self) -> np.ndarray:
         c = self.config
-        sig = np.concatenate([
-            np.full(3, c.sigma_attitude0_rad), np.full(3, c.sigma_velocity0_m_per_s), np.full(3, c.sigma_position0_m),
-            np.full(3, c.sigma_gyro_bias0_rad_per_s), np.asarray(c.sigma_accel_bias0_m_per_s2),
-            gyro_matrix_sigma("EkfConfig", c.sigma_gyro_matrix0, self.m_pairs),
-            np.tile(k_prior_sigma(c.dynamic_error, c.sigma_K0_s2, c.sigma_K0_cross_s2, c.flexible_bending), 3),
-        ]) / self.scales
+        sig = (
+            np.concatenate(
+                [
+                    np.full(3, c.sigma_attitude0_rad),
+                    np.full(3, c.sigma_velocity0_m_per_s),
+                    np.full(3, c.sigma_position0_m),
+                    np.full(3, c.sigma_gyro_bias0_rad_per_s),
+                    np.asarray(c.sigma_accel_bias0_m_per_s2),
+                    gyro_matrix_sigma("EkfConfig", c.sigma_gyro_matrix0, self.m_pairs),
+                    np.tile(k_prior_sigma(c.dynamic_error, c.sigma_K0_s2, c.sigma_K0_cross_s2, c.flexible_bending), 3),
+                ]
+            )
+            / self.scales
+        )
         return np.diag(sig**2)
 
     def _process_noise(self, T: float) -> np.ndarray:
@@ -422,11 +475,18 @@ class AugmentedEkf:
         d = kf.P.diagonal()
         if not (np.isfinite(kf.P).all() and d.min() > 0.0):
             bad = [self.state_names[i] for i in np.nonzero(~np.isfinite(d) | (d <= 0.0))[0]] or ["off-diagonal entries"]
-            raise FilterDivergence(f"EKF diverged at t = {t:.3f} s: covariance of {', '.join(bad)} is not positive/finite")
+            raise FilterDivergence(
+                f"EKF diverged at t = {t:.3f} s: covariance of {', '.join(bad)} is not positive/finite"
+            )
 
     # ----------------------------------------------------------------------------------
-    def run(self, imu: ImuData, measurements: list[aiding.Measurement], initial: NavState,
-            regressors: np.ndarray | None = None) -> EstimationResult:
+    def run(
+        self,
+        imu: ImuData,
+        measurements: list[aiding.Measurement],
+        initial: NavState,
+        regressors: np.ndarray | None = None,
+    ) -> EstimationResult:
         """Filter the record ``imu`` with ``measurements`` from ``initial``.
 
         ``regressors`` (N, 3, p) replaces the ones estimated from the compensated output
@@ -441,34 +501,47 @@ class AugmentedEkf:
         times = np.array([m.t for m in measurements])
         if len(times) and np.any(np.diff(times) < 0.0):
             k = int(np.nonzero(np.diff(times) < 0.0)[0][0])
-            raise ValueError(f"measurements out of time order at index {k + 1}: t = {times[k + 1]} s after {times[k]} s")
+            raise ValueError(
+                f"measurements out of time order at index {k + 1}: t = {times[k + 1]} s after {times[k]} s"
+            )
         if len(times) and (times[0] < imu.t[0] or times[-1] > imu.t[-1]):
-            raise ValueError(f"measurement times [{times[0]}, {times[-1]}] s outside the IMU record [{imu.t[0]}, {imu.t[-1]}] s")
+            raise ValueError(
+                f"measurement times [{times[0]}, {times[-1]}] s outside the IMU record [{imu.t[0]}, {imu.t[-1]}] s"
+            )
         if regressors is not None and regressors.shape != (N, 3, self.p):
             raise ValueError(f"regressors have shape {regressors.shape}, expected {(N, 3, self.p)}")
         if self.p and N < 2 * FIR_HALF_LENGTH + 2:
-            raise ValueError(f"record of {N} samples is too short for the regressor estimate (>= {2 * FIR_HALF_LENGTH + 2})")
+            raise ValueError(
+                f"record of {N} samples is too short for the regressor estimate (>= {2 * FIR_HALF_LENGTH + 2})"
+            )
 
         kf = KalmanFilter(dim_x=self.n, dim_z=3)
         kf.x = np.zeros((self.n, 1))
         kf.P = self._initial_covariance()
-        run = _Run(kf, Strapdown(initial, dt, self.earth, c.coning), np.zeros(3), np.zeros(3), np.zeros((3, 3)),
-                   np.zeros((3, self.p)), _Nav(initial.t, initial.pos, initial.v_n, initial.C_nb))
+        run = _Run(
+            kf,
+            Strapdown(initial, dt, self.earth, c.coning),
+            np.zeros(3),
+            np.zeros(3),
+            np.zeros((3, 3)),
+            np.zeros((3, self.p)),
+            _Nav(initial.t, initial.pos, initial.v_n, initial.C_nb),
+        )
         run.imu = imu
         run.R_given = regressors
         # which outputs moved (by half a pulse) lately: their quantization remainder is in the
         # attitude error (module docstring); and within the regressor differentiator's window:
         # their w1 carries quantization noise
-        W, half_pulse = max(1, int(round(c.quantization_memory_s / dt))), 0.5 * c.gyro_quantum_rad
-        run.moving = output_range(imu.dtheta, W, 0) >= half_pulse
+        W, half_pulse = max(1, round(c.quantization_memory_s / dt)), 0.5 * c.gyro_quantum_rad
+        run.moving = output_range(imu.dtheta_b, W, 0) >= half_pulse
         run.moving[:W] = True  # no history yet: the remainder may be drifting unseen
-        run.busy = output_range(imu.dtheta, FIR_HALF_LENGTH, FIR_HALF_LENGTH) >= half_pulse
+        run.busy = output_range(imu.dtheta_b, FIR_HALF_LENGTH, FIR_HALF_LENGTH) >= half_pulse
         self._w1_var = w1_noise_variance(dt, c.gyro_quantum_rad, c.arw_rad_per_sqrt_s) if regressors is None else 0.0
         estimated = bool(self.p) and regressors is None  # regressors from the measured output
         if estimated:
-            w = rate_derivatives(imu.dtheta, dt)
+            w = rate_derivatives(imu.dtheta_b, dt)
             run.R_raw = gyro_regressors(c.dynamic_error, self.axes, *w, dt)
-            kf.P[0:3, 0:3] += self._start_attitude_cov(w[0][:START_INTERVALS + FIR_HALF_LENGTH + 1], initial.C_nb)
+            kf.P[0:3, 0:3] += self._start_attitude_cov(w[0][: START_INTERVALS + FIR_HALF_LENGTH + 1], initial.C_nb)
         self._record(run)
         # the regressor estimate looks ahead FIR_HALF_LENGTH samples: the filter ends that early
         usable = N - (FIR_HALF_LENGTH + 1 if estimated else 0)
@@ -478,13 +551,22 @@ class AugmentedEkf:
         for m, epoch in zip(measurements, epochs):
             if epoch < k_start:
                 run.rejected.append((m.t, m.kind, float("nan")))
-                log.info("EKF: %s measurement at t = %.4f s is before the regressors exist (t = %.4f s); not used",
-                         m.kind, m.t, imu.t[0] + k_start * dt)
+                log.info(
+                    "EKF: %s measurement at t = %.4f s is before the regressors exist (t = %.4f s); not used",
+                    m.kind,
+                    m.t,
+                    imu.t[0] + k_start * dt,
+                )
                 continue
             if epoch > k_end:
                 run.rejected.append((m.t, m.kind, float("nan")))
-                log.warning("EKF: %s measurement at t = %.4f s is after the last epoch the regressor look-ahead "
-                            "allows (t = %.4f s); not used", m.kind, m.t, imu.t[0] + k_end * dt)
+                log.warning(
+                    "EKF: %s measurement at t = %.4f s is after the last epoch the regressor look-ahead "
+                    "allows (t = %.4f s); not used",
+                    m.kind,
+                    m.t,
+                    imu.t[0] + k_end * dt,
+                )
                 continue
             snap = self._snapshot(run) if self.p and c.max_relinearizations and self._may_relinearize(run, dt) else None
             self._propagate(run, imu, int(epoch))
@@ -543,9 +625,14 @@ class AugmentedEkf:
     def _snapshot(self, run: _Run) -> dict:
         """What an update interval changes in ``run`` (for the iterated update)."""
         lists = {k: len(getattr(run, k)) for k in _RUN_LISTS}
-        return {"x": run.kf.x.copy(), "P": run.kf.P.copy(), "sd": run.sd.copy(),
-                "small": {k: copy.copy(getattr(run, k)) for k in _RUN_SMALL}, "lists": lists,
-                "nis": {k: len(v) for k, v in run.nis.items()}}
+        return {
+            "x": run.kf.x.copy(),
+            "P": run.kf.P.copy(),
+            "sd": run.sd.copy(),
+            "small": {k: copy.copy(getattr(run, k)) for k in _RUN_SMALL},
+            "lists": lists,
+            "nis": {k: len(v) for k, v in run.nis.items()},
+        }
 
     def _restore(self, run: _Run, snap: dict) -> None:
         run.kf.x, run.kf.P = snap["x"].copy(), snap["P"].copy()
@@ -567,7 +654,9 @@ class AugmentedEkf:
             R_eff[:n0] = 0.0
         return R, R_eff, K_lin
 
-    def _interior_regressors(self, run: _Run, imu: ImuData, start: int, stop: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _interior_regressors(
+        self, run: _Run, imu: ImuData, start: int, stop: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(R, R_eff, K_lin)`` of intervals ``start..stop-1``
         (:func:`~compensation.fixed_point.compensated_regressors`): the regressors of the
         increments compensated for ``K_lin``, a linearisation point near the current K̂, and
@@ -594,26 +683,29 @@ class AugmentedEkf:
         if not np.any(K):
             R = run.R_raw[start:stop]
             return R, R, zero
-        if run.K_regressors is None or run.K_regressors.shape != K.shape or \
-                np.max(_band_w2(dt) * (K - run.K_regressors) ** 2 / sig) > REGRESSOR_LINEARISATION_TOL:
+        if (
+            run.K_regressors is None
+            or run.K_regressors.shape != K.shape
+            or np.max(_band_w2(dt) * (K - run.K_regressors) ** 2 / sig) > REGRESSOR_LINEARISATION_TOL
+        ):
             run.K_regressors = K
         K = run.K_regressors
         c = run.R_cache  # (K_lin, first interval, R, R_eff) of a block computed ahead
         if c is not None and c[0] is K and c[1] <= start and stop <= c[1] + len(c[2]):
-            return c[2][start - c[1]:stop - c[1]], c[3][start - c[1]:stop - c[1]], K
+            return c[2][start - c[1] : stop - c[1]], c[3][start - c[1] : stop - c[1]], K
         # margins for the differentiator and 64 kernel taps either side (K x100 at 400 Hz
         # needs 27), so that the block's regressors are interior ones
         pad = START_INTERVALS
         end = min(imu.n_intervals, max(stop, start + REGRESSOR_BLOCK))
         lo, hi = max(0, start - pad), min(imu.n_intervals, end + pad)
         try:
-            R, R_eff = compensated_regressors(kind, self.axes, imu.dtheta[lo:hi], dt, K)
+            R, R_eff = compensated_regressors(kind, self.axes, imu.dtheta_b[lo:hi], dt, K)
         except ValueError as exc:  # a rigid K1 of the unphysical sign has no inverse: raw regressors
             log.warning("EKF: %s; regressors from the raw output", exc)
             R = run.R_raw[start:stop]
             return R, R, zero
-        run.R_cache = (K, start, R[start - lo:end - lo], R_eff[start - lo:end - lo])
-        return R[start - lo:stop - lo], R_eff[start - lo:stop - lo], K
+        run.R_cache = (K, start, R[start - lo : end - lo], R_eff[start - lo : end - lo])
+        return R[start - lo : stop - lo], R_eff[start - lo : stop - lo], K
 
     def _propagate(self, run: _Run, imu: ImuData, target: int) -> None:
         """Strapdown and covariance propagation from ``run.k`` to the IMU epoch ``target``
@@ -628,8 +720,21 @@ class AugmentedEkf:
                 R = R_eff = np.zeros((m_end - run.k, 3, 0))
                 K_lin = run.K
             Phi, pos, v_n, C_nb, run.last_acc = propagate_step(
-                imu.dtheta[sl], imu.dv[sl], R, R_eff, run.K, K_lin, run.b_g, run.b_a, run.M, dt,
-                *run.sd.kernel_state(), self.m_pairs, self.p > 0, self.scales)
+                imu.dtheta_b[sl],
+                imu.dv_b[sl],
+                R,
+                R_eff,
+                run.K,
+                K_lin,
+                run.b_g,
+                run.b_a,
+                run.M,
+                dt,
+                *run.sd.kernel_state(),
+                self.m_pairs,
+                self.p > 0,
+                self.scales,
+            )
             run.sd.advanced(m_end - run.k)
             T = (m_end - run.k) * dt
             run.kf.predict(F=Phi, Q=self._process_noise(T))
@@ -669,7 +774,8 @@ class AugmentedEkf:
                 raise FilterDivergence(
                     f"EKF stopped at t = {m.t:.3f} s: {run.consecutive} consecutive measurements rejected by the "
                     f"innovation gate (last NIS {q:.3g} > {self._gate:.3g}); the navigation solution has drifted "
-                    f"beyond what the covariance allows")
+                    f"beyond what the covariance allows"
+                )
             return None
         run.consecutive = 0
         run.nis[m.kind].append(q)
@@ -711,17 +817,21 @@ class AugmentedEkf:
         if since is None:
             a, skip = body_rate.weights(x), None
         else:
-            a, skip = body_rate.mean_rate_since(first, x, int(round((since - imu.t[0]) / dt)), dt)
+            a, skip = body_rate.mean_rate_since(first, x, round((since - imu.t[0]) / dt), dt)
         sl = slice(first, first + len(a))
         if self.p:
             R, R_eff, K_lin = self._regressors(run, imu, sl.start, sl.stop)
         else:
             R = R_eff = np.zeros((len(a), 3, 0))
             K_lin = run.K
-        dth, _ = compensate(imu.dtheta[sl], imu.dv[sl], dt, run.b_g, run.b_a, run.M, run.K, R, R_eff, K_lin)
+        dth, _ = compensate(imu.dtheta_b[sl], imu.dv_b[sl], dt, run.b_g, run.b_a, run.M, run.K, R, R_eff, K_lin)
         D = body_rate.sensitivity(dth, R_eff, a, dt, self.m_pairs, self.axes[:, 0])
         D = np.concatenate([D[:, :3], np.zeros((3, 3)), D[:, 3:]], axis=1)
-        return body_rate.rate(dth, a, dt), D, body_rate.noise_variance(a, dt, c.gyro_quantum_rad, c.arw_rad_per_sqrt_s, skip)
+        return (
+            body_rate.rate(dth, a, dt),
+            D,
+            body_rate.noise_variance(a, dt, c.gyro_quantum_rad, c.arw_rad_per_sqrt_s, skip),
+        )
 
     def _injected_attitude_cov(self, run: _Run, C_nb: np.ndarray) -> np.ndarray:
         """Attitude covariance of the regressor noise the compensator injects: gyro ``j``'s
@@ -774,12 +884,21 @@ class AugmentedEkf:
 
     def _result(self, imu: ImuData, run: _Run, wall: float) -> EstimationResult:
         idx = np.array(run.idx)
-        errs: NavErrors = nav_errors(imu.t[idx], np.array(run.pos), np.array(run.v), np.array(run.C),
-                                     imu.pos[idx], imu.v_n[idx], imu.C_nb[idx], self.earth)
+        errs: NavErrors = nav_errors(
+            imu.t[idx],
+            np.array(run.pos),
+            np.array(run.v),
+            np.array(run.C),
+            imu.pos[idx],
+            imu.v_n[idx],
+            imu.C_nb[idx],
+            self.earth,
+        )
         P_att = self._attitude_covariance(run)
         nees = np.einsum("ni,nij,nj->n", errs.phi_n, np.linalg.inv(P_att), errs.phi_n)
-        nav_sigma = np.sqrt(np.concatenate([np.einsum("nii->ni", P_att),
-                                            np.einsum("nii->ni", np.array(run.P_nav))[:, 3:N_NAV]], axis=1))
+        nav_sigma = np.sqrt(
+            np.concatenate([np.einsum("nii->ni", P_att), np.einsum("nii->ni", np.array(run.P_nav))[:, 3:N_NAV]], axis=1)
+        )
         P = run.kf.P * np.outer(self.scales, self.scales)
         sig = np.sqrt(np.diag(P))
         K_true = np.asarray(imu.K_true, dtype=float)
@@ -799,10 +918,18 @@ class AugmentedEkf:
             K_history_t=np.array(run.K_t),
             K_history=np.array(run.K_hist).reshape(-1, 3, self.p),
             K_history_sigma=np.array(run.K_sigma).reshape(-1, 3, self.p),
-            sensor_hat={"gyro_bias_rad_s": run.b_g, "accel_bias_m_s2": run.b_a,
-                        "gyro_scale_factor": np.diag(run.M).copy(), "gyro_matrix": run.M.copy()},
-            sensor_sigma={"gyro_bias_rad_s": sig[self.sl_bg], "accel_bias_m_s2": sig[self.sl_ba],
-                          "gyro_scale_factor": np.diag(M_sigma).copy(), "gyro_matrix": M_sigma},
+            sensor_hat={
+                "gyro_bias_rad_per_s": run.b_g,
+                "accel_bias_m_per_s2": run.b_a,
+                "gyro_scale_factor": np.diag(run.M).copy(),
+                "gyro_matrix": run.M.copy(),
+            },
+            sensor_sigma={
+                "gyro_bias_rad_per_s": sig[self.sl_bg],
+                "accel_bias_m_per_s2": sig[self.sl_ba],
+                "gyro_scale_factor": np.diag(M_sigma).copy(),
+                "gyro_matrix": M_sigma,
+            },
             nis={k: np.array(v) for k, v in run.nis.items()},
             nees_attitude=nees,
             rejected=run.rejected,

@@ -24,6 +24,7 @@ residual coefficient error ``x`` leaves ``R_eff x`` in the output; for a tone ``
 information on K by 1.28^2). Kept in gyro ``j``'s own channel (the diagonal of ``G_K``; the
 cross-channel part is of the order of K2, K3 / K1).
 """
+
 from __future__ import annotations
 
 import math
@@ -88,18 +89,22 @@ def rigid_compensation_kernel(K: np.ndarray, gyro_axes_b: np.ndarray, dt: float)
     A = rigid_dynamic_error_operator(K, gyro_axes_b, dt)[0]
     worst = float(np.max(np.linalg.eigvals(A).real)) * (np.pi / dt) ** 2
     if worst >= 0.5:
-        raise ValueError(f"rigid_compensation_kernel: K = {np.asarray(K).tolist()} makes I - (W/dt)^2 A near singular "
-                         f"below Nyquist ((pi/dt)^2 max Re eig(A) = {worst:.3g}, allowed < 0.5: K1 must be < 0)")
+        raise ValueError(
+            f"rigid_compensation_kernel: K = {np.asarray(K).tolist()} makes I - (W/dt)^2 A near singular "
+            f"below Nyquist ((pi/dt)^2 max Re eig(A) = {worst:.3g}, allowed < 0.5: K1 must be < 0)"
+        )
     for n in _KERNEL_FFT:  # the shortest design whose kernel has decayed within half its length
         g = np.fft.ifft(np.linalg.inv(np.eye(3)[None] - (_w2_grid(n) / dt**2)[:, None, None] * A[None]), axis=0).real
         mag = np.abs(g).max(axis=(1, 2))
-        two_sided = mag[1:n // 2] + mag[n - 1:n // 2:-1]  # |m| = 1 .. n/2-1
+        two_sided = mag[1 : n // 2] + mag[n - 1 : n // 2 : -1]  # |m| = 1 .. n/2-1
         tail = np.cumsum(two_sided[::-1])[::-1]  # sum over |m| >= index + 1
         if tail[n // 4] < KERNEL_TAIL:
             G = int(np.argmax(tail < KERNEL_TAIL))
-            return np.ascontiguousarray(np.concatenate([g[n - G:], g[:G + 1]]))  # m = -G .. G
-    raise ValueError(f"rigid_compensation_kernel: the kernel for K = {np.asarray(K).tolist()} does not decay within "
-                     f"{_KERNEL_FFT[-1] // 4} samples (|K1| / dt^2 = {np.abs(A).max() / dt**2:.3g})")
+            return np.ascontiguousarray(np.concatenate([g[n - G :], g[: G + 1]]))  # m = -G .. G
+    raise ValueError(
+        f"rigid_compensation_kernel: the kernel for K = {np.asarray(K).tolist()} does not decay within "
+        f"{_KERNEL_FFT[-1] // 4} samples (|K1| / dt^2 = {np.abs(A).max() / dt**2:.3g})"
+    )
 
 
 @njit(cache=True)
@@ -142,8 +147,9 @@ def _cached_kernel(K_bytes: bytes, axes_bytes: bytes, dt: float) -> np.ndarray:
     return g
 
 
-def compensated_regressors(kind: str, gyro_axes_b: np.ndarray, dtheta: np.ndarray, dt: float,
-                           K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def compensated_regressors(
+    kind: str, gyro_axes_b: np.ndarray, dtheta: np.ndarray, dt: float, K: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """``(R, R_eff)``, both ``(N, 3, p)``: the fixed-point regressors of ``dtheta`` for the
     coefficients ``K`` and their sensitivity form (module docstring). Record ends are padded
     with their edge increments. Raises ValueError for a rigid ``K`` of the unphysical sign."""
@@ -160,4 +166,3 @@ def compensated_regressors(kind: str, gyro_axes_b: np.ndarray, dtheta: np.ndarra
     # rigid identifiable regressors: gyro j's input/output/spin components of Delta w1
     R = np.einsum("jab,nb->nja", axes, np.diff(w1, axis=0))
     return R, apply_diagonal(np.pad(R, ((G, G), (0, 0), (0, 0)), mode="edge"), g)
-

@@ -22,6 +22,7 @@ position and velocity errors, and ``dg`` the change of normal gravity with latit
 height (``d gamma/dh ~ -2 gamma/R``: the unstable vertical channel). The Jacobians are written next to the maths and checked in
 the tests against finite differences of the full nonlinear mechanization equations.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -104,11 +105,17 @@ def nav_error_kernel(flat, pos, v_n, C_nb, f_b):
     return F
 
 
-def nav_error_matrix(earth: E.EarthModel, pos: np.ndarray, v_n: np.ndarray, C_nb: np.ndarray,
-                     f_b: np.ndarray) -> np.ndarray:
+def nav_error_matrix(
+    earth: E.EarthModel, pos: np.ndarray, v_n: np.ndarray, C_nb: np.ndarray, f_b: np.ndarray
+) -> np.ndarray:
     """The 9x9 continuous-time matrix ``F`` of the navigation error state (module docstring)."""
-    return nav_error_kernel(isinstance(earth, E.FlatEarth), np.asarray(pos, dtype=float), np.asarray(v_n, dtype=float),
-                            np.ascontiguousarray(C_nb, dtype=float), np.asarray(f_b, dtype=float))
+    return nav_error_kernel(
+        isinstance(earth, E.FlatEarth),
+        np.asarray(pos, dtype=float),
+        np.asarray(v_n, dtype=float),
+        np.ascontiguousarray(C_nb, dtype=float),
+        np.asarray(f_b, dtype=float),
+    )
 
 
 def sensor_input_matrices(C_nb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

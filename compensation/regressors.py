@@ -20,6 +20,7 @@ Above ``FIR_PASS`` the estimate rolls off: run vibration calibrations at a nav r
 least ~5x the highest vibration frequency. ``truth_regressors`` gives the same regressors
 from the exact derivatives, for ablation studies only.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -75,8 +76,8 @@ def rate_derivatives(dtheta: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndar
         raise ValueError(f"rate_derivatives needs at least {2 * L + 2} increments, got {n}")
     w1 = np.empty((n + 1, 3))
     for a in range(3):  # grid point k uses increments k-L .. k+L-1
-        w1[L:n - L + 1, a] = np.correlate(dtheta[:, a], _FIR, mode="valid") / dt**2
-    w1[:L], w1[n - L + 1:] = w1[L], w1[n - L]
+        w1[L : n - L + 1, a] = np.correlate(dtheta[:, a], _FIR, mode="valid") / dt**2
+    w1[:L], w1[n - L + 1 :] = w1[L], w1[n - L]
     w2 = np.empty_like(w1)
     w2[1:n] = (w1[2:] - w1[:-2]) / (2 * dt)
     w2[0], w2[n] = w2[1], w2[n - 1]
@@ -86,8 +87,9 @@ def rate_derivatives(dtheta: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndar
     return w1, w2, w3
 
 
-def gyro_regressors(kind: str, gyro_axes_b: np.ndarray, w1_b: np.ndarray, w2_b: np.ndarray,
-                    w3_b: np.ndarray, dt: float) -> np.ndarray:
+def gyro_regressors(
+    kind: str, gyro_axes_b: np.ndarray, w1_b: np.ndarray, w2_b: np.ndarray, w3_b: np.ndarray, dt: float
+) -> np.ndarray:
     """Identifiable increment regressors ``(N, 3, p)``: interval ``k``, gyro ``j``, coefficient.
 
     The increment error of gyro ``j`` over interval ``k`` is ``R[k, j] @ K[j]`` (rad).
@@ -95,8 +97,11 @@ def gyro_regressors(kind: str, gyro_axes_b: np.ndarray, w1_b: np.ndarray, w2_b: 
     out = []
     for j in range(3):
         axes = gyro_axes_b[j]
-        out.append(de.identifiable_increment_regressors(
-            kind, project_ios(axes, w1_b), project_ios(axes, w2_b), project_ios(axes, w3_b), dt))
+        out.append(
+            de.identifiable_increment_regressors(
+                kind, project_ios(axes, w1_b), project_ios(axes, w2_b), project_ios(axes, w3_b), dt
+            )
+        )
     return np.stack(out, axis=1)
 
 
@@ -110,8 +115,14 @@ def measured_regressors(kind: str, gyro_axes_b: np.ndarray, dtheta: np.ndarray, 
     return gyro_regressors(kind, gyro_axes_b, w1, w2, w3, dt)
 
 
-def truth_regressors(kind: str, gyro_axes_b: np.ndarray, omega_dot_b: np.ndarray, omega_ddot_b: np.ndarray,
-                     omega_dddot_b: np.ndarray, dt: float) -> np.ndarray:
+def truth_regressors(
+    kind: str,
+    gyro_axes_b: np.ndarray,
+    omega_dot_b: np.ndarray,
+    omega_ddot_b: np.ndarray,
+    omega_dddot_b: np.ndarray,
+    dt: float,
+) -> np.ndarray:
     """Regressors from exact derivatives at the grid points (ablation only)."""
     return gyro_regressors(kind, gyro_axes_b, omega_dot_b, omega_ddot_b, omega_dddot_b, dt)
 

@@ -1,4 +1,5 @@
 """The result structure shared by the EKF and the batch smoother, so reports treat both alike."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -23,7 +24,7 @@ class EstimationResult:
     K_cov : (3p, 3p) covariance of ``K_hat.ravel()``.
     K_history_t, K_history, K_history_sigma : K estimates and sigmas over time (EKF: after
         each update; smoother: the final value only).
-    sensor_hat, sensor_sigma : ``{"gyro_bias_rad_s", "accel_bias_m_s2", "gyro_scale_factor"}``
+    sensor_hat, sensor_sigma : ``{"gyro_bias_rad_per_s", "accel_bias_m_per_s2", "gyro_scale_factor"}``
         final estimates and sigmas, each (3,).
     nis : per aiding kind, the normalised innovation squares of the accepted measurements.
     nees_attitude : normalised attitude error squares at the reported epochs (3 dof).

@@ -127,8 +127,10 @@ whole graph, the residual is ``(I - A (A^T A)^-1 A^T) n``, so
 the estimated variables; the influences of all rows sum to the number of variables). With
 many measurements per estimated state the mean per kind is slightly below its dimension 3.
 """
+
 from __future__ import annotations
 
+import itertools
 import time
 from dataclasses import dataclass
 
@@ -138,14 +140,14 @@ import numpy as np
 from ins_sim.core import earth as E
 from ins_sim.core.imu_data import ImuData
 from ins_sim.core.metrics import nav_errors, position_error_n
+from ins_sim.core.nav_state import NavState
 from ins_sim.core.rotations import attitude_error_n, rotvec_to_dcm
 from ins_sim.sensors.dynamic_error import IDENTIFIABLE_NAMES
-from ins_sim.core.nav_state import NavState
 from ins_sim.sensors.geometry import NOMINAL_GYRO_AXES
 
 from . import aiding, body_rate
-from ._smoother_marginals import chain_marginals
 from ._smoother_factors import body_rates, imu_factors, imu_predict, measurement_factors, retract_position
+from ._smoother_marginals import chain_marginals
 from ._smoother_preint import preintegrate
 from .ekf import GYRO_ERRORS, EkfConfig, check_flexible_bending, gyro_matrix_sigma, k_prior_sigma, per_axis_sigma
 from .fixed_point import compensated_regressors
@@ -196,23 +198,42 @@ class SmootherConfig:
 
     def __post_init__(self) -> None:
         if self.dynamic_error is not None and self.dynamic_error not in IDENTIFIABLE_NAMES:
-            raise ValueError(f"SmootherConfig.dynamic_error = {self.dynamic_error!r}: allowed None or "
-                             f"{', '.join(IDENTIFIABLE_NAMES)}")
+            raise ValueError(
+                f"SmootherConfig.dynamic_error = {self.dynamic_error!r}: allowed None or "
+                f"{', '.join(IDENTIFIABLE_NAMES)}"
+            )
         if self.gyro_errors not in GYRO_ERRORS:
             raise ValueError(f"SmootherConfig.gyro_errors = {self.gyro_errors!r}: allowed {', '.join(GYRO_ERRORS)}")
         if not (np.isfinite(self.keyframe_interval_s) and 0.0 < self.keyframe_interval_s <= 10.0):
             raise ValueError(f"SmootherConfig.keyframe_interval_s = {self.keyframe_interval_s!r}: must be in (0, 10] s")
-        object.__setattr__(self, "sigma_accel_bias0_m_per_s2",
-                           per_axis_sigma("SmootherConfig", "sigma_accel_bias0_m_per_s2", self.sigma_accel_bias0_m_per_s2))
+        object.__setattr__(
+            self,
+            "sigma_accel_bias0_m_per_s2",
+            per_axis_sigma("SmootherConfig", "sigma_accel_bias0_m_per_s2", self.sigma_accel_bias0_m_per_s2),
+        )
         gyro_matrix_sigma("SmootherConfig", self.sigma_gyro_matrix0, ())
-        for name in ("sigma_attitude0_rad", "sigma_velocity0_m_per_s", "sigma_position0_m", "sigma_gyro_bias0_rad_per_s",
-                     "sigma_K0_s2", "arw_rad_per_sqrt_s",
-                     "vrw_m_per_s_per_sqrt_s", "gyro_bias_rw_rad_per_s_per_sqrt_s", "accel_bias_rw_m_per_s2_per_sqrt_s"):
+        for name in (
+            "sigma_attitude0_rad",
+            "sigma_velocity0_m_per_s",
+            "sigma_position0_m",
+            "sigma_gyro_bias0_rad_per_s",
+            "sigma_K0_s2",
+            "arw_rad_per_sqrt_s",
+            "vrw_m_per_s_per_sqrt_s",
+            "gyro_bias_rw_rad_per_s_per_sqrt_s",
+            "accel_bias_rw_m_per_s2_per_sqrt_s",
+        ):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0.0):
-                raise ValueError(f"SmootherConfig.{name} = {v!r}: must be finite and > 0 (the factors are whitened by it)")
-        if self.sigma_K0_cross_s2 is not None and not (np.isfinite(self.sigma_K0_cross_s2) and self.sigma_K0_cross_s2 > 0.0):
-            raise ValueError(f"SmootherConfig.sigma_K0_cross_s2 = {self.sigma_K0_cross_s2!r}: must be finite and > 0, or None")
+                raise ValueError(
+                    f"SmootherConfig.{name} = {v!r}: must be finite and > 0 (the factors are whitened by it)"
+                )
+        if self.sigma_K0_cross_s2 is not None and not (
+            np.isfinite(self.sigma_K0_cross_s2) and self.sigma_K0_cross_s2 > 0.0
+        ):
+            raise ValueError(
+                f"SmootherConfig.sigma_K0_cross_s2 = {self.sigma_K0_cross_s2!r}: must be finite and > 0, or None"
+            )
         check_flexible_bending("SmootherConfig", self.flexible_bending)
         for name in ("gyro_quantum_rad", "accel_quantum_m_per_s"):
             v = getattr(self, name)
@@ -224,14 +245,27 @@ class SmootherConfig:
             raise ValueError(f"SmootherConfig.rel_tolerance = {self.rel_tolerance!r}: must be in (0, 1)")
 
     @classmethod
-    def from_ekf(cls, ekf: EkfConfig, **overrides) -> "SmootherConfig":
+    def from_ekf(cls, ekf: EkfConfig, **overrides) -> SmootherConfig:
         """The same priors, noise densities, model and gyro axes as an EKF design."""
-        names = ("dynamic_error", "gyro_errors", "sigma_attitude0_rad", "sigma_velocity0_m_per_s",
-                 "sigma_position0_m", "sigma_gyro_bias0_rad_per_s", "sigma_accel_bias0_m_per_s2",
-                 "sigma_gyro_matrix0", "sigma_K0_s2", "sigma_K0_cross_s2", "flexible_bending", "arw_rad_per_sqrt_s",
-                 "vrw_m_per_s_per_sqrt_s",
-                 "gyro_bias_rw_rad_per_s_per_sqrt_s", "accel_bias_rw_m_per_s2_per_sqrt_s", "gyro_quantum_rad",
-                 "gyro_axes_b")
+        names = (
+            "dynamic_error",
+            "gyro_errors",
+            "sigma_attitude0_rad",
+            "sigma_velocity0_m_per_s",
+            "sigma_position0_m",
+            "sigma_gyro_bias0_rad_per_s",
+            "sigma_accel_bias0_m_per_s2",
+            "sigma_gyro_matrix0",
+            "sigma_K0_s2",
+            "sigma_K0_cross_s2",
+            "flexible_bending",
+            "arw_rad_per_sqrt_s",
+            "vrw_m_per_s_per_sqrt_s",
+            "gyro_bias_rw_rad_per_s_per_sqrt_s",
+            "accel_bias_rw_m_per_s2_per_sqrt_s",
+            "gyro_quantum_rad",
+            "gyro_axes_b",
+        )
         return cls(**{**{n: getattr(ekf, n) for n in names}, **overrides})
 
 
@@ -248,7 +282,7 @@ class _State:
     m: np.ndarray
     K: np.ndarray
 
-    def copy(self) -> "_State":
+    def copy(self) -> _State:
         return _State(*(x.copy() for x in (self.pos, self.v, self.C, self.bg, self.ba, self.m, self.K)))
 
 
@@ -310,12 +344,13 @@ class BatchSmoother:
         E_[:L, :, 0] = 1.0 / L
         P = np.concatenate([np.zeros((1, 3, self.p)), np.cumsum(R, axis=0)])
         ms = np.mean((P[L:] - P[:-L]) ** 2, axis=0)  # (3, p)
-        sig_k = k_prior_sigma(self.kind, self.config.sigma_K0_s2, self.config.sigma_K0_cross_s2,
-                              self.config.flexible_bending)
+        sig_k = k_prior_sigma(
+            self.kind, self.config.sigma_K0_s2, self.config.sigma_K0_cross_s2, self.config.flexible_bending
+        )
         return E_, np.sqrt(ms @ sig_k**2 + EDGE_SIGMA_FLOOR_RAD**2)[:, None]
 
     def _keyframes(self, n: int, dt: float) -> np.ndarray:
-        step = max(1, int(round(self.config.keyframe_interval_s / dt)))
+        step = max(1, round(self.config.keyframe_interval_s / dt))
         kf = np.arange(0, n + 1, step)
         if kf[-1] != n:
             kf = np.append(kf, n) if n - kf[-1] >= max(1, step // 2) or len(kf) == 1 else np.append(kf[:-1], n)
@@ -344,9 +379,24 @@ class BatchSmoother:
         c = self.config
         dt = self._dt
         K = st.K if self.pi else np.zeros((3, 0))
-        return preintegrate(self._dtheta, self._dv, dt, self._R, self._kf, st.bg[:-1], st.ba[:-1],
-                            self.gyro_matrix(st.m), self.m_pairs, K, self._q_idx, self._q_int,
-                            c.arw_rad_per_sqrt_s**2 * dt, c.vrw_m_per_s_per_sqrt_s**2 * dt, with_cov, c.coning)
+        return preintegrate(
+            self._dtheta,
+            self._dv,
+            dt,
+            self._R,
+            self._kf,
+            st.bg[:-1],
+            st.ba[:-1],
+            self.gyro_matrix(st.m),
+            self.m_pairs,
+            K,
+            self._q_idx,
+            self._q_int,
+            c.arw_rad_per_sqrt_s**2 * dt,
+            c.vrw_m_per_s_per_sqrt_s**2 * dt,
+            with_cov,
+            c.coning,
+        )
 
     def _linearise(self, st: _State, pre) -> _Linear:
         c = self.config
@@ -355,7 +405,9 @@ class BatchSmoother:
         if self._S_cov is None:
             self._S_cov = S[e].copy()
         imu_pre = (dR[e], dV[e], dP[e], V1[e], P1[e], J[e], self._S_cov)
-        sig_rw = np.concatenate([np.full(3, c.gyro_bias_rw_rad_per_s_per_sqrt_s), np.full(3, c.accel_bias_rw_m_per_s2_per_sqrt_s)])
+        sig_rw = np.concatenate(
+            [np.full(3, c.gyro_bias_rw_rad_per_s_per_sqrt_s), np.full(3, c.accel_bias_rw_m_per_s2_per_sqrt_s)]
+        )
         Ai, Aj, As, r, Bi, Bj = imu_factors(self.earth, st.pos, st.v, st.C, self._T, imu_pre, sig_rw)
         b = np.concatenate([st.bg, st.ba], axis=1)
         rb = (b[1:] - b[:-1]) / (sig_rw[None, :] * np.sqrt(self._T)[:, None])
@@ -388,14 +440,28 @@ class BatchSmoother:
                 w = g["window"]
                 w_b, G_w = body_rates(self._dtheta[w], self._R[w], g["taps"], self._dt, st.bg[i], Mg, self.m_pairs, K)
                 f_b = self._dv[k] / self._dt - st.ba[i]
-                ax, am, r_ = measurement_factors(kind, self.earth, g["z"], g["R"], g["lever"], g["dt_m"], st.pos[i],
-                                                 st.v[i], st.C[i], (dR[q], dV[q], dP[q], V1[q], P1[q], J[q]),
-                                                 g["tau"], w_b, G_w, g["var_w"], f_b)
+                ax, am, r_ = measurement_factors(
+                    kind,
+                    self.earth,
+                    g["z"],
+                    g["R"],
+                    g["lever"],
+                    g["dt_m"],
+                    st.pos[i],
+                    st.v[i],
+                    st.C[i],
+                    (dR[q], dV[q], dP[q], V1[q], P1[q], J[q]),
+                    g["tau"],
+                    w_b,
+                    G_w,
+                    g["var_w"],
+                    f_b,
+                )
                 Ax[g["idx"]], Am[g["idx"]], rm[g["idx"]] = ax, am, r_
             cost += float(np.sum(rm**2))
             rows += 3 * n_meas
             order, starts = self._meas_order, self._meas_starts
-            for a, b in zip(starts[:-1], starts[1:]):
+            for a, b in itertools.pairwise(starts):
                 sel = order[a:b]
                 i = int(self._i_m[sel[0]])
                 A1 = (Ax[sel] * xs).reshape(-1, 15)
@@ -406,8 +472,18 @@ class BatchSmoother:
                 else:
                     graph.add(gtsam.JacobianFactor(_X(i), A1, -rr, model))
         # priors
-        r0 = np.concatenate([attitude_error_n(st.C[0], self._init.C_nb), st.v[0] - self._init.v_n,
-                             position_error_n(st.pos[0], self._init.pos, self.earth), st.bg[0], st.ba[0]]) / self._sig_x0
+        r0 = (
+            np.concatenate(
+                [
+                    attitude_error_n(st.C[0], self._init.C_nb),
+                    st.v[0] - self._init.v_n,
+                    position_error_n(st.pos[0], self._init.pos, self.earth),
+                    st.bg[0],
+                    st.ba[0],
+                ]
+            )
+            / self._sig_x0
+        )
         graph.add(gtsam.JacobianFactor(_X(0), np.diag(xs / self._sig_x0), -r0, self._unit[15]))
         cost += float(r0 @ r0)
         rows += 15
@@ -436,19 +512,19 @@ class BatchSmoother:
         out.ba = st.ba + d[:, 12:15]
         if self.n_s:
             ds = delta.at(_S) * self.s_scale * step
-            out.m = st.m + ds[:self.n_m]
+            out.m = st.m + ds[: self.n_m]
             if self.pi:
-                out.K = st.K + ds[self.n_m:].reshape(3, self.pi)
+                out.K = st.K + ds[self.n_m :].reshape(3, self.pi)
         return out
 
-    def _gauss_newton(self, st: _State) -> tuple[_State, "_Linear", list[float]]:
+    def _gauss_newton(self, st: _State) -> tuple[_State, _Linear, list[float]]:
         """Gauss-Newton with step halving from ``st`` to convergence (``rel_tolerance``)."""
         c = self.config
         pre = self._preintegrate(st, with_cov=self._S_cov is None)
         lin = self._linearise(st, pre)
         history = [lin.cost]
         for _ in range(c.max_iterations):
-            bt, delta = self._solve(lin)
+            _bt, delta = self._solve(lin)
             # converged when the linear model itself predicts no decrease worth a step (gtsam's
             # error is half the squared whitened residual); a line search there only halves
             # down to numerical noise
@@ -470,11 +546,16 @@ class BatchSmoother:
         return st, lin, history
 
     # ------------------------------------------------------------------ public
-    def run(self, imu: ImuData, measurements: list[aiding.Measurement], initial: NavState,
-            regressors: np.ndarray | None = None) -> EstimationResult:
+    def run(
+        self,
+        imu: ImuData,
+        measurements: list[aiding.Measurement],
+        initial: NavState,
+        regressors: np.ndarray | None = None,
+    ) -> EstimationResult:
         """Smooth the record ``imu`` with ``measurements``; ``initial`` is the prior mean of the
         first keyframe (the sensor priors are zero-mean). ``regressors`` (N, 3, p) overrides
-        the ones estimated from ``imu.dtheta`` (ablation with truth regressors). With estimated
+        the ones estimated from ``imu.dtheta_b`` (ablation with truth regressors). With estimated
         regressors ``sensor_hat`` / ``sensor_sigma`` carry ``"edge_rotation_rad"`` (3,) and
         the measurements after the last keyframe are listed in ``rejected`` (module docstring,
         record edges)."""
@@ -483,15 +564,16 @@ class BatchSmoother:
         dt, N = imu.dt, imu.n_intervals
         times = np.array([m.t for m in measurements])
         if len(times) and (times.min() < imu.t[0] or times.max() > imu.t[-1]):
-            raise ValueError(f"measurement times [{times.min()}, {times.max()}] s outside the IMU record "
-                             f"[{imu.t[0]}, {imu.t[-1]}] s")
+            raise ValueError(
+                f"measurement times [{times.min()}, {times.max()}] s outside the IMU record [{imu.t[0]}, {imu.t[-1]}] s"
+            )
         if abs(initial.t - imu.t[0]) > 1e-9:
             raise ValueError(f"initial.t = {initial.t} s must be the first IMU time {imu.t[0]} s")
         self._dt, self._N, self._t = dt, N, imu.t
-        self._dtheta = np.ascontiguousarray(imu.dtheta, dtype=float)
-        self._dv = np.ascontiguousarray(imu.dv, dtype=float)
+        self._dtheta = np.ascontiguousarray(imu.dtheta_b, dtype=float)
+        self._dv = np.ascontiguousarray(imu.dv_b, dtype=float)
         if self.p:
-            R = measured_regressors(self.kind, self.axes, imu.dtheta, dt) if regressors is None else regressors
+            R = measured_regressors(self.kind, self.axes, imu.dtheta_b, dt) if regressors is None else regressors
             if R.shape != (N, 3, self.p):
                 raise ValueError(f"regressors have shape {R.shape}, expected {(N, 3, self.p)}")
         else:
@@ -514,9 +596,14 @@ class BatchSmoother:
         self._meas = [m for m in measurements if m.t <= t_end]
         self._rejected = [(m.t, m.kind, float("nan")) for m in measurements if m.t > t_end]
         self._q_idx, self._q_int, self._imu_q, self._meas_q, self._k_m, self._i_m = self._queries(
-            self._kf, self._meas, imu.t[0], dt, N)
-        self._extra = {"attitude": c.gyro_quantum_rad**2 / 12.0, "gnss_velocity": c.accel_quantum_m_per_s**2 / 12.0,
-                       "zupt": c.accel_quantum_m_per_s**2 / 12.0, "gnss_position": 0.0}
+            self._kf, self._meas, imu.t[0], dt, N
+        )
+        self._extra = {
+            "attitude": c.gyro_quantum_rad**2 / 12.0,
+            "gnss_velocity": c.accel_quantum_m_per_s**2 / 12.0,
+            "zupt": c.accel_quantum_m_per_s**2 / 12.0,
+            "gnss_position": 0.0,
+        }
         self._by_kind = {}
         for kind in aiding.KINDS:
             idx = np.array([n for n, m in enumerate(self._meas) if m.kind == kind], dtype=np.int64)
@@ -531,8 +618,12 @@ class BatchSmoother:
             self._by_kind[kind] = {
                 "window": window,
                 "taps": taps,
-                "var_w": np.array([body_rate.noise_variance(a, dt, c.gyro_quantum_rad, c.arw_rad_per_sqrt_s, sk)
-                                   for a, sk in zip(taps, skip)]),
+                "var_w": np.array(
+                    [
+                        body_rate.noise_variance(a, dt, c.gyro_quantum_rad, c.arw_rad_per_sqrt_s, sk)
+                        for a, sk in zip(taps, skip)
+                    ]
+                ),
                 "idx": idx,
                 "z": np.array([m.z for m in ms], dtype=float),
                 "R0": np.array([m.R for m in ms], dtype=float) + np.eye(3) * self._extra[kind],
@@ -542,14 +633,33 @@ class BatchSmoother:
             }
         self._meas_order = np.argsort(self._i_m, kind="stable")
         im_sorted = self._i_m[self._meas_order]
-        self._meas_starts = np.concatenate([[0], np.nonzero(np.diff(im_sorted))[0] + 1, [len(im_sorted)]]) \
-            if len(im_sorted) else np.zeros(1, dtype=np.int64)
+        self._meas_starts = (
+            np.concatenate([[0], np.nonzero(np.diff(im_sorted))[0] + 1, [len(im_sorted)]])
+            if len(im_sorted)
+            else np.zeros(1, dtype=np.int64)
+        )
         self._unit = {n: gtsam.noiseModel.Unit.Create(n) for n in (15, self.n_s) if n}
-        self._sig_x0 = np.concatenate([np.repeat([c.sigma_attitude0_rad, c.sigma_velocity0_m_per_s, c.sigma_position0_m,
-                                                  c.sigma_gyro_bias0_rad_per_s], 3), c.sigma_accel_bias0_m_per_s2])
+        self._sig_x0 = np.concatenate(
+            [
+                np.repeat(
+                    [
+                        c.sigma_attitude0_rad,
+                        c.sigma_velocity0_m_per_s,
+                        c.sigma_position0_m,
+                        c.sigma_gyro_bias0_rad_per_s,
+                    ],
+                    3,
+                ),
+                c.sigma_accel_bias0_m_per_s2,
+            ]
+        )
         sig_k = np.tile(k_prior_sigma(self.kind, c.sigma_K0_s2, c.sigma_K0_cross_s2, c.flexible_bending), (3, 1))
-        self._sig_s0 = np.concatenate([gyro_matrix_sigma("SmootherConfig", c.sigma_gyro_matrix0, self.m_pairs),
-                                       np.hstack([sig_k, sig_edge]).ravel()])
+        self._sig_s0 = np.concatenate(
+            [
+                gyro_matrix_sigma("SmootherConfig", c.sigma_gyro_matrix0, self.m_pairs),
+                np.hstack([sig_k, sig_edge]).ravel(),
+            ]
+        )
         self._init = initial
         self._S_cov = None
         ordering = gtsam.Ordering()
@@ -568,19 +678,19 @@ class BatchSmoother:
             for _ in range(MAX_REGRESSOR_PASSES):
                 bt, _ = self._solve(lin)
                 sig = self._result(imu, st, lin, bt, 0.0).K_sigma
-                K_now = st.K[:, :self.p]
+                K_now = st.K[:, : self.p]
                 det = (sig[:, 0] < 0.1 * np.abs(K_now[:, 0])) & (K_now[:, 0] < 0.0)
                 K_use = np.where(det[:, None], K_now, 0.0)
                 if not np.any(K_use):
                     break
-                R_fix, R_eff = compensated_regressors(self.kind, self.axes, imu.dtheta, dt, K_use)
-                self._dtheta = np.ascontiguousarray(imu.dtheta - np.einsum("njp,jp->nj", R_fix - R_eff, K_use))
+                R_fix, R_eff = compensated_regressors(self.kind, self.axes, imu.dtheta_b, dt, K_use)
+                self._dtheta = np.ascontiguousarray(imu.dtheta_b - np.einsum("njp,jp->nj", R_fix - R_eff, K_use))
                 self._R = np.ascontiguousarray(np.concatenate([R_eff, R_edge], axis=2))
                 K_before = K_now.copy()
                 self._set_injected(st.K)
                 st, lin, more = self._gauss_newton(st)
                 history += more
-                if np.all(np.abs(st.K[:, :self.p] - K_before) < 0.05 * sig):
+                if np.all(np.abs(st.K[:, : self.p] - K_before) < 0.05 * sig):
                     break
         bt, _ = self._solve(lin)
         #: Diagnostics of the last run: cost per iteration, final linear graph and its QR Bayes net.
@@ -591,7 +701,7 @@ class BatchSmoother:
     def _injected_variance(self, K: np.ndarray) -> np.ndarray:
         """Per-gyro variance (3,) of the regressor noise that compensating with ``K`` injects
         into the attitude, ``var(w1) sum_q K_jq^2`` (module docstring, quantization)."""
-        return self._w1_var * np.sum(K[:, :self.p] ** 2, axis=1)
+        return self._w1_var * np.sum(K[:, : self.p] ** 2, axis=1)
 
     def _set_injected(self, K: np.ndarray) -> None:
         """Each measurement's covariance ``R``: its own plus (attitude) the injected regressor
@@ -604,8 +714,9 @@ class BatchSmoother:
                 g["R"] = g["R0"] + np.einsum("nij,j,nkj->nik", g["z"], v, g["z"])
 
     @staticmethod
-    def _rate_windows(t: np.ndarray, t0: float, dt: float, n: int,
-                      since: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, list]:
+    def _rate_windows(
+        t: np.ndarray, t0: float, dt: float, n: int, since: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, list]:
         """First interval of each measurement's rate-interpolation window, its taps and the
         window boundary whose remainder the noise variance leaves out (None): the rate at the
         time (:func:`body_rate.locate`, :func:`body_rate.weights`), or with ``since`` (IMU epoch
@@ -623,15 +734,22 @@ class BatchSmoother:
     def _initial_state(self, initial: NavState, M: int) -> _State:
         """Dead reckoning through the preintegrated intervals with zero sensor corrections."""
         z3 = np.zeros((M + 1, 3))
-        st = _State(np.tile(np.asarray(initial.pos, float), (M + 1, 1)), np.tile(np.asarray(initial.v_n, float), (M + 1, 1)),
-                    np.tile(np.asarray(initial.C_nb, float), (M + 1, 1, 1)), z3.copy(), z3.copy(), np.zeros(self.n_m),
-                    np.zeros((3, self.pi)))
+        st = _State(
+            np.tile(np.asarray(initial.pos, float), (M + 1, 1)),
+            np.tile(np.asarray(initial.v_n, float), (M + 1, 1)),
+            np.tile(np.asarray(initial.C_nb, float), (M + 1, 1, 1)),
+            z3.copy(),
+            z3.copy(),
+            np.zeros(self.n_m),
+            np.zeros((3, self.pi)),
+        )
         dR, dV, dP, V1, P1, _, _ = self._preintegrate(st, with_cov=False)
         e = self._imu_q
         for i in range(M):
             q = e[i]
-            st.pos[i + 1], st.v[i + 1], st.C[i + 1] = imu_predict(self.earth, st.pos[i], st.v[i], st.C[i], dR[q], dV[q],
-                                                                   dP[q], V1[q], P1[q], self._T[i])
+            st.pos[i + 1], st.v[i + 1], st.C[i + 1] = imu_predict(
+                self.earth, st.pos[i], st.v[i], st.C[i], dR[q], dV[q], dP[q], V1[q], P1[q], self._T[i]
+            )
         return st
 
     def _result(self, imu: ImuData, st: _State, lin: _Linear, bt, wall: float) -> EstimationResult:
@@ -639,8 +757,9 @@ class BatchSmoother:
         M1 = len(st.pos)
         kf = self._kf
         errs = nav_errors(imu.t[kf], st.pos, st.v, st.C, imu.pos[kf], imu.v_n[kf], imu.C_nb[kf], self.earth)
-        quant = np.concatenate([np.full(3, c.gyro_quantum_rad**2 / 12.0), np.full(3, c.accel_quantum_m_per_s**2 / 12.0),
-                                np.zeros(3)])
+        quant = np.concatenate(
+            [np.full(3, c.gyro_quantum_rad**2 / 12.0), np.full(3, c.accel_quantum_m_per_s**2 / 12.0), np.zeros(3)]
+        )
         dims = {_X(i): 15 for i in range(M1)}
         dims[_S] = self.n_s
         P_x, P_s = chain_marginals(bt, [_X(i) for i in range(M1)], _S if self.n_s else None, dims)
@@ -652,31 +771,39 @@ class BatchSmoother:
         nees = np.einsum("ni,nij,nj->n", errs.phi_n, np.linalg.inv(P_nav[:, 0:3, 0:3]), errs.phi_n)
         K_cov = P_s[np.ix_(self._k_idx, self._k_idx)]
         M_hat = self.gyro_matrix(st.m)
-        M_sigma = self.gyro_matrix(np.sqrt(np.diag(P_s))[:self.n_m])
+        M_sigma = self.gyro_matrix(np.sqrt(np.diag(P_s))[: self.n_m])
         K_true = np.asarray(imu.K_true, dtype=float)
         if K_true.shape != (3, self.p):
             K_true = np.full((3, self.p), np.nan)
         sig_last = np.sqrt(np.diag(P_last))
         names = [f"phi_{a}" for a in "NED"] + [f"dv_{a}" for a in "NED"] + [f"dr_{a}" for a in "NED"]
         names += [f"b_g_{a}" for a in "xyz"] + [f"b_a_{a}" for a in "xyz"]
-        sensor_hat = {"gyro_bias_rad_s": st.bg[-1].copy(), "accel_bias_m_s2": st.ba[-1].copy(),
-                      "gyro_scale_factor": np.diag(M_hat).copy(), "gyro_matrix": M_hat}
-        sensor_sigma = {"gyro_bias_rad_s": sig_last[9:12], "accel_bias_m_s2": sig_last[12:15],
-                        "gyro_scale_factor": np.diag(M_sigma).copy(), "gyro_matrix": M_sigma}
+        sensor_hat = {
+            "gyro_bias_rad_per_s": st.bg[-1].copy(),
+            "accel_bias_m_per_s2": st.ba[-1].copy(),
+            "gyro_scale_factor": np.diag(M_hat).copy(),
+            "gyro_matrix": M_hat,
+        }
+        sensor_sigma = {
+            "gyro_bias_rad_per_s": sig_last[9:12],
+            "accel_bias_m_per_s2": sig_last[12:15],
+            "gyro_scale_factor": np.diag(M_sigma).copy(),
+            "gyro_matrix": M_sigma,
+        }
         if self.n_edge:  # the start-edge rotation of each gyro (module docstring, record edges)
             sensor_hat["edge_rotation_rad"] = st.K[:, self.p].copy()
-            sensor_sigma["edge_rotation_rad"] = np.sqrt(np.diag(P_s)[self.n_m:]).reshape(3, self.pi)[:, self.p].copy()
+            sensor_sigma["edge_rotation_rad"] = np.sqrt(np.diag(P_s)[self.n_m :]).reshape(3, self.pi)[:, self.p].copy()
         n_vars = 15 * M1 + self.n_s
         return EstimationResult(
             method="smoother",
             state_names=tuple(names) + self.sensor_names,
             nav_errors=errs,
             nav_sigma=np.sqrt(np.diagonal(P_nav, axis1=1, axis2=2)),
-            K_hat=st.K[:, :self.p].copy(),
+            K_hat=st.K[:, : self.p].copy(),
             K_true=K_true,
             K_cov=K_cov,
             K_history_t=np.array([imu.t[-1]]),
-            K_history=st.K[:, :self.p].copy()[None],
+            K_history=st.K[:, : self.p].copy()[None],
             K_history_sigma=np.sqrt(np.diag(K_cov)).reshape(1, 3, self.p) if self.p else np.zeros((1, 3, 0)),
             sensor_hat=sensor_hat,
             sensor_sigma=sensor_sigma,

@@ -1,4 +1,5 @@
 """Shared test data: rate-table records with their aiding (used by the EKF and smoother tests)."""
+
 import numpy as np
 
 from compensation import aiding

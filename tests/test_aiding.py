@@ -1,5 +1,6 @@
 """Aiding measurement models: residuals vanish at the truth, Jacobians match perturbations,
 simulated noise has the configured covariance, and bad inputs are refused."""
+
 import numpy as np
 import pytest
 
@@ -52,7 +53,11 @@ def test_rate_jacobian_matches_perturbation(kind):
     tau, J = 2e-3, rate_jacobian(m, C, W, 2e-3)
     for d in np.random.default_rng(5).normal(0.0, 1e-3, (4, 3)):
         lin = (predict(m, E.WGS84, POS, V, C, W + d, A, tau)[0] - predict(m, E.WGS84, POS, V, C, W - d, A, tau)[0]) / 2
-        assert np.linalg.norm(lin - J @ d) <= 3.0 * np.linalg.norm(W) * tau * np.linalg.norm(lin) + 1e-12, (kind, lin, J @ d)
+        assert np.linalg.norm(lin - J @ d) <= 3.0 * np.linalg.norm(W) * tau * np.linalg.norm(lin) + 1e-12, (
+            kind,
+            lin,
+            J @ d,
+        )
     if kind == "gnss_velocity":
         assert np.abs(J).max() > 0.5  # the lever arm (1.2, -0.3, -0.8) m
     if kind == "zupt":
@@ -77,7 +82,7 @@ def test_rate_interpolation_reproduces_in_band_tones_and_its_noise_matches_monte
     for t in rng.uniform(0.2, 0.8, 20):
         first, x = body_rate.locate(t, t0, dt, len(dth))
         a = body_rate.weights(x)
-        win = dth[first:first + len(a)]
+        win = dth[first : first + len(a)]
         want = (amp * np.cos(W * t + ph)).sum(axis=1)
         assert np.abs(body_rate.rate(win, a, dt) - want).max() < 1e-4 * amp.sum(axis=1).max()
         D = body_rate.sensitivity(win, None, a, dt, np.zeros((0, 2), dtype=np.int64), np.eye(3))
@@ -120,7 +125,7 @@ def test_mean_rate_since_an_epoch_reproduces_the_angle_turned():
             assert first + body_rate.HALF == e + n_full
             a = body_rate.mean_rate_weights(n_full, x, dt)
             tau = t - (t0 + e * dt)
-            turned = body_rate.rate(dth[first:first + len(a)], a, dt) * tau
+            turned = body_rate.rate(dth[first : first + len(a)], a, dt) * tau
             want = angle(t) - angle(t0 + e * dt)
             assert np.abs(turned - want).max() < 1e-4 * (amp.sum(axis=1) * dt).max(), (n_full, u)
             rate_at_t = (amp * np.cos(W * t + ph)).sum(axis=1)

@@ -1,14 +1,14 @@
 """The command line end to end: quick bench, simulate -> navigate -> calibrate, listings, exit codes."""
+
 import json
 import math
 
 import numpy as np
 import pytest
-
-from ins_sim.app.cli import EXIT_BAD_INPUT, EXIT_OK, main
-from ins_sim.app.bench import QUICK
-
 from tiny_scenario import tiny_scenario
+
+from ins_sim.app.bench import QUICK
+from ins_sim.app.cli import EXIT_BAD_INPUT, EXIT_OK, main
 
 TINY = tiny_scenario("tiny-cli", 3, aiding=("gnss_velocity",))
 
@@ -48,7 +48,7 @@ def test_simulate_navigate_calibrate(tmp_path, capsys):
     n = 600 + MARGIN_INTERVALS  # 3 s at 200 Hz and the margin past the free-inertial window
     assert info["n_intervals"] == n and info["rate_hz"] == pytest.approx(200.0)
     with np.load(f) as z:
-        assert z["dtheta"].shape == (n, 3)
+        assert z["dtheta_b"].shape == (n, 3)
     assert main(["navigate", str(f), "--start-s", "2.0", "--end-s", "3.0", "--json"]) == EXIT_OK
     nav = json.loads(capsys.readouterr().out)
     assert nav["start_s"] == 2.0 and nav["raw"]["duration_s"] == pytest.approx(1.0)
@@ -77,13 +77,16 @@ def test_listings(capsys):
     assert {"static", "static-amplified", "missile-amplified"} <= names
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["trajectories", "show", "no-such-thing"], "no trajectory named 'no-such-thing'"),
-    (["bench", "no-such-scenario"], "no scenario named 'no-such-scenario'"),
-    (["simulate", "nope.toml", "--out", "x.npz"], "scenario file 'nope.toml' not found"),
-    (["navigate", "missing.npz"], "IMU data file 'missing.npz' not found"),
-    (["montecarlo", "static", "--out", "x", "--scheduler", "localhost:1"], "expected an address such as tcp://"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["trajectories", "show", "no-such-thing"], "no trajectory named 'no-such-thing'"),
+        (["bench", "no-such-scenario"], "no scenario named 'no-such-scenario'"),
+        (["simulate", "nope.toml", "--out", "x.npz"], "scenario file 'nope.toml' not found"),
+        (["navigate", "missing.npz"], "IMU data file 'missing.npz' not found"),
+        (["montecarlo", "static", "--out", "x", "--scheduler", "localhost:1"], "expected an address such as tcp://"),
+    ],
+)
 def test_bad_input_exits_2_with_a_message(argv, message, capsys):
     assert main(argv) == EXIT_BAD_INPUT
     assert message in capsys.readouterr().err
@@ -104,8 +107,11 @@ def test_bad_files_and_arguments_exit_2(tmp_path, capsys):
     assert "not an ins-sim IMU data file" in capsys.readouterr().err
     assert main(["report", str(tmp_path)]) == EXIT_BAD_INPUT
     assert "no run results" in capsys.readouterr().err
-    for argv in (["bench", "--jobs", "0"], ["montecarlo", "static", "--out", "x", "--runs", "-1"],
-                 ["navigate", "--trajectory", "coning", "--rate-hz", "nan"]):
+    for argv in (
+        ["bench", "--jobs", "0"],
+        ["montecarlo", "static", "--out", "x", "--runs", "-1"],
+        ["navigate", "--trajectory", "coning", "--rate-hz", "nan"],
+    ):
         with pytest.raises(SystemExit) as exc:  # argparse's own exit for malformed arguments
             main(argv)
         assert exc.value.code == EXIT_BAD_INPUT

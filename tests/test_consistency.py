@@ -4,6 +4,7 @@ seeds against the chi-square band of that average, NEES of the determined K. Red
 (4 seeds: ``lab-calibration``'s quick window, the first 300 s of ``field-isolator``);
 ``INS_SIM_FULL=1``: 30 seeds, full windows (``benchmarks/ekf_consistency.py`` prints the
 same statistics)."""
+
 from __future__ import annotations
 
 import functools
@@ -21,7 +22,7 @@ def _inside(stat: dict) -> bool:
     return lo <= stat["mean"] <= hi
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _lab_summary() -> dict:
     return run("lab-calibration", range(30) if FULL else range(4), quick=not FULL, jobs=2)
 
@@ -40,11 +41,15 @@ def test_lab_calibration_is_consistent_over_seeds():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(FULL, strict=True, reason="found in session 5 (the same on the session-3/4 code, whose benchmark printed "
-                   "89%): at full size 88.9% of the 17999 epochs' seed-averaged attitude NEES inside the 95% band (mean "
-                   "2.77, inside; 8.6% below, 2.5% above). Per axis over 12 seeds the down axis is conservative "
-                   "(z^2 0.66-0.71 while the Earth-rate gyro z is not vibrated, 0.93 when it is; north and east "
-                   "0.91-1.02): the sawtooth remainder of the slowly turning gyro against the white q^2/12; not fixed")
+@pytest.mark.xfail(
+    FULL,
+    strict=True,
+    reason="found in session 5 (the same on the session-3/4 code, whose benchmark printed "
+    "89%): at full size 88.9% of the 17999 epochs' seed-averaged attitude NEES inside the 95% band (mean "
+    "2.77, inside; 8.6% below, 2.5% above). Per axis over 12 seeds the down axis is conservative "
+    "(z^2 0.66-0.71 while the Earth-rate gyro z is not vibrated, 0.93 when it is; north and east "
+    "0.91-1.02): the sawtooth remainder of the slowly turning gyro against the white q^2/12; not fixed",
+)
 def test_lab_calibration_attitude_nees_inside_on_90_percent_of_epochs():
     """At least 90% of the epochs' seed-averaged attitude NEES inside its 95% band."""
     stat = _lab_summary()["nees_attitude"]
@@ -69,8 +74,13 @@ def test_gnss_aided_field_isolator_is_consistent_over_units():
     before the full gyro matrix, the per-axis priors and the bias-instability random walk the
     attitude NEES was 13.8 (roll and pitch 2-3 times their sigma, vertical velocity 3.5 times).
     Reduced: the first 300 s (its first minute is conservative: the widened start covariance)."""
-    s = run("field-isolator-amplified", range(30) if FULL else range(4), unit_population=True, jobs=2,
-            calibration_s=None if FULL else 300.0)
+    s = run(
+        "field-isolator-amplified",
+        range(30) if FULL else range(4),
+        unit_population=True,
+        jobs=2,
+        calibration_s=None if FULL else 300.0,
+    )
     assert not s["failed"], s["failed"]
     for stat in (s["nees_attitude"], *s["nis"].values()):
         assert _inside(stat) and stat["fraction_in_band"] >= 0.9, stat

@@ -3,6 +3,7 @@
 Motion is closed form: each gyro axis a sum of sinusoids, so every derivative, every
 increment and every long-run average is known exactly.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -27,7 +28,9 @@ class Sines:
 
 def generic_motion(seed=0, n_sines=3):
     r = np.random.default_rng(seed)
-    return Sines(r.uniform(0.5, 2.0, (3, n_sines)), r.uniform(2.0, 30.0, (3, n_sines)), r.uniform(0, 2 * np.pi, (3, n_sines)))
+    return Sines(
+        r.uniform(0.5, 2.0, (3, n_sines)), r.uniform(2.0, 30.0, (3, n_sines)), r.uniform(0, 2 * np.pi, (3, n_sines))
+    )
 
 
 def ws(m, t):
@@ -47,10 +50,26 @@ def test_regressors_match_their_defining_formulas():
     i, o, s = 0, 1, 2
     rigid = np.stack([w2[:, i], w2[:, o], w2[:, s]], 1)
     printed = np.stack(
-        [w2[:, i], w1[:, s] * w2[:, o], w1[:, o] * w2[:, s], w2[:, o] * w2[:, s], w1[:, o] * w2[:, s], w1[:, s] * w2[:, o]], 1
+        [
+            w2[:, i],
+            w1[:, s] * w2[:, o],
+            w1[:, o] * w2[:, s],
+            w2[:, o] * w2[:, s],
+            w1[:, o] * w2[:, s],
+            w1[:, s] * w2[:, o],
+        ],
+        1,
     )
     corrected = np.stack(
-        [w2[:, i], w1[:, s] * w2[:, o], w1[:, o] * w2[:, s], w2[:, o] * w2[:, s], w1[:, o] * w3[:, s], w1[:, s] * w3[:, o]], 1
+        [
+            w2[:, i],
+            w1[:, s] * w2[:, o],
+            w1[:, o] * w2[:, s],
+            w2[:, o] * w2[:, s],
+            w1[:, o] * w3[:, s],
+            w1[:, s] * w3[:, o],
+        ],
+        1,
     )
     for kind, ref in (("rigid", rigid), ("flexible_printed", printed), ("flexible_corrected", corrected)):
         got = de.regressors(kind, w1, w2, w3)
@@ -74,7 +93,9 @@ def test_printed_rank_4_and_least_squares_recovers_the_identifiable_sums():
     # Same from the integrated form (what an estimator on increments uses).
     dt = t[1] - t[0]
     yi = de.increment_error("flexible_printed", K, w1, w2, w3, dt)
-    K_hat_i = np.linalg.lstsq(de.identifiable_increment_regressors("flexible_printed", w1, w2, w3, dt), yi, rcond=None)[0]
+    K_hat_i = np.linalg.lstsq(de.identifiable_increment_regressors("flexible_printed", w1, w2, w3, dt), yi, rcond=None)[
+        0
+    ]
     np.testing.assert_allclose(K_hat_i, expect, rtol=1e-9)
 
 
@@ -92,7 +113,9 @@ def test_corrected_regressors_full_rank_and_tied_set_recovered():
     K_hat = np.linalg.lstsq(Xid, X @ K, rcond=None)[0]
     np.testing.assert_allclose(K_hat, K_id, rtol=1e-9)
     K_phys = de.flexible_coefficients(2 * np.pi * 440, 6e-9, 3e-9, 0.02, 2 * np.pi * 1500)
-    np.testing.assert_array_equal(de.from_identifiable("flexible_corrected", de.to_identifiable("flexible_corrected", K_phys)), K_phys)
+    np.testing.assert_array_equal(
+        de.from_identifiable("flexible_corrected", de.to_identifiable("flexible_corrected", K_phys)), K_phys
+    )
 
 
 def test_identifiable_maps():
@@ -102,7 +125,9 @@ def test_identifiable_maps():
     t = np.linspace(0, 1, 300)
     w1, w2, w3 = ws(m, t)
     np.testing.assert_allclose(
-        de.rate_error("flexible_printed", back, w1, w2, w3), de.rate_error("flexible_printed", K, w1, w2, w3), rtol=1e-12
+        de.rate_error("flexible_printed", back, w1, w2, w3),
+        de.rate_error("flexible_printed", K, w1, w2, w3),
+        rtol=1e-12,
     )
     with pytest.raises(ValueError, match="ties"):
         de.to_identifiable("flexible_corrected", K)
@@ -195,11 +220,13 @@ def _flex_part_numeric(m, t, c_o, c_s, tau_o, tau_s, h=1e-4):
 def test_corrected_matches_numerical_derivative_printed_does_not(c_o, c_s, xi1, f1):
     m = generic_motion(6, n_sines=2)
     t = np.linspace(0.1, 1.1, 500)
-    omega_n = 2 * np.pi * 440
-    omega_n1 = 2 * np.pi * np.asarray(f1)
-    tau_o, tau_s = np.broadcast_to(2 * np.asarray(xi1) / omega_n1, (2,))
-    K = de.flexible_coefficients(omega_n, c_o, c_s, xi1, tuple(np.atleast_1d(omega_n1)) if np.ndim(f1) else omega_n1)
-    a = de.DITHER_SIGN / omega_n**2
+    omega_nat = 2 * np.pi * 440
+    omega_bend = 2 * np.pi * np.asarray(f1)
+    tau_o, tau_s = np.broadcast_to(2 * np.asarray(xi1) / omega_bend, (2,))
+    K = de.flexible_coefficients(
+        omega_nat, c_o, c_s, xi1, tuple(np.atleast_1d(omega_bend)) if np.ndim(f1) else omega_bend
+    )
+    a = de.DITHER_SIGN / omega_nat**2
     ref = a * _flex_part_numeric(m, t, c_o, c_s, tau_o, tau_s)
     w1, w2, w3 = ws(m, t)
     corrected = de.rate_error("flexible_corrected", K, w1, w2, w3) - K[0] * w2[:, 0]
@@ -215,22 +242,23 @@ def test_corrected_matches_numerical_derivative_printed_does_not(c_o, c_s, xi1, 
 
 def test_rigid_coefficients_match_tilted_axis_projection():
     """dw = d/dt [a d . omega_dot], d = dither axis (cos, theta_s, -theta_o) per eq (33)."""
-    omega_n, th_o, th_s = 2 * np.pi * 380, 2e-4, -1e-4
-    K = de.rigid_coefficients(omega_n, th_o, th_s)
-    a = -1 / omega_n**2
+    omega_nat, th_o, th_s = 2 * np.pi * 380, 2e-4, -1e-4
+    K = de.rigid_coefficients(omega_nat, th_o, th_s)
+    a = -1 / omega_nat**2
     c = np.cos(th_o) * np.cos(th_s)
     np.testing.assert_allclose(K, a * c * np.array([1.0, th_s, -th_o]), rtol=1e-15)
     m = generic_motion(7)
     t = np.linspace(0, 1, 200)
     h = 1e-4
     d = c * np.array([1.0, th_s, -th_o])
+
     def p(tt):
         return m.deriv(tt, 1) @ d
 
     num = a * (p(t - 2 * h) - 8 * p(t - h) + 8 * p(t + h) - p(t + 2 * h)) / (12 * h)
     np.testing.assert_allclose(de.rate_error("rigid", K, *ws(m, t)), num, rtol=0, atol=1e-8 * np.abs(num).max())
     assert K[0] < 0  # the block lags the case: the output under-reads a jerk (PHYSICS.md 2.1)
-    with pytest.raises(ValueError, match="natural_frequency_rad_s"):
+    with pytest.raises(ValueError, match="natural_frequency_rad_per_s"):
         de.rigid_coefficients(0.0, 0, 0)
 
 
@@ -241,5 +269,8 @@ def test_increment_error_is_chunking_invariant():
     w1, w2, w3 = ws(m, t)
     K = np.array([-1.7e-7, 3e-9, -2e-9, 5e-10, 7e-9, -4e-9])
     full = de.increment_error("flexible_printed", K, w1, w2, w3, dt)
-    parts = [de.increment_error("flexible_printed", K, w1[a : b + 1], w2[a : b + 1], w3[a : b + 1], dt) for a, b in ((0, 3), (3, 250), (250, 400))]
+    parts = [
+        de.increment_error("flexible_printed", K, w1[a : b + 1], w2[a : b + 1], w3[a : b + 1], dt)
+        for a, b in ((0, 3), (3, 250), (250, 400))
+    ]
     np.testing.assert_array_equal(np.concatenate(parts), full)

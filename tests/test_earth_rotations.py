@@ -1,4 +1,5 @@
 """Earth model and rotation utilities against published values and closed forms."""
+
 import numpy as np
 import pytest
 
@@ -65,8 +66,14 @@ def test_schuler_period_of_the_free_inertial_strapdown():
     n = int(2.0 * 5100 / dt)
     w_b = E.WGS84.omega_ie_n(np.array([lat, 0.0, 0.0]))
     f_b = -E.WGS84.gravity_n(np.array([lat, 0.0, 0.0]))
-    sol = integrate(NavState(0.0, [lat, 0.0, 0.0], [0.01, 0.0, 0.0], np.eye(3)), np.tile(w_b * dt, (n, 1)),
-                    np.tile(f_b * dt, (n, 1)), dt, E.WGS84, "two-sample")
+    sol = integrate(
+        NavState(0.0, [lat, 0.0, 0.0], [0.01, 0.0, 0.0], np.eye(3)),
+        np.tile(w_b * dt, (n, 1)),
+        np.tile(f_b * dt, (n, 1)),
+        dt,
+        E.WGS84,
+        "two-sample",
+    )
     vn = sol.v_n[:, 0]
     s = np.sign(vn)
     idx = np.nonzero(s[1:] != s[:-1])[0]
@@ -94,7 +101,9 @@ def test_rotation_round_trips_and_conventions():
     assert np.allclose(R.euler_to_dcm([0, 0, np.pi / 2]) @ [1, 0, 0], [0, 1, 0], atol=1e-16)
     # Hamilton product composes like DCMs
     q1, q2 = R.rotvec_to_quat(phi[0]), R.rotvec_to_quat(phi[1])
-    assert np.allclose(R.quat_to_dcm(R.quat_multiply(q1, q2)), R.rotvec_to_dcm(phi[0]) @ R.rotvec_to_dcm(phi[1]), atol=1e-14)
+    assert np.allclose(
+        R.quat_to_dcm(R.quat_multiply(q1, q2)), R.rotvec_to_dcm(phi[0]) @ R.rotvec_to_dcm(phi[1]), atol=1e-14
+    )
     assert np.allclose(R.vee(R.skew(phi)), phi)
 
 

@@ -1,22 +1,23 @@
 """Augmented EKF: regressors against closed forms, K recovery on a lab calibration against
 truth (with the truth-regressor ablation), the compensator, and bad-input handling."""
+
+import itertools
 import os
 
 import numpy as np
 import pytest
+from lab_data import lab_record, table_record
 
 from compensation import aiding
 from compensation.ekf import AugmentedEkf, EkfConfig, FilterDivergence, compensate
 from compensation.regressors import differentiator_gain, measured_regressors, rate_derivatives, truth_regressors
 from ins_sim.core import earth as E
 from ins_sim.core.imu_data import ImuData
+from ins_sim.core.nav_state import NavState
 from ins_sim.core.units import ARCSEC, DEG_PER_SQRT_H
 from ins_sim.sensors.config import load_sensor_config
 from ins_sim.sensors.triad import SensorTriad
-from ins_sim.core.nav_state import NavState
 from trajectories import Trajectory
-
-from lab_data import lab_record, table_record
 
 FULL = os.environ.get("INS_SIM_FULL") == "1"
 RATE = 1000.0
@@ -44,16 +45,22 @@ def test_output_range_matches_a_direct_computation():
     d = np.random.default_rng(3).normal(size=(200, 3))
     angle = np.concatenate([np.zeros((1, 3)), np.cumsum(d, axis=0)])
     for before, after in ((10, 0), (7, 0), (16, 16), (0, 5), (3, 8)):
-        direct = np.array([np.ptp(angle[max(0, k - before):k + after + 1], axis=0) for k in range(len(angle))])
+        direct = np.array([np.ptp(angle[max(0, k - before) : k + after + 1], axis=0) for k in range(len(angle))])
         assert np.allclose(output_range(d, before, after), direct, rtol=0, atol=1e-12), (before, after)
 
 
 def _ekf(cfg) -> AugmentedEkf:
     g = cfg.gyros[0]
-    return AugmentedEkf(EkfConfig(dynamic_error="rigid", gyro_errors="full",
-                                  arw_rad_per_sqrt_s=g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H,
-                                  gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC,
-                                  sigma_gyro_bias0_rad_per_s=3 * 0.005 * np.pi / 180 / 3600), E.WGS84)
+    return AugmentedEkf(
+        EkfConfig(
+            dynamic_error="rigid",
+            gyro_errors="full",
+            arw_rad_per_sqrt_s=g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H,
+            gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC,
+            sigma_gyro_bias0_rad_per_s=3 * 0.005 * np.pi / 180 / 3600,
+        ),
+        E.WGS84,
+    )
 
 
 def test_w1_noise_variance_matches_monte_carlo():
@@ -78,7 +85,7 @@ def test_raw_output_overstates_the_regressor_by_the_transmissibility():
     omega (1 - K1 W^2), so regressors from raw output are too large by -K1 W^2 = (f/f_n)^2."""
     imu, _, cat, cfg = lab_record(0, 6.0, {"gyro.arw_deg_per_sqrt_h": 0.0, "gyro.scale_factor_arcsec_per_pulse": 0.01})
     axes = np.array(imu.metadata["sensor_truth"]["gyro_axes_b"])
-    Rm = measured_regressors("rigid", axes, imu.dtheta, imu.dt)
+    Rm = measured_regressors("rigid", axes, imu.dtheta_b, imu.dt)
     Rt = truth_regressors("rigid", axes, cat("omega_dot_ib_b"), cat("omega_ddot_ib_b"), cat("omega_dddot_ib_b"), imu.dt)
     a, b = np.cumsum(Rm[:, 0, 0])[200:-200], np.cumsum(Rt[:, 0, 0])[200:-200]
     slope = (a @ b) / (b @ b)
@@ -92,7 +99,8 @@ def test_raw_output_overstates_the_regressor_by_the_transmissibility():
     f = np.array([tone["frequency_hz"] for tone in spec["segment"][0]["tones"]])
     assert spec["segment"][0]["axis"] == "x" and len(f) == 5
     expected = np.mean((f / cfg.gyros[0].natural_frequency_hz) ** 2 * differentiator_gain(f / RATE)) + np.mean(
-        differentiator_gain(f / RATE))
+        differentiator_gain(f / RATE)
+    )
     assert slope == pytest.approx(expected, rel=3e-3)
     assert slope > 1.04
 
@@ -149,12 +157,19 @@ def test_quantization_remainder_of_slowly_turning_gyros_is_consistent():
     for seed in seeds:
         imu, ms, cfg = _static_record(seed, 4.0)
         g = cfg.gyros[0]
-        ekf = AugmentedEkf(EkfConfig(dynamic_error="rigid", gyro_errors="full",
-                                     arw_rad_per_sqrt_s=g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H,
-                                     gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC,
-                                     sigma_gyro_bias0_rad_per_s=3 * 0.005 * np.pi / 180 / 3600,
-                                     sigma_K0_s2=5.3e-7, sigma_K0_cross_s2=5.3e-10,
-                                     max_consecutive_rejections=10**6), E.WGS84)
+        ekf = AugmentedEkf(
+            EkfConfig(
+                dynamic_error="rigid",
+                gyro_errors="full",
+                arw_rad_per_sqrt_s=g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H,
+                gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC,
+                sigma_gyro_bias0_rad_per_s=3 * 0.005 * np.pi / 180 / 3600,
+                sigma_K0_s2=5.3e-7,
+                sigma_K0_cross_s2=5.3e-10,
+                max_consecutive_rejections=10**6,
+            ),
+            E.WGS84,
+        )
         res = ekf.run(imu, ms, NavState(0.0, imu.pos[0], imu.v_n[0], imu.C_nb[0]))
         gated += [r for r in res.rejected if np.isfinite(r[2])]
         nis.append(res.nis["attitude"])
@@ -231,12 +246,15 @@ def test_per_axis_priors_reach_the_initial_covariance():
     """Accelerometer-bias priors per body axis and gyro-matrix priors per entry (a 3x3 table,
     row: gyro) land on their states; one number still means every axis or entry."""
     table = ((1e-6, 2e-5, 3e-5), (4e-5, 5e-6, 6e-5), (7e-5, 8e-5, 9e-6))
-    ekf = AugmentedEkf(EkfConfig(gyro_errors="full", sigma_accel_bias0_m_per_s2=(1e-4, 2e-4, 5e-4),
-                                 sigma_gyro_matrix0=table), E.WGS84)
+    ekf = AugmentedEkf(
+        EkfConfig(gyro_errors="full", sigma_accel_bias0_m_per_s2=(1e-4, 2e-4, 5e-4), sigma_gyro_matrix0=table), E.WGS84
+    )
     sig = np.sqrt(np.diag(ekf._initial_covariance())) * ekf.scales
     assert np.allclose(sig[ekf.sl_ba], [1e-4, 2e-4, 5e-4], rtol=1e-12)
     assert np.allclose(sig[ekf.sl_M], [table[i][j] for i, j in ekf.m_pairs], rtol=1e-12)
-    flat = AugmentedEkf(EkfConfig(gyro_errors="full", sigma_accel_bias0_m_per_s2=3e-4, sigma_gyro_matrix0=2e-5), E.WGS84)
+    flat = AugmentedEkf(
+        EkfConfig(gyro_errors="full", sigma_accel_bias0_m_per_s2=3e-4, sigma_gyro_matrix0=2e-5), E.WGS84
+    )
     sig = np.sqrt(np.diag(flat._initial_covariance())) * flat.scales
     assert np.allclose(sig[flat.sl_ba], 3e-4, rtol=1e-12) and np.allclose(sig[flat.sl_M], 2e-5, rtol=1e-12)
 
@@ -258,14 +276,23 @@ def test_bad_inputs_and_divergence_are_reported():
         EkfConfig(quantization_memory_s=0.0)
     with pytest.raises(ValueError, match="flexible_bending"):
         EkfConfig(flexible_bending=(1e-8, -1e-5))
-    with pytest.raises(ValueError, match=r"sigma_accel_bias0_m_per_s2 = \(1e-05, 0.0, 1e-05\): must be a number or three"):
+    with pytest.raises(
+        ValueError, match=r"sigma_accel_bias0_m_per_s2 = \(1e-05, 0.0, 1e-05\): must be a number or three"
+    ):
         EkfConfig(sigma_accel_bias0_m_per_s2=(1e-5, 0.0, 1e-5))
     with pytest.raises(ValueError, match="sigma_gyro_matrix0 = .*3x3 table"):
         EkfConfig(sigma_gyro_matrix0=(1e-5, 2e-5, 3e-5))
     # an attitude reference that is off by 10 degrees: every update is gated out, then the run stops
-    bad = [aiding.Measurement("attitude", m.t, m.z @ np.array([[1, 0, 0], [0, np.cos(0.17), -np.sin(0.17)],
-                                                                 [0, np.sin(0.17), np.cos(0.17)]]), m.R)
-           for m in ms if m.kind == "attitude"]
+    bad = [
+        aiding.Measurement(
+            "attitude",
+            m.t,
+            m.z @ np.array([[1, 0, 0], [0, np.cos(0.17), -np.sin(0.17)], [0, np.sin(0.17), np.cos(0.17)]]),
+            m.R,
+        )
+        for m in ms
+        if m.kind == "attitude"
+    ]
     with pytest.raises(FilterDivergence, match="consecutive measurements rejected"):
         ekf.run(imu, bad, init)
 
@@ -284,24 +311,41 @@ def test_gnss_aided_field_isolator_is_consistent():
         ov[f"gyro.{a}.natural_frequency_hz"] = f / np.sqrt(10.0)
     cfg = load_sensor_config("navigation-grade", overrides=ov)
     traj = Trajectory.from_catalogue("field-isolator")
-    imu = ImuData.concatenate([SensorTriad(cfg, np.random.default_rng(3)).process(c)
-                               for c in traj.iter_motion(rate, chunk_s=10.0, t_end=t_end)])
+    imu = ImuData.concatenate(
+        [
+            SensorTriad(cfg, np.random.default_rng(3)).process(c)
+            for c in traj.iter_motion(rate, chunk_s=10.0, t_end=t_end)
+        ]
+    )
 
     def truth(t):
         tr = traj.evaluate(np.asarray(t), 0)
         return tr.pos, tr.v_n, tr.C_nb, tr.omega[0]
 
     arm = (0.5, 0.2, -0.8)
-    sources = [aiding.AidingSource("gnss_position", 1.0, 0.5, offset_s=0.37, lever_arm_b=arm),
-               aiding.AidingSource("gnss_velocity", 1.0, 0.02, offset_s=0.37, lever_arm_b=arm)]
+    sources = [
+        aiding.AidingSource("gnss_position", 1.0, 0.5, offset_s=0.37, lever_arm_b=arm),
+        aiding.AidingSource("gnss_velocity", 1.0, 0.02, offset_s=0.37, lever_arm_b=arm),
+    ]
     ms = aiding.simulate(sources, truth, t_end, E.WGS84, np.random.default_rng(7))
     g = cfg.gyros[0]
-    ekf = AugmentedEkf(EkfConfig(
-        dynamic_error="rigid", propagation_samples=40, sigma_K0_s2=1e-5, sigma_K0_cross_s2=1e-8, sigma_attitude0_rad=1e-3,
-        sigma_velocity0_m_per_s=0.1, sigma_position0_m=1.0, arw_rad_per_sqrt_s=g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H,
-        vrw_m_per_s_per_sqrt_s=cfg.accels[0].vrw_m_per_s_per_sqrt_h / 60.0, accel_bias_rw_m_per_s2_per_sqrt_s=1e-6,
-        gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC, sigma_gyro_bias0_rad_per_s=3 * 0.005 * np.pi / 180 / 3600),
-        E.WGS84)
+    ekf = AugmentedEkf(
+        EkfConfig(
+            dynamic_error="rigid",
+            propagation_samples=40,
+            sigma_K0_s2=1e-5,
+            sigma_K0_cross_s2=1e-8,
+            sigma_attitude0_rad=1e-3,
+            sigma_velocity0_m_per_s=0.1,
+            sigma_position0_m=1.0,
+            arw_rad_per_sqrt_s=g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H,
+            vrw_m_per_s_per_sqrt_s=cfg.accels[0].vrw_m_per_s_per_sqrt_h / 60.0,
+            accel_bias_rw_m_per_s2_per_sqrt_s=1e-6,
+            gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC,
+            sigma_gyro_bias0_rad_per_s=3 * 0.005 * np.pi / 180 / 3600,
+        ),
+        E.WGS84,
+    )
     res = ekf.run(imu, ms, NavState(0.0, imu.pos[0], imu.v_n[0], imu.C_nb[0]))
     assert not [r for r in res.rejected if np.isfinite(r[2])]  # none gated (the record's start is not used)
     for kind in ("gnss_position", "gnss_velocity"):
@@ -318,10 +362,14 @@ def test_rigid_compensation_kernel_recovers_the_true_increments():
     plus the dynamic error ``A omega'' dt`` of K x100 (the output 28% too large at 20 Hz) go
     through the kernel and come out as the true increments (closed form) to 1e-4 of the error
     removed; the kernel's operator form matches the regressors times K."""
-    from ins_sim.sensors.geometry import NOMINAL_GYRO_AXES
-    from compensation.fixed_point import (apply_kernel, compensated_regressors, rigid_compensation_kernel,
-                                          rigid_dynamic_error_operator)
+    from compensation.fixed_point import (
+        apply_kernel,
+        compensated_regressors,
+        rigid_compensation_kernel,
+        rigid_dynamic_error_operator,
+    )
     from compensation.regressors import FIR_HALF_LENGTH
+    from ins_sim.sensors.geometry import NOMINAL_GYRO_AXES
 
     axes, dt, N = np.array(NOMINAL_GYRO_AXES), 1 / 400.0, 2000
     t = dt * np.arange(N + 1)
@@ -334,12 +382,12 @@ def test_rigid_compensation_kernel_recovers_the_true_increments():
     d_meas = d_true + np.diff(theta_ddot, axis=0) @ A.T
     L = FIR_HALF_LENGTH
     dyn = np.einsum("njp,jp->nj", measured_regressors("rigid", axes, d_meas, dt), K)
-    dyn_op = np.stack([h @ d_meas[k - L:k + L + 1] for k in range(L + 1, N - L - 1)]) @ A.T
-    assert np.abs(dyn[L + 1:N - L - 1] - dyn_op).max() < 1e-12 * np.abs(dyn).max()
+    dyn_op = np.stack([h @ d_meas[k - L : k + L + 1] for k in range(L + 1, N - L - 1)]) @ A.T
+    assert np.abs(dyn[L + 1 : N - L - 1] - dyn_op).max() < 1e-12 * np.abs(dyn).max()
     g = rigid_compensation_kernel(K, axes, dt)
     G = (len(g) - 1) // 2
     d_comp = apply_kernel(d_meas, g)
-    err = np.abs(d_comp - d_true[G:N - G]).max()
+    err = np.abs(d_comp - d_true[G : N - G]).max()
     assert err < 1e-4 * np.abs(d_meas - d_true).max(), err
     # the fixed point: the compensated increments dtheta - R K, with R the (FIR-estimated)
     # regressors of the exactly compensated ones, are the true increments up to the
@@ -370,8 +418,8 @@ def test_compensator_expands_the_fixed_point_to_second_order():
     at K is second order in ``K - K_lin`` (quarters when the step halves) and below the
     ``w^4 dK^2 |dtheta|`` bound of the EKF's recompute rule at the strongest tone, while
     using the stale regressors as they are (``R(K_lin) K``) leaves a first-order error."""
-    from ins_sim.sensors.geometry import NOMINAL_GYRO_AXES
     from compensation.fixed_point import compensated_regressors
+    from ins_sim.sensors.geometry import NOMINAL_GYRO_AXES
 
     axes, dt, N = np.array(NOMINAL_GYRO_AXES), 1 / 400.0, 2000
     t = dt * np.arange(N + 1)
@@ -393,9 +441,9 @@ def test_compensator_expands_the_fixed_point_to_second_order():
         errs_old.append(np.abs(old - exact).max())
         assert errs_lin[-1] < W.max() ** 4 * step**2 * np.abs(d_meas).max(), (step, errs_lin[-1])
         assert errs_lin[-1] < 0.05 * errs_old[-1], (step, errs_lin[-1], errs_old[-1])
-    for a, b in zip(errs_lin, errs_lin[1:]):
+    for a, b in itertools.pairwise(errs_lin):
         assert 3.0 < a / b < 5.0, errs_lin  # second order
-    for a, b in zip(errs_old, errs_old[1:]):
+    for a, b in itertools.pairwise(errs_old):
         assert 1.7 < a / b < 2.3, errs_old  # first order
 
 
@@ -435,8 +483,8 @@ def test_sensor_columns_match_the_strapdowns_response(coning):
     Before the columns mirrored the strapdown's sculling terms, the K1 velocity response was
     off by 1%, which biased K1 by as much on the amplified sculling scenario."""
     from compensation._ekf_kernels import sensor_columns
-    from ins_sim.sensors.geometry import NOMINAL_GYRO_AXES
     from ins_sim.core.metrics import nav_errors
+    from ins_sim.sensors.geometry import NOMINAL_GYRO_AXES
     from ins_sim.strapdown.mechanization import CONING_SAMPLES, Strapdown, increment_coefficients
 
     rate, n = 400.0, 240
@@ -450,18 +498,32 @@ def test_sensor_columns_match_the_strapdowns_response(coning):
     C_start = np.concatenate([ch.C_nb[:1], base.C_nb[:-1]])
     Cs = np.repeat(C_start, group, axis=0)
     f_n = np.einsum("nij,nj->ni", Cs, ch.dv_b * rate)
-    A_phi, A_dv, A_dr = sensor_columns(Cs, f_n, ch.dtheta_b, R, 1.0 / rate, np.zeros((0, 2), dtype=np.int64), True,
-                                       increment_coefficients(coning).B)
-    cases = {"K1 of gyro x": (6 + 0, R[:, :, 0] * np.array([1e-7, 0.0, 0.0])),
-             "gyro bias z": (2, np.tile([0.0, 0.0, 1e-4 / rate], (n, 1)))}
+    A_phi, A_dv, A_dr = sensor_columns(
+        Cs, f_n, ch.dtheta_b, R, 1.0 / rate, np.zeros((0, 2), dtype=np.int64), True, increment_coefficients(coning).B
+    )
+    cases = {
+        "K1 of gyro x": (6 + 0, R[:, :, 0] * np.array([1e-7, 0.0, 0.0])),
+        "gyro bias z": (2, np.tile([0.0, 0.0, 1e-4 / rate], (n, 1))),
+    }
     for name, (col, d) in cases.items():
         err = Strapdown(init, 1.0 / rate, traj.earth, coning).run(ch.dtheta_b + d, ch.dv_b)
-        e = nav_errors(err.t[-1:], err.pos[-1:], err.v_n[-1:], err.C_nb[-1:], base.pos[-1:], base.v_n[-1:],
-                       base.C_nb[-1:], traj.earth)
+        e = nav_errors(
+            err.t[-1:],
+            err.pos[-1:],
+            err.v_n[-1:],
+            err.C_nb[-1:],
+            base.pos[-1:],
+            base.v_n[-1:],
+            base.C_nb[-1:],
+            traj.earth,
+        )
         scale = 1e-7 if col >= 6 else 1e-4
         # (absolute floors: round-off of the attitude, and of lla positions, ~1e-9 m)
-        for got, want, floor in ((e.phi_n[0], A_phi[:, col] * scale, 1e-15), (e.dv_n[0], A_dv[:, col] * scale, 1e-12),
-                                 (e.dpos_n[0], A_dr[:, col] * scale, 5e-9)):
+        for got, want, floor in (
+            (e.phi_n[0], A_phi[:, col] * scale, 1e-15),
+            (e.dv_n[0], A_dv[:, col] * scale, 1e-12),
+            (e.dpos_n[0], A_dr[:, col] * scale, 5e-9),
+        ):
             assert np.linalg.norm(got - want) < 2e-3 * np.linalg.norm(want) + floor, (name, got, want)
 
 

@@ -1,10 +1,17 @@
 """Exact discretisation of the damped torsional oscillator (ins_sim.sensors.flexure)."""
+
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from ins_sim.sensors.flexure import (DampedOscillator, dither_angle, drive_noise_sigma,
-                                     foh_discretization, foh_filter, foh_filter_reference)
+from ins_sim.sensors.flexure import (
+    DampedOscillator,
+    dither_angle,
+    drive_noise_sigma,
+    foh_discretization,
+    foh_filter,
+    foh_filter_reference,
+)
 
 WN = 2 * np.pi * 400.0
 ZETA = 1.0 / 300.0
@@ -14,6 +21,7 @@ H = 1e-4
 def _ode(wn, zeta, u_of_t):
     def f(t, x):
         return [x[1], u_of_t(t) - 2 * zeta * wn * x[1] - wn**2 * x[0]]
+
     return f
 
 
@@ -26,8 +34,16 @@ def test_foh_solution_matches_independent_ode_solver():
     osc = DampedOscillator(WN, ZETA, H)
     x = osc.run(u)
     x0 = osc.quasi_static_state(u[0], (u[1] - u[0]) / H)
-    sol = solve_ivp(_ode(WN, ZETA, lambda s: np.interp(s, t, u)), (0, t[-1]), x0, method="DOP853",
-                    t_eval=t, rtol=1e-12, atol=1e-16, max_step=H / 4)
+    sol = solve_ivp(
+        _ode(WN, ZETA, lambda s: np.interp(s, t, u)),
+        (0, t[-1]),
+        x0,
+        method="DOP853",
+        t_eval=t,
+        rtol=1e-12,
+        atol=1e-16,
+        max_step=H / 4,
+    )
     scale = np.max(np.abs(sol.y[0]))
     assert np.max(np.abs(x[:, 0] - sol.y[0])) < 1e-8 * scale
     assert np.max(np.abs(x[:, 1] - sol.y[1])) < 1e-8 * np.max(np.abs(sol.y[1]))
@@ -40,8 +56,16 @@ def test_zoh_input_matches_ode_solver():
     w = rng.standard_normal(n) * 1e3
     osc = DampedOscillator(WN, ZETA, H)
     x = osc.run(np.zeros(n + 1), w)
-    sol = solve_ivp(_ode(WN, ZETA, lambda s: w[min(int(s / H), n - 1)]), (0, t[-1]), [0.0, 0.0],
-                    method="DOP853", t_eval=t, rtol=1e-12, atol=1e-16, max_step=H / 8)
+    sol = solve_ivp(
+        _ode(WN, ZETA, lambda s: w[min(int(s / H), n - 1)]),
+        (0, t[-1]),
+        [0.0, 0.0],
+        method="DOP853",
+        t_eval=t,
+        rtol=1e-12,
+        atol=1e-16,
+        max_step=H / 8,
+    )
     assert np.max(np.abs(x[:, 0] - sol.y[0])) < 1e-6 * np.max(np.abs(sol.y[0]))
 
 
@@ -51,8 +75,9 @@ def test_jit_matches_reference_and_chunks_are_identical():
     w = rng.standard_normal(1000)
     phi, g0, g1 = foh_discretization(WN, ZETA, H)
     x0 = np.array([1e-3, -0.2])
-    np.testing.assert_allclose(foh_filter(phi, g0, g1, x0, u, w),
-                               foh_filter_reference(phi, g0, g1, x0, u, w), rtol=1e-12, atol=1e-18)
+    np.testing.assert_allclose(
+        foh_filter(phi, g0, g1, x0, u, w), foh_filter_reference(phi, g0, g1, x0, u, w), rtol=1e-12, atol=1e-18
+    )
     one = DampedOscillator(WN, ZETA, H).run(u, w)
     osc = DampedOscillator(WN, ZETA, H)
     a = osc.run(u[:338], w[:337])
@@ -77,8 +102,9 @@ def test_dither_angle_is_the_steady_state_of_the_drive():
     th, thd = dither_angle(0, n + 1, WN / (2 * np.pi), H, amp, phase)
     t = np.arange(n + 1) * H
     drive = lambda s: 2 * ZETA * WN**2 * amp * np.cos(WN * s + phase)
-    sol = solve_ivp(_ode(WN, ZETA, drive), (0, t[-1]), [th[0], thd[0]], method="DOP853", t_eval=t,
-                    rtol=1e-12, atol=1e-16)
+    sol = solve_ivp(
+        _ode(WN, ZETA, drive), (0, t[-1]), [th[0], thd[0]], method="DOP853", t_eval=t, rtol=1e-12, atol=1e-16
+    )
     assert np.max(np.abs(th - sol.y[0])) < 1e-8 * amp
     # chunk invariance and long-record phase accuracy
     a1, _ = dither_angle(0, 1000, 437.3, H, amp, phase)

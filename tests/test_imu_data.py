@@ -1,6 +1,8 @@
 """ImuData: chunking helpers and the documented npz format (atomic save, round trip)."""
+
 from __future__ import annotations
 
+import itertools
 import json
 import os
 
@@ -38,7 +40,7 @@ def imu():
 
 
 def assert_same(a: ImuData, b: ImuData):
-    for k in ("t", "dtheta", "dv", "pos", "v_n", "C_nb", "dtheta_true", "dv_true", "dyn_error", "K_true"):
+    for k in ("t", "dtheta_b", "dv_b", "pos", "v_n", "C_nb", "dtheta_true_b", "dv_true_b", "dyn_error", "K_true"):
         np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
     assert json.loads(json.dumps(a.metadata)) == json.loads(json.dumps(b.metadata))
 
@@ -55,7 +57,7 @@ def test_save_load_round_trip(imu, tmp_path):
     with np.load(p, allow_pickle=False) as z:
         meta = json.loads(str(z["metadata_json"]))
         assert meta["format"] == FORMAT and meta["format_version"] == FORMAT_VERSION
-        assert z["dtheta"].shape == (1000, 3) and z["t"].shape == (1001,)
+        assert z["dtheta_b"].shape == (1000, 3) and z["t"].shape == (1001,)
 
 
 def test_save_overwrites_atomically(imu, tmp_path, monkeypatch):
@@ -75,7 +77,10 @@ def test_save_overwrites_atomically(imu, tmp_path, monkeypatch):
 
 def test_load_refuses_other_format(imu, tmp_path):
     p = tmp_path / "x.npz"
-    arrays = {k: getattr(imu, k) for k in ("t", "dtheta", "dv", "pos", "v_n", "C_nb", "dtheta_true", "dv_true", "dyn_error", "K_true")}
+    arrays = {
+        k: getattr(imu, k)
+        for k in ("t", "dtheta_b", "dv_b", "pos", "v_n", "C_nb", "dtheta_true_b", "dv_true_b", "dyn_error", "K_true")
+    }
     np.savez(p, metadata_json=np.array(json.dumps({"format": "other", "format_version": 1})), **arrays)
     with pytest.raises(ValueError, match="format"):
         ImuData.load(p)
@@ -84,7 +89,7 @@ def test_load_refuses_other_format(imu, tmp_path):
 def test_chunks_and_concatenate(imu):
     parts = list(imu.iter_chunks(300))
     assert [p.n_intervals for p in parts] == [300, 300, 300, 100]
-    assert all(a.t[-1] == b.t[0] for a, b in zip(parts[:-1], parts[1:]))
+    assert all(a.t[-1] == b.t[0] for a, b in itertools.pairwise(parts))
     assert_same(ImuData.concatenate(parts), imu)
     with pytest.raises(ValueError, match="consecutive"):
         ImuData.concatenate([parts[0], parts[2]])
@@ -99,11 +104,29 @@ def test_streamed_triad_concatenates_to_one_shot():
     tri = SensorTriad(cfg, np.random.default_rng(5))
     chunks = [static_chunk(200, 1 / 200, t0=whole.t[k]) for k in (0, 200, 400)]
     joined = ImuData.concatenate(tri.process(c) for c in chunks)
-    np.testing.assert_array_equal(joined.dtheta, one.dtheta)
-    np.testing.assert_array_equal(joined.dv, one.dv)
+    np.testing.assert_array_equal(joined.dtheta_b, one.dtheta_b)
+    np.testing.assert_array_equal(joined.dv_b, one.dv_b)
     np.testing.assert_allclose(joined.t, one.t, rtol=1e-15)  # the test builds the grids separately
 
 
 def test_shape_validation(imu):
-    with pytest.raises(ValueError, match="dv has shape"):
-        ImuData(**{**{k: getattr(imu, k) for k in ("t", "dtheta", "pos", "v_n", "C_nb", "dtheta_true", "dv_true", "dyn_error", "K_true")}, "dv": imu.dv[:-1]})
+    with pytest.raises(ValueError, match="dv_b has shape"):
+        ImuData(
+            **{
+                **{
+                    k: getattr(imu, k)
+                    for k in (
+                        "t",
+                        "dtheta_b",
+                        "pos",
+                        "v_n",
+                        "C_nb",
+                        "dtheta_true_b",
+                        "dv_true_b",
+                        "dyn_error",
+                        "K_true",
+                    )
+                },
+                "dv_b": imu.dv_b[:-1],
+            }
+        )

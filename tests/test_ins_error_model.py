@@ -1,5 +1,6 @@
 """The linearised INS error model against finite differences of the nonlinear mechanization
 equations (an independent computation: no shared code beyond the Earth model)."""
+
 import numpy as np
 import pytest
 
@@ -44,12 +45,30 @@ def _edot(earth, state, e, d_w, d_f, h=1e-2):
 
 
 STATES = [
-    (E.WGS84, euler_to_dcm([0.1, -0.05, 2.0]), np.array([60.0, -35.0, 2.0]), np.array([np.radians(52.0), 0.3, 800.0]),
-     np.array([0.02, -0.01, 0.05]), np.array([1.5, -0.8, -9.9])),
-    (E.WGS84, euler_to_dcm([-0.4, 0.2, -1.0]), np.array([-200.0, 150.0, -10.0]), np.array([np.radians(-30.0), 2.0, 1e4]),
-     np.array([-0.3, 0.2, 0.1]), np.array([-3.0, 4.0, -12.0])),
-    (E.FlatEarth(9.81), euler_to_dcm([0.3, 0.1, 0.5]), np.array([5.0, 1.0, 0.0]), np.array([10.0, -5.0, -3.0]),
-     np.array([0.1, 0.2, -0.3]), np.array([0.0, 0.5, -9.81])),
+    (
+        E.WGS84,
+        euler_to_dcm([0.1, -0.05, 2.0]),
+        np.array([60.0, -35.0, 2.0]),
+        np.array([np.radians(52.0), 0.3, 800.0]),
+        np.array([0.02, -0.01, 0.05]),
+        np.array([1.5, -0.8, -9.9]),
+    ),
+    (
+        E.WGS84,
+        euler_to_dcm([-0.4, 0.2, -1.0]),
+        np.array([-200.0, 150.0, -10.0]),
+        np.array([np.radians(-30.0), 2.0, 1e4]),
+        np.array([-0.3, 0.2, 0.1]),
+        np.array([-3.0, 4.0, -12.0]),
+    ),
+    (
+        E.FlatEarth(9.81),
+        euler_to_dcm([0.3, 0.1, 0.5]),
+        np.array([5.0, 1.0, 0.0]),
+        np.array([10.0, -5.0, -3.0]),
+        np.array([0.1, 0.2, -0.3]),
+        np.array([0.0, 0.5, -9.81]),
+    ),
 ]
 
 

@@ -1,6 +1,8 @@
 """Model-mode gyros, accelerometers and the triad: errors, statistics over seeds, streaming."""
+
 from __future__ import annotations
 
+import itertools
 import os
 
 import numpy as np
@@ -8,19 +10,33 @@ import pytest
 from scipy import stats
 
 from ins_sim.core.motion import MotionChunk
+from ins_sim.core.units import ARCSEC, DEG_PER_H, UG
 from ins_sim.sensors import dynamic_error as de
 from ins_sim.sensors.accelerometer import Accelerometer, gauss_markov_reference
-from ins_sim.core.units import ARCSEC, DEG_PER_H, UG
 from ins_sim.sensors.config import AccelConfig, GyroConfig, load_sensor_config
-from ins_sim.sensors.gyro_model import ModelGyro, carry_reference, quantize_carry_reference, randomised_readout_reference
 from ins_sim.sensors.geometry import gyro_axes_b
+from ins_sim.sensors.gyro_model import (
+    ModelGyro,
+    carry_reference,
+    quantize_carry_reference,
+    randomised_readout_reference,
+)
 from ins_sim.sensors.triad import SensorTriad
 
 FULL = os.environ.get("INS_SIM_FULL") == "1"
 G = 9.80665
 
 
-def vibration_chunk(n, dt, amp=(0.3, 0.2, 0.25), freq_hz=(7.0, 11.0, 13.0), phase=(0.0, 1.0, 2.0), rate=(0.0, 0.0, 0.0), f_amp=(0.5, 0.3, 0.2), t0=0.0):
+def vibration_chunk(
+    n,
+    dt,
+    amp=(0.3, 0.2, 0.25),
+    freq_hz=(7.0, 11.0, 13.0),
+    phase=(0.0, 1.0, 2.0),
+    rate=(0.0, 0.0, 0.0),
+    f_amp=(0.5, 0.3, 0.2),
+    t0=0.0,
+):
     """Closed-form body motion at a fixed place: omega_a = rate_a + A_a sin(w_a t + p_a),
     f_b = (0, 0, -g) + F_a cos(w_a t); exact derivatives and increments. C_nb, pos, v_n are
     carried for completeness (the sensors read only omega, its derivatives, the increments)."""
@@ -54,8 +70,21 @@ def split(chunk, cuts):
     """Sub-chunks sharing their boundary points, cut at the interval indices ``cuts``."""
     edges = [0, *cuts, chunk.n_intervals]
     out = []
-    for a, b in zip(edges[:-1], edges[1:]):
-        kw = {k: getattr(chunk, k)[a : b + 1] for k in ("t", "pos", "v_n", "C_nb", "omega_ib_b", "omega_dot_ib_b", "omega_ddot_ib_b", "omega_dddot_ib_b", "f_b")}
+    for a, b in itertools.pairwise(edges):
+        kw = {
+            k: getattr(chunk, k)[a : b + 1]
+            for k in (
+                "t",
+                "pos",
+                "v_n",
+                "C_nb",
+                "omega_ib_b",
+                "omega_dot_ib_b",
+                "omega_ddot_ib_b",
+                "omega_dddot_ib_b",
+                "f_b",
+            )
+        }
         kw.update(dtheta_b=chunk.dtheta_b[a:b], dv_b=chunk.dv_b[a:b])
         out.append(MotionChunk(**kw))
     return out
@@ -112,8 +141,15 @@ def test_gauss_markov_reference_recursion():
 def test_jit_gyro_equals_numpy_reference(kind):
     """The single-pass JIT kernel and the numpy path (dynamic_error + reference counter)
     give bit-identical pulses and dynamic errors, chunk after chunk."""
-    cfg = GyroConfig(dynamic_error_model=kind, arw_deg_per_sqrt_h=0.2, bias_deg_per_h=3.0, scale_factor_error_ppm=50.0,
-                     scale_factor_arcsec_per_pulse=0.1, bending_natural_frequency_o_hz=300.0, bending_natural_frequency_s_hz=450.0)
+    cfg = GyroConfig(
+        dynamic_error_model=kind,
+        arw_deg_per_sqrt_h=0.2,
+        bias_deg_per_h=3.0,
+        scale_factor_error_ppm=50.0,
+        scale_factor_arcsec_per_pulse=0.1,
+        bending_natural_frequency_o_hz=300.0,
+        bending_natural_frequency_s_hz=450.0,
+    )
     axes = gyro_axes_b(np.array([[1e-4, -2e-4, 3e-4]] * 3))[1]
     ch = vibration_chunk(3000, 1 / 200, amp=(2.0, 1.5, 1.8), freq_hz=(17.0, 23.0, 29.0))
     a = ModelGyro(cfg, np.random.default_rng(9), axes)
@@ -139,22 +175,29 @@ def test_jit_randomised_readout_equals_reference_and_chunks():
     for c in split(ch, [100, 2000]):
         args = (c.dtheta_b, c.omega_dot_ib_b, c.omega_ddot_ib_b, c.omega_dddot_ib_b, c.dt)
         oa, ob = a.process(*args), b.process_reference(*args)
-        np.testing.assert_array_equal(oa.dtheta, ob.dtheta)
+        np.testing.assert_array_equal(oa.dtheta_rad, ob.dtheta_rad)
         np.testing.assert_array_equal(oa.pulses, ob.pulses)
         assert a.remainder == b.remainder and a.readout_offset == b.readout_offset
-        outs.append(oa.dtheta)
+        outs.append(oa.dtheta_rad)
     full = one.process(ch.dtheta_b, ch.omega_dot_ib_b, ch.omega_ddot_ib_b, ch.omega_dddot_ib_b, ch.dt)
-    np.testing.assert_array_equal(np.concatenate(outs), full.dtheta)
-    carried = ModelGyro(cfg, np.random.default_rng(9)).process(ch.dtheta_b, ch.omega_dot_ib_b, ch.omega_ddot_ib_b,
-                                                                ch.omega_dddot_ib_b, ch.dt)
+    np.testing.assert_array_equal(np.concatenate(outs), full.dtheta_rad)
+    carried = ModelGyro(cfg, np.random.default_rng(9)).process(
+        ch.dtheta_b, ch.omega_dot_ib_b, ch.omega_ddot_ib_b, ch.omega_dddot_ib_b, ch.dt
+    )
     np.testing.assert_array_equal(carried.pulses, full.pulses)  # the same noise, read out two ways
     with pytest.raises(ValueError, match="readout = 'dithered'.*carried"):
         ModelGyro(cfg, np.random.default_rng(0), readout="dithered")
 
 
 def test_jit_accel_equals_numpy_reference():
-    cfg = AccelConfig(bias_ug=100.0, scale_factor_error_ppm=-40.0, vrw_m_per_s_per_sqrt_h=0.05, bias_instability_ug=30.0,
-                      bias_correlation_time_s=2.0, quantum_m_per_s=1e-4)
+    cfg = AccelConfig(
+        bias_ug=100.0,
+        scale_factor_error_ppm=-40.0,
+        vrw_m_per_s_per_sqrt_h=0.05,
+        bias_instability_ug=30.0,
+        bias_correlation_time_s=2.0,
+        quantum_m_per_s=1e-4,
+    )
     axis = np.array([0.01, -0.02, 1.0]) / np.linalg.norm([0.01, -0.02, 1.0])
     ch = vibration_chunk(3000, 1 / 200)
     a = Accelerometer(cfg, np.random.default_rng(3), axis)
@@ -170,7 +213,13 @@ def test_jit_accel_equals_numpy_reference():
 def test_model_gyro_dynamic_error_and_deterministic_errors():
     """With noise off: measured total = (1 + eps)(true + sum dyn) + b T within one pulse, and
     dyn_error equals K . Delta(omega_dot) along the gyro's (i, o, s) axes (closed form)."""
-    cfg = GyroConfig(natural_frequency_hz=400.0, dither_axis_misalignment_arcsec=(20.0, -30.0), scale_factor_error_ppm=300.0, bias_deg_per_h=36.0, scale_factor_arcsec_per_pulse=0.5)
+    cfg = GyroConfig(
+        natural_frequency_hz=400.0,
+        dither_axis_misalignment_arcsec=(20.0, -30.0),
+        scale_factor_error_ppm=300.0,
+        bias_deg_per_h=36.0,
+        scale_factor_arcsec_per_pulse=0.5,
+    )
     g = ModelGyro(cfg, np.random.default_rng(1))
     ch = vibration_chunk(4000, 1 / 200, rate=(0.05, 0.0, 0.0))
     w1 = ch.omega_dot_ib_b
@@ -179,9 +228,9 @@ def test_model_gyro_dynamic_error_and_deterministic_errors():
     np.testing.assert_allclose(out.dyn_error, np.diff(w1 @ K), rtol=1e-12, atol=1e-12 * np.abs(out.dyn_error).max())
     T = ch.t[-1] - ch.t[0]
     expect = (1 + 300e-6) * (ch.dtheta_b[:, 0] + out.dyn_error).cumsum() + 36 * DEG_PER_H * (ch.t[1:] - ch.t[0])
-    assert np.abs(out.dtheta.cumsum() - expect).max() < cfg.scale_factor_rad_per_pulse
+    assert np.abs(out.dtheta_rad.cumsum() - expect).max() < cfg.scale_factor_rad_per_pulse
     assert np.issubdtype(out.pulses.dtype, np.integer)
-    np.testing.assert_array_equal(out.dtheta, out.pulses * cfg.scale_factor_rad_per_pulse)
+    np.testing.assert_array_equal(out.dtheta_rad, out.pulses * cfg.scale_factor_rad_per_pulse)
     assert T > 0
 
 
@@ -191,15 +240,23 @@ def test_gyro_arw_and_turn_on_bias_over_seeds():
     M = 400 if FULL else 150
     n, dt = 2000, 1 / 200
     T = n * dt
-    cfg = GyroConfig(arw_deg_per_sqrt_h=0.5, bias_repeatability_deg_per_h=20.0, scale_factor_arcsec_per_pulse=0.05, dynamic_error_model="none")
+    cfg = GyroConfig(
+        arw_deg_per_sqrt_h=0.5,
+        bias_repeatability_deg_per_h=20.0,
+        scale_factor_arcsec_per_pulse=0.05,
+        dynamic_error_model="none",
+    )
     ch = vibration_chunk(n, dt)
     e = np.empty(M)
     biases = np.empty(M)
     for m in range(M):
         g = ModelGyro(cfg, np.random.default_rng(1000 + m))
-        e[m] = g.process(ch.dtheta_b, ch.omega_dot_ib_b, ch.omega_ddot_ib_b, ch.omega_dddot_ib_b, dt).dtheta.sum() - ch.dtheta_b[:, 0].sum()
-        biases[m] = g.bias_rad_s
-    var = (cfg.arw_rad_per_sqrt_s**2 * T + (20 * DEG_PER_H * T) ** 2 + cfg.scale_factor_rad_per_pulse**2 / 6)
+        e[m] = (
+            g.process(ch.dtheta_b, ch.omega_dot_ib_b, ch.omega_ddot_ib_b, ch.omega_dddot_ib_b, dt).dtheta_rad.sum()
+            - ch.dtheta_b[:, 0].sum()
+        )
+        biases[m] = g.bias_rad_per_s
+    var = cfg.arw_rad_per_sqrt_s**2 * T + (20 * DEG_PER_H * T) ** 2 + cfg.scale_factor_rad_per_pulse**2 / 6
     assert abs(e.mean()) < 4 * np.sqrt(var / M)
     ratio = e.var(ddof=1) / var * (M - 1)
     assert stats.chi2.ppf(1e-3, M - 1) < ratio < stats.chi2.ppf(1 - 1e-3, M - 1)
@@ -223,7 +280,12 @@ def test_quantization_two_point_law_over_seeds():
     u = (true / sf) % 1.0
     hi = np.empty(M, bool)
     for m in range(M):
-        e = ModelGyro(cfg, np.random.default_rng(m)).process(ch.dtheta_b, ch.omega_dot_ib_b, ch.omega_ddot_ib_b, ch.omega_dddot_ib_b, ch.dt).dtheta.sum() - true
+        e = (
+            ModelGyro(cfg, np.random.default_rng(m))
+            .process(ch.dtheta_b, ch.omega_dot_ib_b, ch.omega_ddot_ib_b, ch.omega_dddot_ib_b, ch.dt)
+            .dtheta_rad.sum()
+            - true
+        )
         lo_e, hi_e = -u * sf, (1 - u) * sf
         assert min(abs(e - lo_e), abs(e - hi_e)) < 1e-9 * sf
         hi[m] = abs(e - hi_e) < abs(e - lo_e)
@@ -238,8 +300,8 @@ def _assert_uncorrelated(e: np.ndarray) -> None:
         assert abs(np.dot(c[:-lag], c[lag:]) / np.dot(c, c)) < 4.0 / np.sqrt(len(c)), lag
 
 
-@pytest.mark.parametrize("rate_rad_s", [0.0, 3e-5])
-def test_randomised_readout_error_is_white_uniform_and_bounded(rate_rad_s):
+@pytest.mark.parametrize("rate_rad_per_s", [0.0, 3e-5])
+def test_randomised_readout_error_is_white_uniform_and_bounded(rate_rad_per_s):
     """No noise or bias: a gyro at rest and one at about the Earth rate (3e-5 rad/s, 2.4"
     pulses: one pulse per 0.4 s). The integrated output's error against the true angle stays
     within one pulse for both readouts. Randomised: the error is (rho_k - r_k) - (rho_-1 -
@@ -250,24 +312,24 @@ def test_randomised_readout_error_is_white_uniform_and_bounded(rate_rad_s):
     n, dt = 20_000, 1e-3
     cfg = GyroConfig(scale_factor_arcsec_per_pulse=2.42, dynamic_error_model="none")
     sf = cfg.scale_factor_rad_per_pulse
-    ch = vibration_chunk(n, dt, amp=(0.0, 0.0, 0.0), rate=(rate_rad_s, 0.0, 0.0), f_amp=(0.0, 0.0, 0.0))
+    ch = vibration_chunk(n, dt, amp=(0.0, 0.0, 0.0), rate=(rate_rad_per_s, 0.0, 0.0), f_amp=(0.0, 0.0, 0.0))
     true = np.cumsum(ch.dtheta_b[:, 0])
     args = (ch.dtheta_b, ch.omega_dot_ib_b, ch.omega_ddot_ib_b, ch.omega_dddot_ib_b, dt)
     g = ModelGyro(cfg, np.random.default_rng(5), readout="randomised")
     start = g.readout_offset - g.remainder  # rho_-1 - r_0, pulses
-    err = (np.cumsum(g.process(*args).dtheta) - true) / sf
+    err = (np.cumsum(g.process(*args).dtheta_rad) - true) / sf
     assert np.all(np.abs(err) < 1.0)
     e = err + start  # rho_k - r_k
     assert stats.kstest(-e, "uniform").pvalue > 1e-3
     _assert_uncorrelated(e)
     carried = ModelGyro(cfg, np.random.default_rng(5))
-    err_c = (np.cumsum(carried.process(*args).dtheta) - true) / sf
+    err_c = (np.cumsum(carried.process(*args).dtheta_rad) - true) / sf
     assert np.all(np.abs(err_c) < 1.0)
-    if rate_rad_s == 0.0:
+    if rate_rad_per_s == 0.0:
         assert np.ptp(err_c) == 0.0
     else:
         cc = err_c - err_c.mean()
-        P = sf / (rate_rad_s * dt)
+        P = sf / (rate_rad_per_s * dt)
         assert abs(np.dot(cc[:-1], cc[1:]) / np.dot(cc, cc) - (1.0 - 6.0 / P)) < 0.003
 
 
@@ -320,16 +382,21 @@ def test_triad_chunked_equals_one_shot_and_seeds():
     one = SensorTriad(cfg, np.random.default_rng(7)).process(ch)
     tri = SensorTriad(cfg, np.random.default_rng(7))
     parts = [tri.process(c) for c in split(ch, [1, 8, 1500, 2999])]
-    for k in ("dtheta", "dv", "dyn_error", "t", "dtheta_true"):
-        np.testing.assert_array_equal(np.concatenate([getattr(p, k) for p in parts]) if k != "t" else np.concatenate([parts[0].t] + [p.t[1:] for p in parts[1:]]), getattr(one, k))
+    for k in ("dtheta_b", "dv_b", "dyn_error", "t", "dtheta_true_b"):
+        np.testing.assert_array_equal(
+            np.concatenate([getattr(p, k) for p in parts])
+            if k != "t"
+            else np.concatenate([parts[0].t] + [p.t[1:] for p in parts[1:]]),
+            getattr(one, k),
+        )
     again = SensorTriad(cfg, np.random.default_rng(7)).process(ch)
-    np.testing.assert_array_equal(again.dtheta, one.dtheta)
-    np.testing.assert_array_equal(again.dv, one.dv)
+    np.testing.assert_array_equal(again.dtheta_b, one.dtheta_b)
+    np.testing.assert_array_equal(again.dv_b, one.dv_b)
     serial = SensorTriad(cfg, np.random.default_rng(7), threads=1).process(ch)
-    np.testing.assert_array_equal(serial.dtheta, one.dtheta)
-    np.testing.assert_array_equal(serial.dv, one.dv)
+    np.testing.assert_array_equal(serial.dtheta_b, one.dtheta_b)
+    np.testing.assert_array_equal(serial.dv_b, one.dv_b)
     other = SensorTriad(cfg, np.random.default_rng(8)).process(ch)
-    assert not np.array_equal(other.dtheta, one.dtheta)
+    assert not np.array_equal(other.dtheta_b, one.dtheta_b)
     assert one.metadata["seed"]["entropy"] == 7
 
 
@@ -337,7 +404,10 @@ def test_triad_chunked_equals_one_shot_and_seeds():
 def test_triad_gyros_see_motion_in_their_own_axes(kind):
     """Quiet sensors: gyro j's output = projection of the exact increment on its input axis
     + its dynamic error (computed here from the closed-form motion in its (i, o, s) axes)."""
-    cfg = load_sensor_config("navigation-grade", overrides={**QUIET, "gyro.dynamic_error_model": kind, "gyro.scale_factor_arcsec_per_pulse": 0.01})
+    cfg = load_sensor_config(
+        "navigation-grade",
+        overrides={**QUIET, "gyro.dynamic_error_model": kind, "gyro.scale_factor_arcsec_per_pulse": 0.01},
+    )
     ch = vibration_chunk(1000, 1 / 200, amp=(2.0, 1.5, 1.8), freq_hz=(17.0, 23.0, 29.0))
     out = SensorTriad(cfg, np.random.default_rng(3)).process(ch)
     mis = np.array([g.axis_misalignment_arcsec for g in cfg.gyros]) * ARCSEC
@@ -354,7 +424,7 @@ def test_triad_gyros_see_motion_in_their_own_axes(kind):
         np.testing.assert_allclose(out.dyn_error[:, j], dyn, rtol=1e-9, atol=1e-12 * np.abs(dyn).max())
         true = ch.dtheta_b @ axes[0] + dyn
         sf = cfg.gyros[j].scale_factor_rad_per_pulse
-        assert np.abs(np.cumsum(out.dtheta[:, j]) - np.cumsum(true)).max() < sf
+        assert np.abs(np.cumsum(out.dtheta_b[:, j]) - np.cumsum(true)).max() < sf
         assert np.abs(np.cumsum(dyn)).max() > 100 * sf  # the dynamic error is well above a pulse
     K_id = np.array([de.to_identifiable(kind, k) for k in SensorTriad(cfg, np.random.default_rng(0)).K_full])
     np.testing.assert_array_equal(out.K_true, K_id)
@@ -368,8 +438,8 @@ def test_triad_accels_see_specific_force_on_their_own_axes():
     for j in range(3):
         e = np.eye(3)[j]
         axis = e + np.cross(mis[j], e)  # first order in the small misalignment
-        np.testing.assert_allclose(out.dv[:, j], ch.dv_b @ axis, rtol=0, atol=1e-9 * np.abs(ch.dv_b).max())
-    np.testing.assert_array_equal(out.dv_true, ch.dv_b)
+        np.testing.assert_allclose(out.dv_b[:, j], ch.dv_b @ axis, rtol=0, atol=1e-9 * np.abs(ch.dv_b).max())
+    np.testing.assert_array_equal(out.dv_true_b, ch.dv_b)
 
 
 def test_triad_refuses_wrong_grid():
@@ -396,7 +466,7 @@ def test_triad_accepts_its_grid_far_from_the_start():
 
 
 def test_preset_coefficients_follow_physics_table():
-    """PHYSICS.md 3: K1 = 1/omega_n^2 = 1.75e-7 / 1.31e-7 / 9.4e-8 s^2 (lag sign: negative)."""
+    """PHYSICS.md 3: K1 = 1/omega_nat^2 = 1.75e-7 / 1.31e-7 / 9.4e-8 s^2 (lag sign: negative)."""
     tri = SensorTriad(load_sensor_config("navigation-grade"), np.random.default_rng(0))
     np.testing.assert_allclose(-tri.K_full[:, 0], [1.75e-7, 1.31e-7, 9.4e-8], rtol=0.01)
 
@@ -420,21 +490,21 @@ def test_physics_mode_triad_agrees_with_the_analytic_model():
     cfg = load_sensor_config("navigation-grade", overrides=over)
     ch = vibration_chunk(10000, 1e-4, amp=(0.5, 0.4, 0.3), freq_hz=(17.0, 23.0, 29.0))
     out = SensorTriad(cfg, np.random.default_rng(4)).process(ch)
-    assert out.dtheta.shape == (200, 3) and out.dt == pytest.approx(1 / 200)
+    assert out.dtheta_b.shape == (200, 3) and out.dt == pytest.approx(1 / 200)
     nav = vibration_chunk(200, 1 / 200, amp=(0.5, 0.4, 0.3), freq_hz=(17.0, 23.0, 29.0))
-    np.testing.assert_allclose(out.dtheta_true, nav.dtheta_b, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(out.dtheta_true_b, nav.dtheta_b, rtol=0, atol=1e-15)
     model = SensorTriad(load_sensor_config("navigation-grade", overrides=QUIET), np.random.default_rng(4)).process(nav)
-    settle = 40  # the flexure starts from rest: let the 2Q/omega_n ~ 0.1 s transient go
+    settle = 40  # the flexure starts from rest: let the 2Q/omega_nat ~ 0.1 s transient go
     d_phys, d_model = out.dyn_error[settle:], model.dyn_error[settle:]
     assert np.sqrt(np.mean((d_phys - d_model) ** 2)) < 0.01 * np.sqrt(np.mean(d_model**2))
     sf = cfg.gyros[0].scale_factor_rad_per_pulse
-    resid = np.cumsum(out.dtheta - out.dtheta_true - out.dyn_error, axis=0)
+    resid = np.cumsum(out.dtheta_b - out.dtheta_true_b - out.dyn_error, axis=0)
     assert np.abs(resid).max() < 3 * sf
     tri = SensorTriad(cfg, np.random.default_rng(4))
     parts = [tri.process(c) for c in split(ch, [50, 5000])]
     from ins_sim.core.imu_data import ImuData
 
-    np.testing.assert_array_equal(ImuData.concatenate(parts).dtheta, out.dtheta)
+    np.testing.assert_array_equal(ImuData.concatenate(parts).dtheta_b, out.dtheta_b)
     with pytest.raises(ValueError, match="multiple of"):
         SensorTriad(cfg, np.random.default_rng(4)).process(split(ch, [49])[0])
 
@@ -445,12 +515,17 @@ def test_physics_pickoff_readout_error_is_white_like_the_randomised_model_readou
     subtraction, 20 s at 1 kHz. Gyro y (no Earth rate in the chunk) has an integrated
     output error of variance 1/12 pulse^2 (the uniform remainder; bound from the uniform's
     fourth moment, 4 standard errors) and lag-1..3 autocorrelations within 4/sqrt(n) of 0."""
-    over = {**QUIET, "triad.mode": "physics", "triad.stripping": "pickoff_subtraction", "triad.nav_rate_hz": 1000.0,
-            "gyro.lock_in_deg_per_s": 0.0}
+    over = {
+        **QUIET,
+        "triad.mode": "physics",
+        "triad.stripping": "pickoff_subtraction",
+        "triad.nav_rate_hz": 1000.0,
+        "gyro.lock_in_deg_per_s": 0.0,
+    }
     cfg = load_sensor_config("navigation-grade", overrides=over)
     ch = vibration_chunk(200_000, 1.0 / cfg.counter_rate_hz, amp=(0.0, 0.0, 0.0), f_amp=(0.0, 0.0, 0.0))
     out = SensorTriad(cfg, np.random.default_rng(3)).process(ch)
-    e = np.cumsum(out.dtheta[:, 1] - out.dtheta_true[:, 1]) / cfg.gyros[1].scale_factor_rad_per_pulse
+    e = np.cumsum(out.dtheta_b[:, 1] - out.dtheta_true_b[:, 1]) / cfg.gyros[1].scale_factor_rad_per_pulse
     n = len(e)
     assert n > 19_000
     c = e - e.mean()
@@ -471,7 +546,7 @@ def test_physics_mode_output_is_aligned_with_its_truth(method):
     the closed form on the nav grid, the output lags the motion by at most latency_intervals
     (the first 1-interval chunk is held back entirely unless there is no latency), and chunked
     equals one-shot."""
-    kw = dict(amp=(2.2, 0.4, 0.3), freq_hz=(20.0, 5.0, 7.0))
+    kw = {"amp": (2.2, 0.4, 0.3), "freq_hz": (20.0, 5.0, 7.0)}
     over = {**QUIET, "triad.mode": "physics", "triad.stripping": method, "gyro.lock_in_deg_per_s": 0.0}
     cfg = load_sensor_config("navigation-grade", overrides=over)
     ch = vibration_chunk(20000, 1e-4, **kw)
@@ -486,15 +561,15 @@ def test_physics_mode_output_is_aligned_with_its_truth(method):
     n = out.n_intervals
     nav = vibration_chunk(400, 1 / 200, **kw)
     np.testing.assert_allclose(out.t, nav.t[: n + 1], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(out.dtheta_true, nav.dtheta_b[:n], rtol=0, atol=1e-15)
-    np.testing.assert_allclose(out.dv_true, nav.dv_b[:n], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(out.dtheta_true_b, nav.dtheta_b[:n], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(out.dv_true_b, nav.dv_b[:n], rtol=0, atol=1e-15)
     one = SensorTriad(cfg, np.random.default_rng(0)).process(ch)
     assert one.n_intervals == n
     sf = min(g.scale_factor_rad_per_pulse for g in cfg.gyros)
-    np.testing.assert_allclose(out.dtheta, one.dtheta, rtol=0, atol=1e-8 * sf)
-    np.testing.assert_array_equal(out.dv, one.dv)
-    for j, g in enumerate(tri.gyros):   # from the first interval on (start-up included)
-        true_j = out.dtheta_true @ tri.gyro_axes_b[j][0]
-        err = np.cumsum(out.dtheta[:, j] - true_j - out.dyn_error[:, j])
+    np.testing.assert_allclose(out.dtheta_b, one.dtheta_b, rtol=0, atol=1e-8 * sf)
+    np.testing.assert_array_equal(out.dv_b, one.dv_b)
+    for j, g in enumerate(tri.gyros):  # from the first interval on (start-up included)
+        true_j = out.dtheta_true_b @ tri.gyro_axes_b[j][0]
+        err = np.cumsum(out.dtheta_b[:, j] - true_j - out.dyn_error[:, j])
         weights = np.abs(g.stripper.taps).sum() if method == "fir" else 1.25 if method == "whole_period" else 1.0
         assert np.abs(err).max() < weights * cfg.gyros[j].scale_factor_rad_per_pulse, (method, j)

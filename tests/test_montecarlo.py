@@ -1,14 +1,14 @@
 """Monte Carlo batches: local pool and Dask give bit-identical results for the same seeds; an
 interrupted batch resumes without redoing finished runs; a failed run is reported and the
 others are kept."""
+
 import json
 
 import pytest
+from tiny_scenario import tiny_scenario
 
 from ins_sim.app import montecarlo as MC
 from ins_sim.app.scenario import load_scenario
-
-from tiny_scenario import tiny_scenario
 
 TINY = tiny_scenario("tiny", 5)
 

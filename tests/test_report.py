@@ -1,14 +1,14 @@
 """Per-run outputs and the Markdown report: files, PNGs, links and the table."""
+
 import json
 import re
 
 import numpy as np
+from tiny_scenario import tiny_scenario
 
 from ins_sim.app import bench
 from ins_sim.app.report import write_report
 from ins_sim.app.scenario import load_scenario
-
-from tiny_scenario import tiny_scenario
 
 TINY = tiny_scenario("tiny-report", 4, ("ekf", "smoother"), ("gnss_position", "gnss_velocity"))
 
@@ -26,8 +26,11 @@ def test_bench_writes_runs_and_a_report_with_embedded_plots(tmp_path):
         assert s["metrics"]["estimators"][est]["status"] in ("ok", "failed")
     with np.load(run / "timeseries.npz") as z:
         assert z["free__raw__dpos_n"].shape[1] == 3
-        np.testing.assert_allclose(np.linalg.norm(z["free__raw__dpos_n"][-1]),
-                                   s["metrics"]["free_inertial"]["errors"]["raw"]["position_m_final"], rtol=1e-12)
+        np.testing.assert_allclose(
+            np.linalg.norm(z["free__raw__dpos_n"][-1]),
+            s["metrics"]["free_inertial"]["errors"]["raw"]["position_m_final"],
+            rtol=1e-12,
+        )
     assert {"free_inertial.png", "allan.png", "dynamic_error.png"} <= set(s["plots"])
     for name in s["plots"]:
         assert (run / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -1,4 +1,5 @@
 """Physics-level dithered RLG (ins_sim.sensors.rlg_physics) against closed forms."""
+
 import os
 
 import allantools
@@ -43,7 +44,7 @@ def sine_motion(n, amp, f, h=1e-4, axis=0, t0=0.0):
 def run_chunks(gyro, om, od, dth, sizes):
     out, i = [], 0
     for s in sizes:
-        out.append(gyro.process(om[i:i + s + 1], od[i:i + s + 1], dth[i:i + s]))
+        out.append(gyro.process(om[i : i + s + 1], od[i : i + s + 1], dth[i : i + s]))
         i += s
     assert i == len(dth)
     return out
@@ -58,7 +59,7 @@ def test_flexure_ramp_steady_error_and_transient_time_constant():
     decays with 2Q/wn; checked on the flexure truth and on the stripped pulse output."""
     p = quiet(natural_frequency_hz=400.0, q_factor=150.0)
     h = p.dt_s
-    wn = p.omega_n_rad_s
+    wn = p.omega_n_rad_per_s
     a1, t1 = 2.0e4, 0.2
     n = 40_000
     t = np.arange(n + 1) * h
@@ -79,7 +80,7 @@ def test_flexure_ramp_steady_error_and_transient_time_constant():
     steady = expected_rate * (tr - 2 * p.zeta / wn)
     ring = c.flexure_dynamic_rad - steady
     seg = (t > t1 + 0.02) & (t < t1 + 0.62)
-    env = np.abs(hilbert(ring[(t > t1) & (t < t1 + 0.8)]))[: seg.sum()]   # trim Hilbert edges
+    env = np.abs(hilbert(ring[(t > t1) & (t < t1 + 0.8)]))[: seg.sum()]  # trim Hilbert edges
     tt = t[seg]
     slope = np.polyfit(tt, np.log(env), 1)[0]
     assert abs(-1.0 / slope / (2 * p.q_factor / wn) - 1.0) < 0.01
@@ -90,7 +91,7 @@ def test_flexure_ramp_steady_error_and_transient_time_constant():
     truth = a1 / 6.0 * (tr[k1 * 50] ** 3 - tr[k0 * 50] ** 3)
     expected = expected_rate * (k1 - k0) * 50 * h
     assert abs(out - truth - expected) < 2 * p.scale_factor_rad_per_pulse
-    assert abs(expected) > 200 * 2 * p.scale_factor_rad_per_pulse   # so that 2 pulses is < 1%
+    assert abs(expected) > 200 * 2 * p.scale_factor_rad_per_pulse  # so that 2 pulses is < 1%
 
 
 def _fit_complex(t, y, f):
@@ -114,22 +115,22 @@ def test_transmissibility_closed_form(f):
     """Block/case gain 1 + w^2/(wn^2 - w^2 + 2j zeta wn w) (with the hold's spectrum); for
     f << f_n the gain error is (f/f_n)^2."""
     p = quiet(natural_frequency_hz=400.0, q_factor=150.0)
-    h, wn = p.dt_s, p.omega_n_rad_s
+    h, wn = p.dt_s, p.omega_n_rad_per_s
     n = 22_000
     t, om, od, dth = sine_motion(n, 0.3, f, h)
     c = RlgPhysics(p, np.random.default_rng(0)).process(om, od, dth)
     block = c.sagnac_rad - np.diff(c.pickoff_rad)
     ncyc = int(np.floor(0.6 * f))  # integer cycles after 1.4 s (> 11 time constants)
     i0 = int(1.4 / h)
-    i1 = i0 + int(round(ncyc / f / h)) if ncyc else n
+    i1 = i0 + round(ncyc / f / h) if ncyc else n
     sel = slice(i0, min(i1, n))
     tm = t[:-1][sel]
     gain = _fit_complex(tm, block[sel], f) / _fit_complex(tm, dth[sel, 0], f)
     w = 2 * np.pi * f
     expected = 1.0 + (1j * w) ** 2 * _foh_grid_response(f, wn, p.zeta, h)
-    assert abs((gain - 1.0) / (expected - 1.0) - 1.0) < 1e-6   # exact discretisation
+    assert abs((gain - 1.0) / (expected - 1.0) - 1.0) < 1e-6  # exact discretisation
     cont = 1.0 + w**2 / (wn**2 - w**2 + 2j * p.zeta * wn * w)
-    assert abs((expected - 1) / (cont - 1) - 1) < 2 * (np.pi * f * h) ** 2   # hold only shaves (f h)^2
+    assert abs((expected - 1) / (cont - 1) - 1) < 2 * (np.pi * f * h) ** 2  # hold only shaves (f h)^2
     if f <= 20.0:
         assert abs(abs(gain) - 1.0 - (f / 400.0) ** 2) < 0.01 * (f / 400.0) ** 2
 
@@ -144,7 +145,7 @@ def test_misaligned_dither_axis_couples_cross_axis_jerk():
     error rates -theta_s A/wn^2 and +theta_o A/wn^2."""
     th_o, th_s = 4e-3, -7e-3
     p = quiet(natural_frequency_hz=440.0, misalignment_o_rad=th_o, misalignment_s_rad=th_s)
-    h, wn = p.dt_s, p.omega_n_rad_s
+    h, wn = p.dt_s, p.omega_n_rad_per_s
     n = 25_000
     t = np.arange(n + 1) * h
     a = 3.0e4
@@ -165,8 +166,14 @@ def test_bending_quasi_static_and_input_axis_tilt_rectification():
     omega_o = a cos wt, omega_s = a sin wt the tilted input axis (PHYSICS.md §2.7) rectifies:
     mean(beta_s omega_o - beta_o omega_s) = -(w a^2/2) Re(G_o + G_s), G = 1/(w_b^2 - w^2 + 2j z w_b w)."""
     fo, fs_, zo, zs = 1500.0, 2300.0, 0.05, 0.08
-    p = quiet(natural_frequency_hz=400.0, bending_enabled=True, bending_natural_frequency_o_hz=fo,
-              bending_natural_frequency_s_hz=fs_, bending_damping_ratio_o=zo, bending_damping_ratio_s=zs)
+    p = quiet(
+        natural_frequency_hz=400.0,
+        bending_enabled=True,
+        bending_natural_frequency_o_hz=fo,
+        bending_natural_frequency_s_hz=fs_,
+        bending_damping_ratio_o=zo,
+        bending_damping_ratio_s=zs,
+    )
     h = p.dt_s
     n = 30_000
     t = np.arange(n + 1) * h
@@ -174,8 +181,13 @@ def test_bending_quasi_static_and_input_axis_tilt_rectification():
     w = 2 * np.pi * f
     om = np.column_stack([np.zeros(n + 1), amp * np.cos(w * t), amp * np.sin(w * t)])
     od = np.column_stack([np.zeros(n + 1), -amp * w * np.sin(w * t), amp * w * np.cos(w * t)])
-    dth = np.column_stack([np.zeros(n), amp / w * (np.sin(w * t[1:]) - np.sin(w * t[:-1])),
-                           amp / w * (np.cos(w * t[:-1]) - np.cos(w * t[1:]))])
+    dth = np.column_stack(
+        [
+            np.zeros(n),
+            amp / w * (np.sin(w * t[1:]) - np.sin(w * t[:-1])),
+            amp / w * (np.cos(w * t[:-1]) - np.cos(w * t[1:])),
+        ]
+    )
     c = RlgPhysics(p, np.random.default_rng(2)).process(om, od, dth)
     wbo, wbs = 2 * np.pi * fo, 2 * np.pi * fs_
     go = 1 / (wbo**2 - w**2 + 2j * zo * wbo * w)
@@ -185,7 +197,7 @@ def test_bending_quasi_static_and_input_axis_tilt_rectification():
     np.testing.assert_allclose(c.bending_o_rad[sel], expected_bo[sel], rtol=0, atol=2e-3 * np.max(np.abs(expected_bo)))
     tilt = c.sagnac_rad - dth[:, 0] - np.diff(c.pickoff_rad) - np.diff(c.flexure_dynamic_rad)
     np.testing.assert_allclose(c.tilt_rad, tilt, rtol=0, atol=1e-15)
-    ncyc = slice(5000, 5000 + int(round(20 / f / h)))   # 20 whole cycles
+    ncyc = slice(5000, 5000 + round(20 / f / h))  # 20 whole cycles
     mean_rate = np.mean(tilt[ncyc]) / h
     expected = -0.5 * w * amp**2 * np.real(go + gs)
     assert abs(mean_rate / expected - 1.0) < 2e-3
@@ -212,8 +224,10 @@ def _adler_brute_force(inc, g, b, h, r0, steps_per_rad):
         start = psi
         for j in range(n):
             tau = j * dt
+
             def f(x, tt):
                 return a0 + s * tt - b * np.sin(x)
+
             k1 = f(psi, tau)
             k2 = f(psi + 0.5 * dt * k1, tau + 0.5 * dt)
             k3 = f(psi + 0.5 * dt * k2, tau + 0.5 * dt)
@@ -226,12 +240,14 @@ def _adler_brute_force(inc, g, b, h, r0, steps_per_rad):
 def _capture_counter_inputs(p, om, od, dth, seed):
     """Run the gyro without lock-in to get the counter's inputs (inc, g) for the same physics."""
     import ins_sim.sensors.rlg_physics as mod
+
     captured = {}
     orig = mod.count_pulses
 
     def spy(inc, g, b, h, state):
         captured.update(inc=inc.copy(), g=g.copy(), r0=state[0])
         return orig(inc, g, b, h, state)
+
     mod.count_pulses = spy
     try:
         RlgPhysics(p, np.random.default_rng(seed)).process(om, od, dth)
@@ -245,7 +261,7 @@ def test_lock_in_windowed_integration_matches_brute_force_adler(lock_deg):
     """0.05 deg/s: navigation grade (kicks ~0.02 rad, no re-anchoring of the RK4 stages'
     Taylor offset); 0.5 deg/s: kicks ~0.2 rad, re-anchored several times per turn-around."""
     p = quiet(natural_frequency_hz=440.0, lock_in_deg_per_s=lock_deg, dither_noise_fraction=0.02)
-    n = 1500   # 66 dither turn-arounds
+    n = 1500  # 66 dither turn-arounds
     om, od, dth = static_motion(n)
     cap = _capture_counter_inputs(p, om, od, dth, seed=7)
     sf = p.scale_factor_rad_per_pulse
@@ -256,8 +272,8 @@ def test_lock_in_windowed_integration_matches_brute_force_adler(lock_deg):
     # compare where the beat rate is high (the wiggle b/|a| that the fast path drops is tiny)
     a = 2 * np.pi * np.abs(cap["g"][1:])
     sel = a > 0.5 * a.max()
-    kick = lock_deg * np.pi / 180 * np.sqrt(sf / (2 * p.dither_amplitude_rad * p.omega_n_rad_s**2)) / sf
-    assert np.std(ref[sel]) > 2 * kick   # the lock-in does act: a random walk of kicks
+    kick = lock_deg * np.pi / 180 * np.sqrt(sf / (2 * p.dither_amplitude_rad * p.omega_n_rad_per_s**2)) / sf
+    assert np.std(ref[sel]) > 2 * kick  # the lock-in does act: a random walk of kicks
     # bound: the dropped wiggle b/|a| plus 1 % of a kick per turn-around accumulated at random
     wiggle = np.max(b / a[sel]) / (2 * np.pi)
     assert np.max(np.abs(fast[sel] - ref[sel])) < wiggle + 0.01 * kick * np.sqrt(66)
@@ -267,6 +283,7 @@ def test_inverse_rate_integral_matches_the_closed_form():
     """Outside-window pull int_0^h dt / a(t), a linear of one sign: series branch (|y| < 0.25)
     and log1p branch against h log(a1/a0) / (a1 - a0) in long double; s -> 0 gives h / a."""
     from ins_sim.sensors.rlg_physics import _inv_rate_interval
+
     h = 1e-4
     for a0, a1 in ((1.0e6, 1.3e6), (-2.0e5, -1.4e5), (3.0e5, 2.0e6), (-9.0e5, -1.0e5)):
         la0, la1 = np.longdouble(a0), np.longdouble(a1)
@@ -295,12 +312,14 @@ def _lock_in_rw_closed_form(p):
     delta = -Omega_L sqrt(2 pi / a') sin(psi_c + pi/4) in beat units), random phases: random walk
     N = (Omega_L / 2 pi) sqrt(SF / (A f_d)) rad/sqrt(s)."""
     lock = np.deg2rad(p.lock_in_deg_per_s)
-    return lock / (2 * np.pi) * np.sqrt(p.scale_factor_rad_per_pulse / (p.dither_amplitude_rad * p.natural_frequency_hz))
+    return (
+        lock / (2 * np.pi) * np.sqrt(p.scale_factor_rad_per_pulse / (p.dither_amplitude_rad * p.natural_frequency_hz))
+    )
 
 
 def test_dither_lock_in_random_walk_matches_closed_form():
     p = quiet(natural_frequency_hz=437.3, lock_in_deg_per_s=0.05, dither_noise_fraction=0.02)
-    n_seg, seg = 240, 10_000     # 240 one-second segments
+    n_seg, seg = 240, 10_000  # 240 one-second segments
     variances = []
     for seed in (11, 12):
         om, od, dth = static_motion(n_seg // 2 * seg)
@@ -350,8 +369,7 @@ def _allan_case(arw_deg, duration_s, seeds, fd=(437.3,)):
             gyro = RlgPhysics(p, np.random.default_rng(seed))
             strip = make_stripper("pickoff_subtraction", p)
             om, od, dth = static_motion(chunk)
-            out = [strip.process(gyro.process(om, od, dth)).dtheta_rad
-                   for _ in range(int(duration_s * 1e4) // chunk)]
+            out = [strip.process(gyro.process(om, od, dth)).dtheta_rad for _ in range(int(duration_s * 1e4) // chunk)]
             rate = np.concatenate(out) / 0.005 - EARTH
             q, nn = _allan_fit(rate, 0.005)
             q_est.append(q)
@@ -362,8 +380,8 @@ def _allan_case(arw_deg, duration_s, seeds, fd=(437.3,)):
 def _check_allan(p, q_est, n_est):
     q_true = p.scale_factor_rad_per_pulse / np.sqrt(12.0)
     n_true = p.arw_deg_per_sqrt_h * DEG_PER_SQRT_H
-    assert abs(np.mean(q_est) / q_true - 1) < 0.10, (q_est / q_true)
-    assert abs(np.mean(n_est) / n_true - 1) < 0.10, (n_est / n_true)
+    assert abs(np.mean(q_est) / q_true - 1) < 0.10, q_est / q_true
+    assert abs(np.mean(n_est) / n_true - 1) < 0.10, n_est / n_true
 
 
 def test_allan_deviation_recovers_arw_and_quantization_short():
@@ -409,9 +427,17 @@ def test_arw_increment_statistics():
 
 
 def test_chunked_equals_one_shot_with_every_feature_on():
-    p = quiet(natural_frequency_hz=520.0, dither_noise_fraction=0.03, misalignment_o_rad=1e-4,
-              misalignment_s_rad=-2e-4, bending_enabled=True, scale_factor_error_ppm=3.0,
-              bias_deg_per_h=0.01, arw_deg_per_sqrt_h=0.003, lock_in_deg_per_s=0.05)
+    p = quiet(
+        natural_frequency_hz=520.0,
+        dither_noise_fraction=0.03,
+        misalignment_o_rad=1e-4,
+        misalignment_s_rad=-2e-4,
+        bending_enabled=True,
+        scale_factor_error_ppm=3.0,
+        bias_deg_per_h=0.01,
+        arw_deg_per_sqrt_h=0.003,
+        lock_in_deg_per_s=0.05,
+    )
     n = 12_345
     rng = np.random.default_rng(9)
     t = np.arange(n + 1) * p.dt_s
@@ -436,15 +462,18 @@ def test_chunked_equals_one_shot_with_every_feature_on():
     assert not np.array_equal(one.pulses, other.pulses)
 
 
-@pytest.mark.parametrize("field, value, match", [
-    ("q_factor", -3.0, r"q_factor = -3.0 is outside the allowed range \[5.0, 10000.0\]"),
-    ("natural_frequency_hz", float("nan"), "natural_frequency_hz"),
-    ("scale_factor_arcsec_per_pulse", 0.0, "scale_factor_arcsec_per_pulse"),
-    ("lock_in_deg_per_s", -0.1, "lock_in_deg_per_s"),
-    ("counter_rate_hz", 4000.0, "counter_rate_hz = 4000.0"),
-    ("bending_enabled", 1, "bending_enabled must be a bool"),
-    ("misalignment_o_rad", 0.1, "misalignment_o_rad"),
-])
+@pytest.mark.parametrize(
+    "field, value, match",
+    [
+        ("q_factor", -3.0, r"q_factor = -3.0 is outside the allowed range \[5.0, 10000.0\]"),
+        ("natural_frequency_hz", float("nan"), "natural_frequency_hz"),
+        ("scale_factor_arcsec_per_pulse", 0.0, "scale_factor_arcsec_per_pulse"),
+        ("lock_in_deg_per_s", -0.1, "lock_in_deg_per_s"),
+        ("counter_rate_hz", 4000.0, "counter_rate_hz = 4000.0"),
+        ("bending_enabled", 1, "bending_enabled must be a bool"),
+        ("misalignment_o_rad", 0.1, "misalignment_o_rad"),
+    ],
+)
 def test_bad_params_raise_clear_errors(field, value, match):
     with pytest.raises(ValueError, match=match):
         RlgPhysicsParams(**{field: value})
@@ -473,20 +502,25 @@ def _reference_chunk(p, rng, om, od, dth):
     """Independent numpy composition of steps 1-5 (DampedOscillator, dither_angle), one chunk,
     with the same random draws as RlgPhysics (spawned drive / ARW streams, initial remainder)."""
     from ins_sim.sensors.flexure import DampedOscillator, dither_angle, drive_noise_sigma
+
     h = p.dt_s
     m = len(dth)
     rng_drive, rng_arw = rng.spawn(2)
     r0 = rng.uniform(0.0, 1.0)
     if p.bending_enabled:
-        bo = DampedOscillator(2 * np.pi * p.bending_natural_frequency_o_hz, p.bending_damping_ratio_o, h).run(-od[:, 1])[:, 0]
-        bs = DampedOscillator(2 * np.pi * p.bending_natural_frequency_s_hz, p.bending_damping_ratio_s, h).run(-od[:, 2])[:, 0]
+        bo = DampedOscillator(2 * np.pi * p.bending_natural_frequency_o_hz, p.bending_damping_ratio_o, h).run(
+            -od[:, 1]
+        )[:, 0]
+        bs = DampedOscillator(2 * np.pi * p.bending_natural_frequency_s_hz, p.bending_damping_ratio_s, h).run(
+            -od[:, 2]
+        )[:, 0]
     else:
         bo = bs = np.zeros(m + 1)
     odd = od[:, 0] + (p.misalignment_s_rad + bs) * od[:, 1] - (p.misalignment_o_rad + bo) * od[:, 2]
-    x_dyn = DampedOscillator(p.omega_n_rad_s, p.zeta, h).run(-odd)
+    x_dyn = DampedOscillator(p.omega_n_rad_per_s, p.zeta, h).run(-odd)
     th, thd = dither_angle(0, m + 1, p.natural_frequency_hz, h, p.dither_amplitude_rad, p.dither_phase_rad)
-    sig = drive_noise_sigma(p.dither_noise_fraction, p.dither_amplitude_rad, p.omega_n_rad_s, p.zeta, h)
-    osc = DampedOscillator(p.omega_n_rad_s, p.zeta, h)
+    sig = drive_noise_sigma(p.dither_noise_fraction, p.dither_amplitude_rad, p.omega_n_rad_per_s, p.zeta, h)
+    osc = DampedOscillator(p.omega_n_rad_per_s, p.zeta, h)
     osc._x = np.zeros(2)
     x_n = osc.run(np.zeros(m + 1), sig * rng_drive.standard_normal(m))
     pick = th + x_n[:, 0]
@@ -494,8 +528,11 @@ def _reference_chunk(p, rng, om, od, dth):
     theta_dot = thd + x_n[:, 1] + x_dyn[:, 1]
     one = 1 + 1e-6 * p.scale_factor_error_ppm
     case = dth[:, 0] + 0.5 * (bs[1:] + bs[:-1]) * dth[:, 1] - 0.5 * (bo[1:] + bo[:-1]) * dth[:, 2]
-    sag = (one * (case + np.diff(theta)) + p.bias_deg_per_h * DEG_PER_H * h
-           + p.arw_deg_per_sqrt_h * DEG_PER_SQRT_H * np.sqrt(h) * rng_arw.standard_normal(m))
+    sag = (
+        one * (case + np.diff(theta))
+        + p.bias_deg_per_h * DEG_PER_H * h
+        + p.arw_deg_per_sqrt_h * DEG_PER_SQRT_H * np.sqrt(h) * rng_arw.standard_normal(m)
+    )
     sf = p.scale_factor_rad_per_pulse
     rate = one * (om[:, 0] + bs * om[:, 1] - bo * om[:, 2] + theta_dot) / sf
     b = 2 * np.pi * np.deg2rad(p.lock_in_deg_per_s) / sf
@@ -504,9 +541,18 @@ def _reference_chunk(p, rng, om, od, dth):
 
 
 def test_fused_kernel_matches_numpy_reference():
-    p = quiet(natural_frequency_hz=380.0, dither_noise_fraction=0.03, misalignment_o_rad=3e-4,
-              misalignment_s_rad=-2e-4, bending_enabled=True, bending_natural_frequency_o_hz=900.0,
-              scale_factor_error_ppm=30.0, bias_deg_per_h=1.0, arw_deg_per_sqrt_h=0.01, lock_in_deg_per_s=0.05)
+    p = quiet(
+        natural_frequency_hz=380.0,
+        dither_noise_fraction=0.03,
+        misalignment_o_rad=3e-4,
+        misalignment_s_rad=-2e-4,
+        bending_enabled=True,
+        bending_natural_frequency_o_hz=900.0,
+        scale_factor_error_ppm=30.0,
+        bias_deg_per_h=1.0,
+        arw_deg_per_sqrt_h=0.01,
+        lock_in_deg_per_s=0.05,
+    )
     n = 3000
     rng = np.random.default_rng(21)
     t = np.arange(n + 1) * p.dt_s
@@ -534,7 +580,7 @@ def test_fused_kernel_matches_numpy_reference():
 def test_block_edges_cover_the_chunk_on_aligned_boundaries():
     assert block_edges(20_000, 2, 50) == [0, 10_000, 20_000]
     assert block_edges(1050, 4, 50) == [0, 250, 500, 800, 1050]
-    assert block_edges(30, 4, 50) == [0, 30]   # no aligned interior boundary: one block
+    assert block_edges(30, 4, 50) == [0, 30]  # no aligned interior boundary: one block
     assert block_edges(7, 1) == [0, 7]
     for bad in ({"pieces": 0}, {"align": 0}, {"n": 0}):
         kw = {"n": 100, "pieces": 2, "align": 1, **bad}
@@ -545,9 +591,18 @@ def test_block_edges_cover_the_chunk_on_aligned_boundaries():
 def _triad_run(threads, chunks, edges_of):
     """Three lock-in gyros + FIR strippers streamed through run_streams; per-gyro outputs."""
     from concurrent.futures import ThreadPoolExecutor
+
     fds = (380.0, 440.0, 520.0)
-    params = [quiet(natural_frequency_hz=f, dither_noise_fraction=0.02, arw_deg_per_sqrt_h=0.003,
-                    lock_in_deg_per_s=0.05, misalignment_o_rad=1e-4) for f in fds]
+    params = [
+        quiet(
+            natural_frequency_hz=f,
+            dither_noise_fraction=0.02,
+            arw_deg_per_sqrt_h=0.003,
+            lock_in_deg_per_s=0.05,
+            misalignment_o_rad=1e-4,
+        )
+        for f in fds
+    ]
     gyros = [RlgPhysics(p, g) for p, g in zip(params, np.random.default_rng(77).spawn(3))]
     strips = [make_stripper("fir", p) for p in params]
     out = [[] for _ in fds]
@@ -556,8 +611,9 @@ def _triad_run(threads, chunks, edges_of):
     def job(k, om, od, dth):
         def run(i0, i1):
             calls[k].append((i0, i1))
-            c = gyros[k].process(om[i0:i1 + 1], od[i0:i1 + 1], dth[i0:i1])
+            c = gyros[k].process(om[i0 : i1 + 1], od[i0 : i1 + 1], dth[i0:i1])
             return c.pulses, strips[k].process(c).dtheta_rad
+
         return run
 
     with ThreadPoolExecutor(max_workers=threads) as pool:
@@ -568,8 +624,7 @@ def _triad_run(threads, chunks, edges_of):
             for k in range(3):
                 out[k].extend(res[k])
             i += n
-    return ([np.concatenate([q[0] for q in o]) for o in out],
-            [np.concatenate([q[1] for q in o]) for o in out], calls)
+    return ([np.concatenate([q[0] for q in o]) for o in out], [np.concatenate([q[1] for q in o]) for o in out], calls)
 
 
 def test_run_streams_bit_identical_for_any_thread_count_and_in_time_order():
@@ -579,7 +634,7 @@ def test_run_streams_bit_identical_for_any_thread_count_and_in_time_order():
         pulses, strip, calls = _triad_run(threads, chunks, lambda n: block_edges(n, 3, 50))
         for k in range(3):
             assert np.array_equal(pulses[k], pulses1[k]) and np.array_equal(strip[k], strip1[k])
-            assert calls[k] == calls1[k]   # each gyro's blocks in time order
+            assert calls[k] == calls1[k]  # each gyro's blocks in time order
     assert calls1[0] == [(0, 1350), (1350, 2650), (2650, 4000), (0, 1000), (1000, 2000), (2000, 3000)]
     # the pulse counts are chunking-invariant: the same as one whole chunk per gyro
     pulses_whole, _, _ = _triad_run(1, chunks, lambda n: [0, n])
@@ -594,6 +649,7 @@ def test_run_streams_reraises_a_job_error():
         if i0 > 0:
             raise RuntimeError("block failed")
         return i1
+
     with ThreadPoolExecutor(max_workers=2) as pool:
         with pytest.raises(RuntimeError, match="block failed"):
             run_streams(pool, 2, [bad, bad, bad], [0, 5, 10])
@@ -614,15 +670,23 @@ def test_physics_triad_threads_do_not_change_the_output():
         amp, w = np.array([0.3, 0.2, 0.25]), 2 * np.pi * np.array([7.0, 11.0, 13.0])
         arg = w * t[:, None]
         z = np.zeros((n + 1, 3))
-        return MotionChunk(t=t, pos=z, v_n=z, C_nb=np.broadcast_to(np.eye(3), (n + 1, 3, 3)).copy(),
-                           omega_ib_b=amp * np.sin(arg), omega_dot_ib_b=amp * w * np.cos(arg),
-                           omega_ddot_ib_b=-amp * w**2 * np.sin(arg), omega_dddot_ib_b=-amp * w**3 * np.cos(arg),
-                           f_b=z + [0.0, 0.0, -9.8], dtheta_b=(amp / w) * (np.cos(arg[:-1]) - np.cos(arg[1:])),
-                           dv_b=np.zeros((n, 3)) + [0.0, 0.0, -9.8 * h])
+        return MotionChunk(
+            t=t,
+            pos=z,
+            v_n=z,
+            C_nb=np.broadcast_to(np.eye(3), (n + 1, 3, 3)).copy(),
+            omega_ib_b=amp * np.sin(arg),
+            omega_dot_ib_b=amp * w * np.cos(arg),
+            omega_ddot_ib_b=-amp * w**2 * np.sin(arg),
+            omega_dddot_ib_b=-amp * w**3 * np.cos(arg),
+            f_b=z + [0.0, 0.0, -9.8],
+            dtheta_b=(amp / w) * (np.cos(arg[:-1]) - np.cos(arg[1:])),
+            dv_b=np.zeros((n, 3)) + [0.0, 0.0, -9.8 * h],
+        )
 
     outs = []
     for threads in (1, 2, 3):
         tri = SensorTriad(cfg, np.random.default_rng(123), threads=threads)
-        outs.append(np.concatenate([tri.process(chunk(i0, 3000)).dtheta for i0 in (0, 3000)]))
+        outs.append(np.concatenate([tri.process(chunk(i0, 3000)).dtheta_b for i0 in (0, 3000)]))
     assert np.array_equal(outs[0], outs[1]) and np.array_equal(outs[0], outs[2])
     assert np.ptp(outs[0]) > 0.0

@@ -1,6 +1,7 @@
 """Round trip: exact generated increments → strapdown → truth. Generator and integrator share
 no discretisation (closed-form kinematics + quadrature vs. rotation-vector/sculling recursions),
 so agreement here checks both."""
+
 import os
 import tomllib
 

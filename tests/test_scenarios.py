@@ -1,5 +1,6 @@
 """Scenario files: every shipped scenario and variant loads; mistakes are refused clearly;
 the runner's amplification and free-inertial pieces against independent computations."""
+
 import math
 import tomllib
 
@@ -10,8 +11,18 @@ from ins_sim.app import scenario as S
 from ins_sim.app.runner import amplify, free_inertial_metrics, navigate
 from ins_sim.core.imu_data import ImuData
 
-SCENARIOS_MD = ("static", "accel-ramps", "vibration-sweep", "coning", "inphase-vibration", "quadrature-vibration",
-                "sculling-lever-arm", "lab-calibration", "field-isolator", "missile")
+SCENARIOS_MD = (
+    "static",
+    "accel-ramps",
+    "vibration-sweep",
+    "coning",
+    "inphase-vibration",
+    "quadrature-vibration",
+    "sculling-lever-arm",
+    "lab-calibration",
+    "field-isolator",
+    "missile",
+)
 
 
 def test_every_scenario_of_the_design_ships_with_an_amplified_variant():
@@ -28,7 +39,7 @@ def test_every_scenario_of_the_design_ships_with_an_amplified_variant():
 
 def test_units_are_converted_at_the_edge():
     sc = S.load_scenario("lab-calibration")
-    att = [a for a in sc.aiding if a.kind == "attitude"][0]
+    att = next(a for a in sc.aiding if a.kind == "attitude")
     assert att.sigma == pytest.approx(0.1 * math.pi / 648000.0)
     d = sc.to_dict()  # round trip through the plain dict (what a worker process receives)
     again = S.scenario_from_dict(d, "roundtrip")
@@ -40,21 +51,38 @@ def _base() -> dict:
         return tomllib.load(fh)
 
 
-@pytest.mark.parametrize("mutate, message", [
-    (lambda d: d.update(trajectory="nope"), "trajectory = 'nope' is not allowed: a catalogue trajectory"),
-    (lambda d: d.update(colour="red"), "colour = 'red' is not allowed: unknown key"),
-    (lambda d: d["calibration"].update(duration_s=-1.0), "calibration.duration_s = -1.0 is not allowed: allowed range is (0"),
-    (lambda d: d["calibration"].update(duration_s=float("nan")), "calibration.duration_s = nan"),
-    (lambda d: d["free_inertial"].update(duration_s=1000.0), "after the end of trajectory 'sculling-lever-arm' (120 s)"),
-    (lambda d: d["calibration"]["aiding"][0].update(kind="radar"), "calibration.aiding[0].kind = 'radar'"),
-    (lambda d: d["calibration"]["aiding"][0].pop("sigma_m"), "missing required field calibration.aiding[0].sigma_m"),
-    (lambda d: d["calibration"]["aiding"][1].update(sigma_arcsec=1.0), "calibration.aiding[1].sigma_arcsec = 1.0 is not allowed: unknown key"),
-    (lambda d: d.update(estimators=["ekf", "kalman"]), "estimators = ['ekf', 'kalman']"),
-    (lambda d: d["sensors"].update(mode="quantum"), "sensors.mode = 'quantum'"),
-    (lambda d: d["sensors"].update(overrides={"gyro.x.natural_frequency_hz": 38.0}),
-     "gyro.x.natural_frequency_hz = 38.0 is not allowed: allowed range is [50, 5000]"),
-    (lambda d: d.update(seed=-3), "seed = -3 is not allowed"),
-])
+@pytest.mark.parametrize(
+    "mutate, message",
+    [
+        (lambda d: d.update(trajectory="nope"), "trajectory = 'nope' is not allowed: a catalogue trajectory"),
+        (lambda d: d.update(colour="red"), "colour = 'red' is not allowed: unknown key"),
+        (
+            lambda d: d["calibration"].update(duration_s=-1.0),
+            "calibration.duration_s = -1.0 is not allowed: allowed range is (0",
+        ),
+        (lambda d: d["calibration"].update(duration_s=float("nan")), "calibration.duration_s = nan"),
+        (
+            lambda d: d["free_inertial"].update(duration_s=1000.0),
+            "after the end of trajectory 'sculling-lever-arm' (120 s)",
+        ),
+        (lambda d: d["calibration"]["aiding"][0].update(kind="radar"), "calibration.aiding[0].kind = 'radar'"),
+        (
+            lambda d: d["calibration"]["aiding"][0].pop("sigma_m"),
+            "missing required field calibration.aiding[0].sigma_m",
+        ),
+        (
+            lambda d: d["calibration"]["aiding"][1].update(sigma_arcsec=1.0),
+            "calibration.aiding[1].sigma_arcsec = 1.0 is not allowed: unknown key",
+        ),
+        (lambda d: d.update(estimators=["ekf", "kalman"]), "estimators = ['ekf', 'kalman']"),
+        (lambda d: d["sensors"].update(mode="quantum"), "sensors.mode = 'quantum'"),
+        (
+            lambda d: d["sensors"].update(overrides={"gyro.x.natural_frequency_hz": 38.0}),
+            "gyro.x.natural_frequency_hz = 38.0 is not allowed: allowed range is [50, 5000]",
+        ),
+        (lambda d: d.update(seed=-3), "seed = -3 is not allowed"),
+    ],
+)
 def test_bad_scenarios_are_refused_naming_field_and_value(mutate, message):
     d = _base()
     mutate(d)
@@ -77,10 +105,19 @@ def _imu(n=40, seed=0) -> ImuData:
     t = np.arange(n + 1) * 0.01
     C = np.repeat(np.eye(3)[None], n + 1, axis=0)
     zero3 = np.zeros((n + 1, 3))
-    return ImuData(t=t, dtheta=rng.normal(size=(n, 3)), dv=rng.normal(size=(n, 3)), pos=zero3, v_n=zero3, C_nb=C,
-                   dtheta_true=np.zeros((n, 3)), dv_true=np.zeros((n, 3)), dyn_error=rng.normal(size=(n, 3)),
-                   K_true=rng.normal(size=(3, 3)),
-                   metadata={"sensor_truth": {"gyro_scale_factor_error": [1e-3, -2e-3, 0.0], "K_full": [[1.0] * 3] * 3}})
+    return ImuData(
+        t=t,
+        dtheta_b=rng.normal(size=(n, 3)),
+        dv_b=rng.normal(size=(n, 3)),
+        pos=zero3,
+        v_n=zero3,
+        C_nb=C,
+        dtheta_true_b=np.zeros((n, 3)),
+        dv_true_b=np.zeros((n, 3)),
+        dyn_error=rng.normal(size=(n, 3)),
+        K_true=rng.normal(size=(3, 3)),
+        metadata={"sensor_truth": {"gyro_scale_factor_error": [1e-3, -2e-3, 0.0], "K_full": [[1.0] * 3] * 3}},
+    )
 
 
 def test_amplification_scales_the_dynamic_error_and_leaves_the_rest():
@@ -88,11 +125,14 @@ def test_amplification_scales_the_dynamic_error_and_leaves_the_rest():
     amp = amplify(imu, 100.0)
     eps = np.array([1e-3, -2e-3, 0.0])
     # the amplified gyro output minus its dynamic error (through the scale factor) is unchanged
-    np.testing.assert_allclose(amp.dtheta - (1 + eps) * amp.dyn_error, imu.dtheta - (1 + eps) * imu.dyn_error,
-                               rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        amp.dtheta_b - (1 + eps) * amp.dyn_error, imu.dtheta_b - (1 + eps) * imu.dyn_error, rtol=0, atol=1e-12
+    )
     np.testing.assert_array_equal(amp.K_true, imu.K_true * 100.0)
-    np.testing.assert_array_equal(amp.dv, imu.dv)
-    assert amp.metadata["amplification"] == 100.0 and np.all(np.asarray(amp.metadata["sensor_truth"]["K_full"]) == 100.0)
+    np.testing.assert_array_equal(amp.dv_b, imu.dv_b)
+    assert amp.metadata["amplification"] == 100.0 and np.all(
+        np.asarray(amp.metadata["sensor_truth"]["K_full"]) == 100.0
+    )
 
 
 def test_free_inertial_navigation_of_a_constant_gyro_bias_tilts_linearly():
@@ -106,14 +146,24 @@ def test_free_inertial_navigation_of_a_constant_gyro_bias_tilts_linearly():
     C = np.repeat(np.eye(3)[None], n + 1, axis=0)
     zero = np.zeros((n + 1, 3))
     dv_true = np.tile([0.0, 0.0, -9.81 * dt], (n, 1))  # specific force of a body at rest, NED = body
-    imu = ImuData(t=t, dtheta=np.tile([b * dt, 0.0, 0.0], (n, 1)), dv=dv_true, pos=zero, v_n=zero, C_nb=C,
-                  dtheta_true=np.zeros((n, 3)), dv_true=dv_true, dyn_error=np.zeros((n, 3)), K_true=np.zeros((3, 0)))
-    e = navigate(imu, imu.dtheta, imu.dv, earth, "two-sample")
+    imu = ImuData(
+        t=t,
+        dtheta_b=np.tile([b * dt, 0.0, 0.0], (n, 1)),
+        dv_b=dv_true,
+        pos=zero,
+        v_n=zero,
+        C_nb=C,
+        dtheta_true_b=np.zeros((n, 3)),
+        dv_true_b=dv_true,
+        dyn_error=np.zeros((n, 3)),
+        K_true=np.zeros((3, 0)),
+    )
+    e = navigate(imu, imu.dtheta_b, imu.dv_b, earth, "two-sample")
     T = e.t[-1]
     assert np.linalg.norm(e.phi_n[-1]) == pytest.approx(b * T, rel=1e-9)
     assert np.linalg.norm(e.dv_n[-1]) == pytest.approx(0.5 * 9.81 * b * T**2, rel=1e-4)
     assert np.linalg.norm(e.dpos_n[-1]) == pytest.approx(9.81 * b * T**3 / 6, rel=1e-3)
-    m = free_inertial_metrics({"raw": e, "true_K": navigate(imu, 0 * imu.dtheta, imu.dv, earth, "two-sample")})
+    m = free_inertial_metrics({"raw": e, "true_K": navigate(imu, 0 * imu.dtheta_b, imu.dv_b, earth, "two-sample")})
     assert m["reduction_ratio_final"]["true_K"]["attitude_rad"] > 1e6
 
 
@@ -145,7 +195,7 @@ factor = 100.0
         sc = S.load_scenario(name)
         imu, err = simulate(sc)
         assert imu.n_intervals == 400 + MARGIN_INTERVALS and len(err) == 2400
-        np.testing.assert_array_equal(err[: imu.n_intervals], (imu.dtheta - imu.dtheta_true) / imu.dt)
+        np.testing.assert_array_equal(err[: imu.n_intervals], (imu.dtheta_b - imu.dtheta_true_b) / imu.dt)
 
 
 def test_unit_draw_changes_only_the_per_unit_constants_and_round_trips():
@@ -159,7 +209,8 @@ def test_unit_draw_changes_only_the_per_unit_constants_and_round_trips():
     assert drawn.nav_rate_hz == nominal.nav_rate_hz == 400.0
     assert drawn.accels[2].scale_factor_error_ppm != nominal.accels[2].scale_factor_error_ppm
     for a, b in zip(nominal.gyros + nominal.accels, drawn.gyros + drawn.accels):
-        assert {k: v for k, v in vars(a).items() if k not in UNIT_CONSTANTS} == \
-               {k: v for k, v in vars(b).items() if k not in UNIT_CONSTANTS}
+        assert {k: v for k, v in vars(a).items() if k not in UNIT_CONSTANTS} == {
+            k: v for k, v in vars(b).items() if k not in UNIT_CONSTANTS
+        }
     assert S.scenario_from_dict(unit.to_dict()).sensor_config() == drawn
     assert unit.with_seed(5).sensor_config() == drawn

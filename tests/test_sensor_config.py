@@ -1,4 +1,5 @@
 """Sensor configuration: presets, overrides, table-driven validation with clear messages."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -33,7 +34,9 @@ def test_presets_load_and_round_trip():
 
 
 def test_overrides_dotted_and_nested(tmp_path):
-    cfg = load_sensor_config("navigation-grade", overrides={"gyro.arw_deg_per_sqrt_h": 0.01, "gyro": {"y": {"q_factor": 99.0}}})
+    cfg = load_sensor_config(
+        "navigation-grade", overrides={"gyro.arw_deg_per_sqrt_h": 0.01, "gyro": {"y": {"q_factor": 99.0}}}
+    )
     assert all(g.arw_deg_per_sqrt_h == 0.01 for g in cfg.gyros)
     assert [g.q_factor for g in cfg.gyros] == [150.0, 99.0, 150.0]
     p = tmp_path / "mine.toml"
@@ -57,9 +60,12 @@ def test_unit_draw_samples_the_population_of_the_preset():
     n = 4000
     rng = np.random.default_rng(6)
     draws = [unit_draw(nav, rng) for _ in range(n)]
-    for key, nominal in (("accel.z.scale_factor_error_ppm", [50.0]), ("gyro.x.scale_factor_error_ppm", [2.0]),
-                         ("gyro.x.axis_misalignment_arcsec", [3.0, -5.0, 4.0]),
-                         ("accel.x.axis_misalignment_arcsec", [0.0, 4.0, -3.0])):
+    for key, nominal in (
+        ("accel.z.scale_factor_error_ppm", [50.0]),
+        ("gyro.x.scale_factor_error_ppm", [2.0]),
+        ("gyro.x.axis_misalignment_arcsec", [3.0, -5.0, 4.0]),
+        ("accel.x.axis_misalignment_arcsec", [0.0, 4.0, -3.0]),
+    ):
         x = np.array([np.atleast_1d(d[key]) for d in draws])
         sigma = np.abs(nominal)
         assert np.all(np.abs(x.mean(axis=0)) <= 5.0 * sigma / np.sqrt(n)), (key, x.mean(axis=0))
@@ -80,7 +86,10 @@ BAD = [
     ({"gyro.q_factor": "high"}, ["gyro.x.q_factor", "'high'", "expected a number"]),
     ({"gyro.q_factor": True}, ["gyro.x.q_factor", "True", "expected a number"]),
     ({"gyro.x.axis_misalignment_arcsec": [1.0, 2.0]}, ["gyro.x.axis_misalignment_arcsec", "list of 3"]),
-    ({"gyro.x.dither_axis_misalignment_arcsec": [1.0, 5000.0]}, ["gyro.x.dither_axis_misalignment_arcsec[1]", "5000.0", "[-2000, 2000]"]),
+    (
+        {"gyro.x.dither_axis_misalignment_arcsec": [1.0, 5000.0]},
+        ["gyro.x.dither_axis_misalignment_arcsec[1]", "5000.0", "[-2000, 2000]"],
+    ),
     ({"gyro.dynamic_error_model": "eq45"}, ["gyro.x.dynamic_error_model", "'eq45'", "rigid"]),
     ({"gyro.y.dynamic_error_model": "flexible_printed"}, ["gyro.y.dynamic_error_model", "share one"]),
     ({"gyro.qfactor": 100.0}, ["gyro.qfactor", "unknown key", "q_factor"]),
@@ -90,12 +99,24 @@ BAD = [
     ({"triad.mode": "fast"}, ["triad.mode", "'fast'", "model", "physics"]),
     ({"triad.stripping": "magic"}, ["triad.stripping", "'magic'", "whole_period"]),
     ({"triad.gyro_readout": "sync"}, ["triad.gyro_readout", "'sync'", "carried", "randomised"]),
-    ({"triad.mode": "physics", "triad.gyro_readout": "randomised"}, ["triad.gyro_readout", "'randomised'", "model mode only"]),
+    (
+        {"triad.mode": "physics", "triad.gyro_readout": "randomised"},
+        ["triad.gyro_readout", "'randomised'", "model mode only"],
+    ),
     ({"triad.nav_rate_hz": 300.0}, ["triad.counter_rate_hz", "integer multiple", "300"]),
-    ({"triad.counter_rate_hz": 3000.0}, ["triad.counter_rate_hz", "3000.0", ">= 4500", "harmonics", "520 Hz dither", "Nyquist"]),
-    ({"triad.counter_rate_hz": 6000.0, "gyro.z.natural_frequency_hz": 900.0}, ["triad.counter_rate_hz", "6000.0", ">= 7200", "900 Hz dither"]),
+    (
+        {"triad.counter_rate_hz": 3000.0},
+        ["triad.counter_rate_hz", "3000.0", ">= 4500", "harmonics", "520 Hz dither", "Nyquist"],
+    ),
+    (
+        {"triad.counter_rate_hz": 6000.0, "gyro.z.natural_frequency_hz": 900.0},
+        ["triad.counter_rate_hz", "6000.0", ">= 7200", "900 Hz dither"],
+    ),
     ({"gyro.y.natural_frequency_hz": 385.0}, ["gyro.y.natural_frequency_hz", "385.0", "differ by >= 10"]),
-    ({"gyro.z.natural_frequency_hz": 500.0}, ["gyro.z.natural_frequency_hz", "500.0", "intermodulation", "2 f_y - f_x"]),
+    (
+        {"gyro.z.natural_frequency_hz": 500.0},
+        ["gyro.z.natural_frequency_hz", "500.0", "intermodulation", "2 f_y - f_x"],
+    ),
     ({"triad.speed": 1.0}, ["triad.speed", "unknown key"]),
     ({"colour": "red"}, ["colour", "unknown top-level key"]),
 ]
@@ -114,7 +135,9 @@ def test_counter_rate_rule_scales_with_dither_frequency():
     # 4600 Hz is enough for a 520 Hz dither (needs 4500), not for 600 Hz (needs 8 x 600).
     load_sensor_config("navigation-grade", overrides={"triad.counter_rate_hz": 4600.0})
     with pytest.raises(ValueError, match=">= 4800 Hz.*600 Hz dither"):
-        load_sensor_config("navigation-grade", overrides={"triad.counter_rate_hz": 4600.0, "gyro.z.natural_frequency_hz": 600.0})
+        load_sensor_config(
+            "navigation-grade", overrides={"triad.counter_rate_hz": 4600.0, "gyro.z.natural_frequency_hz": 600.0}
+        )
 
 
 def test_unknown_preset():

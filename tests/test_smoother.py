@@ -1,5 +1,6 @@
 """Batch smoother: preintegration Jacobians, residuals at the truth, measurement models,
 marginals, and the statistics of K over seeds (slow; INS_SIM_FULL=1 runs the full size)."""
+
 from __future__ import annotations
 
 import functools
@@ -9,6 +10,7 @@ from types import MappingProxyType
 import gtsam
 import numpy as np
 import pytest
+from lab_data import lab_record
 
 from compensation import aiding
 from compensation._smoother_factors import imu_factors, predict_batch
@@ -16,15 +18,14 @@ from compensation._smoother_marginals import chain_marginals
 from compensation._smoother_preint import preintegrate
 from compensation.ekf import GYRO_ERRORS, compensate
 from compensation.regressors import truth_regressors
-from lab_data import lab_record
 from compensation.smoother import BatchSmoother, SmootherConfig
 from ins_sim.core import earth as E
 from ins_sim.core.imu_data import ImuData
+from ins_sim.core.nav_state import NavState
 from ins_sim.core.rotations import dcm_to_rotvec, euler_to_dcm, rotvec_to_dcm
 from ins_sim.core.units import ARCSEC, UG
 from ins_sim.sensors.config import load_sensor_config
 from ins_sim.sensors.triad import SensorTriad
-from ins_sim.core.nav_state import NavState
 from trajectories import Trajectory
 
 FULL = os.environ.get("INS_SIM_FULL") == "1"
@@ -60,8 +61,9 @@ def _run_pre(dtheta, dv, dt, R, kf, bg, ba, m, K, higher):
     q_idx = np.concatenate([kf[1:], [kf[0] + 77, kf[1] + 33]]).astype(np.int64)
     q_int = np.concatenate([np.arange(M), [0, 1]]).astype(np.int64)
     o = np.lexsort((q_idx, q_int))
-    return preintegrate(dtheta, dv, dt, R, kf, bg, ba, _matrix(m), FULL_PAIRS, K, q_idx[o], q_int[o], 1e-12, 1e-8,
-                        True, higher), o
+    return preintegrate(
+        dtheta, dv, dt, R, kf, bg, ba, _matrix(m), FULL_PAIRS, K, q_idx[o], q_int[o], 1e-12, 1e-8, True, higher
+    ), o
 
 
 def _nav_grade(rate_hz, amplified=False, sf_ppm=None):
@@ -70,7 +72,7 @@ def _nav_grade(rate_hz, amplified=False, sf_ppm=None):
         for ax, v in zip("xyz", sf_ppm):
             ov[f"gyro.{ax}.scale_factor_error_ppm"] = float(v)
     for ax, f in zip("xyz", (50.0, 62.0, 90.0)):
-        if amplified:  # K ~ 1/omega_n^2: x58, x50, x33 (the config's floor is 50 Hz)
+        if amplified:  # K ~ 1/omega_nat^2: x58, x50, x33 (the config's floor is 50 Hz)
             ov[f"gyro.{ax}.natural_frequency_hz"] = f
         # neither estimator models axis misalignments or accelerometer scale factors
         ov[f"gyro.{ax}.axis_misalignment_arcsec"] = [0.0, 0.0, 0.0]
@@ -82,9 +84,13 @@ def _nav_grade(rate_hz, amplified=False, sf_ppm=None):
 def _smoother_config(cfg, **kw):
     g, a = cfg.gyros[0], cfg.accels[0]
     return SmootherConfig(
-        arw_rad_per_sqrt_s=g.arw_rad_per_sqrt_s, vrw_m_per_s_per_sqrt_s=a.vrw_m_per_s_per_sqrt_h / 60.0,
-        gyro_quantum_rad=g.scale_factor_rad_per_pulse, accel_quantum_m_per_s=a.quantum_m_per_s,
-        accel_bias_rw_m_per_s2_per_sqrt_s=a.bias_instability_ug * UG * np.sqrt(2.0 / a.bias_correlation_time_s), **kw)
+        arw_rad_per_sqrt_s=g.arw_rad_per_sqrt_s,
+        vrw_m_per_s_per_sqrt_s=a.vrw_m_per_s_per_sqrt_h / 60.0,
+        gyro_quantum_rad=g.scale_factor_rad_per_pulse,
+        accel_quantum_m_per_s=a.quantum_m_per_s,
+        accel_bias_rw_m_per_s2_per_sqrt_s=a.bias_instability_ug * UG * np.sqrt(2.0 / a.bias_correlation_time_s),
+        **kw,
+    )
 
 
 def _record(name, cfg, seed, t_end, sources):
@@ -96,8 +102,9 @@ def _record(name, cfg, seed, t_end, sources):
     def cat(f):
         return np.concatenate([getattr(chunks[0], f)] + [getattr(c, f)[1:] for c in chunks[1:]])
 
-    R_truth = truth_regressors("rigid", tri.gyro_axes_b, cat("omega_dot_ib_b"), cat("omega_ddot_ib_b"),
-                               cat("omega_dddot_ib_b"), imu.dt)
+    R_truth = truth_regressors(
+        "rigid", tri.gyro_axes_b, cat("omega_dot_ib_b"), cat("omega_ddot_ib_b"), cat("omega_dddot_ib_b"), imu.dt
+    )
 
     def truth(t):
         tr = traj.evaluate(np.asarray(t), 0)
@@ -123,11 +130,12 @@ def test_preintegration_jacobians_match_finite_differences(higher):
     ba = np.array([[1e-3, -2e-3, 5e-4], [-1e-3, 2e-3, 1e-3]])
     m_ij = M_TEST[FULL_PAIRS[:, 0], FULL_PAIRS[:, 1]]
     K = np.array([[-1e-5, 2e-7, 1e-7], [-2e-5, 1e-7, -3e-7], [-1.5e-5, 5e-8, 2e-7]])
-    (dR, dV, dP, _, _, J, _), _ = _run_pre(dtheta, dv, dt, R, kf, bg, ba, m_ij, K, higher)
+    (dR, _dV, _dP, _, _, J, _), _ = _run_pre(dtheta, dv, dt, R, kf, bg, ba, m_ij, K, higher)
     assert J.shape[2] == 6 + 9 + 9
     steps = {"bg": 1e-5, "ba": 1e-3, "M": 1e-5, "K": 1e-8}
     worst = 0.0
     for col in range(6 + 9 + 9):
+
         def perturbed(h):
             bg2, ba2, m2, K2 = bg.copy(), ba.copy(), m_ij.copy(), K.copy()
             if col < 3:
@@ -139,6 +147,7 @@ def test_preintegration_jacobians_match_finite_differences(higher):
             else:
                 K2.ravel()[col - 15] += h * steps["K"]
             return _run_pre(dtheta, dv, dt, R, kf, bg2, ba2, m2, K2, higher)[0]
+
         step = steps["bg" if col < 3 else "ba" if col < 6 else "M" if col < 15 else "K"]
         p, m = perturbed(1.0), perturbed(-1.0)
         for q in range(len(dR)):
@@ -156,15 +165,30 @@ def test_preintegration_jacobians_match_finite_differences(higher):
 
 def _truth_residuals(traj, t0, duration, rate, keyframe_s, arw, vrw):
     """Whitened IMU residuals with the exact increments and the true keyframe states."""
-    n = int(round(duration * rate))
+    n = round(duration * rate)
     ch = traj.motion(t0, n, 1.0 / rate)
-    step = int(round(keyframe_s * rate))
+    step = round(keyframe_s * rate)
     kf = np.arange(0, n + 1, step).astype(np.int64)
     M = len(kf) - 1
     dt = 1.0 / rate
-    pre = preintegrate(ch.dtheta_b, ch.dv_b, dt, np.zeros((n, 3, 0)), kf, np.zeros((M, 3)), np.zeros((M, 3)),
-                       np.zeros((3, 3)), NO_PAIRS, np.zeros((3, 0)), kf[1:].copy(), np.arange(M, dtype=np.int64),
-                       arw**2 * dt, vrw**2 * dt, True, True)
+    pre = preintegrate(
+        ch.dtheta_b,
+        ch.dv_b,
+        dt,
+        np.zeros((n, 3, 0)),
+        kf,
+        np.zeros((M, 3)),
+        np.zeros((M, 3)),
+        np.zeros((3, 3)),
+        NO_PAIRS,
+        np.zeros((3, 0)),
+        kf[1:].copy(),
+        np.arange(M, dtype=np.int64),
+        arw**2 * dt,
+        vrw**2 * dt,
+        True,
+        True,
+    )
     _, _, _, r, _, _ = imu_factors(E.WGS84, ch.pos[kf], ch.v_n[kf], ch.C_nb[kf], np.diff(kf) * dt, pre, np.ones(6))
     return r
 
@@ -188,9 +212,12 @@ def test_imu_residuals_at_truth_are_far_below_the_noise(keyframe_s):
     assert np.max(np.abs(r)) < 0.15, np.abs(r).max(axis=0)
 
 
-@pytest.mark.xfail(strict=True, reason="known limit: the three-previous-sample coning/sculling terms leave ~8e-5 "
-                   "m/s^2 of rectified sculling (1.4 sigma of the navigation-grade VRW over 1 s; 1.7e-3 with one "
-                   "previous sample) of a 1 g / 1 deg 20 Hz motion at 200 Hz; at 400 Hz 5e-6")
+@pytest.mark.xfail(
+    strict=True,
+    reason="known limit: the three-previous-sample coning/sculling terms leave ~8e-5 "
+    "m/s^2 of rectified sculling (1.4 sigma of the navigation-grade VRW over 1 s; 1.7e-3 with one "
+    "previous sample) of a 1 g / 1 deg 20 Hz motion at 200 Hz; at 400 Hz 5e-6",
+)
 def test_imu_residuals_at_truth_sculling_200hz():
     r = _truth_residuals(Trajectory.from_catalogue("sculling-lever-arm"), 5.0, 20.0, 200.0, 1.0, ARW_NAV, VRW_NAV)
     assert np.max(np.abs(r)) < 0.1, np.abs(r).max(axis=0)
@@ -200,7 +227,9 @@ def test_imu_residuals_at_truth_sculling_200hz():
 def test_batched_measurement_models_equal_aiding_predict():
     rng = np.random.default_rng(3)
     n = 5
-    pos = np.column_stack([np.radians(45 + rng.normal(0, 1, n)), np.radians(7 + rng.normal(0, 1, n)), rng.normal(100, 10, n)])
+    pos = np.column_stack(
+        [np.radians(45 + rng.normal(0, 1, n)), np.radians(7 + rng.normal(0, 1, n)), rng.normal(100, 10, n)]
+    )
     v = rng.normal(0, 10, (n, 3))
     C = euler_to_dcm(rng.normal(0, 0.5, (n, 3)))
     w = rng.normal(0, 0.5, (n, 3))
@@ -252,7 +281,10 @@ def test_body_rates_match_body_rate_module_and_finite_differences():
     for k in range(4):
         dth, _ = compensate(dtheta[win[k]], np.zeros((len(win[k]), 3)), dt, bg[k], np.zeros(3), M_TEST, K, R[win[k]])
         np.testing.assert_allclose(w[k], body_rate.rate(dth, taps[k], dt), rtol=1e-13, atol=1e-15)
-    for col, h in [(c, 1e-6) for c in range(3)] + [(c, 1e-6) for c in range(6, 15)] + [(c, 1e-8) for c in range(15, 24)]:
+    for col, h in (
+        [(c, 1e-6) for c in range(3)] + [(c, 1e-6) for c in range(6, 15)] + [(c, 1e-8) for c in range(15, 24)]
+    ):
+
         def f(sign):
             bg2, m2, K2 = bg.copy(), m.copy(), K.copy()
             if col < 3:
@@ -262,6 +294,7 @@ def test_body_rates_match_body_rate_module_and_finite_differences():
             else:
                 K2.ravel()[col - 15] += sign * h
             return body_rates(dtheta[win], R[win], taps, dt, bg2, _matrix(m2), FULL_PAIRS, K2)[0]
+
         fd = (f(1.0) - f(-1.0)) / (2 * h)
         np.testing.assert_allclose(G[:, :, col], fd, rtol=1e-6, atol=1e-9 * np.abs(G[:, :, col]).max())
 
@@ -290,7 +323,11 @@ def test_measurement_sensor_jacobian_matches_finite_differences(kind):
     # positions on the flat Earth for the position rows (latitude in float64 resolves 1e-9 m,
     # too coarse for central differences of a 1e-9 m response)
     earth = E.FlatEarth() if kind == "gnss_position" else E.WGS84
-    pos = np.array([[10.0, -5.0, -100.0]]) if kind == "gnss_position" else np.array([[np.radians(45.0), np.radians(7.0), 100.0]])
+    pos = (
+        np.array([[10.0, -5.0, -100.0]])
+        if kind == "gnss_position"
+        else np.array([[np.radians(45.0), np.radians(7.0), 100.0]])
+    )
     v = np.array([[3.0, -1.0, 0.2]])
     C = euler_to_dcm(np.array([[0.1, -0.2, 0.7]]))
     lever = np.array([[0.3, -0.5, 1.8]])
@@ -298,15 +335,31 @@ def test_measurement_sensor_jacobian_matches_finite_differences(kind):
 
     def partial(bg, m, K):
         bgs, bas = np.tile(bg, (2, 1)), np.zeros((2, 3))
-        pre = preintegrate(dtheta, dv, dt, R, kf, bgs, bas, _matrix(m), FULL_PAIRS, K, q_idx, q_int, 1e-12, 1e-8,
-                           False, True)
+        pre = preintegrate(
+            dtheta, dv, dt, R, kf, bgs, bas, _matrix(m), FULL_PAIRS, K, q_idx, q_int, 1e-12, 1e-8, False, True
+        )
         return tuple(a[1:2] for a in pre[:6])
 
     def rows(bg, m, K):
         pm = partial(bg, m, K)
         w, G = body_rates(dtheta[win], R[win], taps, dt, bg[None], _matrix(m), FULL_PAIRS, K)
-        return measurement_factors(kind, earth, z, Rm, lever, np.array([t_m - k_m * dt]), pos, v, C, pm,
-                                   np.array([(k_m - 150) * dt]), w, G, np.zeros(1), dv[k_m:k_m + 1] / dt)
+        return measurement_factors(
+            kind,
+            earth,
+            z,
+            Rm,
+            lever,
+            np.array([t_m - k_m * dt]),
+            pos,
+            v,
+            C,
+            pm,
+            np.array([(k_m - 150) * dt]),
+            w,
+            G,
+            np.zeros(1),
+            dv[k_m : k_m + 1] / dt,
+        )
 
     bg, m = np.array([1e-6, -2e-6, 3e-6]), M_TEST[FULL_PAIRS[:, 0], FULL_PAIRS[:, 1]]
     K = np.array([[-1e-5, 2e-7, 1e-7], [-2e-5, 1e-7, -3e-7], [-1.5e-5, 5e-8, 2e-7]])
@@ -323,6 +376,7 @@ def test_measurement_sensor_jacobian_matches_finite_differences(kind):
     fd = np.empty_like(an)
     for col in range(an.shape[1]):
         h = 1e-6 if col < 12 else 1e-8
+
         def r(sign):
             bg2, m2, K2 = bg.copy(), m.copy(), K.copy()
             if col < 3:
@@ -332,6 +386,7 @@ def test_measurement_sensor_jacobian_matches_finite_differences(kind):
             else:
                 K2.ravel()[col - 12] += sign * h
             return rows(bg2, m2, K2)[2][0]
+
         fd[:, col] = (r(1.0) - r(-1.0)) / (2 * h)
     assert an.shape[1] == 3 + 9 + 9
     for blk in (slice(0, 3), slice(3, 6), slice(6, 12), slice(12, 21)):
@@ -374,7 +429,9 @@ def test_gyro_error_options_are_nested_models(short_gnss_record):
         mask = np.zeros((3, 3), dtype=bool)
         for i, j in pairs:
             mask[i, j] = True
-        assert np.all(res.sensor_hat["gyro_matrix"][~mask] == 0.0) and np.all(res.sensor_sigma["gyro_matrix"][~mask] == 0.0)
+        assert np.all(res.sensor_hat["gyro_matrix"][~mask] == 0.0) and np.all(
+            res.sensor_sigma["gyro_matrix"][~mask] == 0.0
+        )
         assert np.all(res.sensor_sigma["gyro_matrix"][mask] > 0.0)
         np.testing.assert_array_equal(res.sensor_hat["gyro_scale_factor"], np.diag(res.sensor_hat["gyro_matrix"]))
         cost.append(res.chi2)
@@ -411,17 +468,18 @@ def test_chain_marginals_equal_dense_inverse(short_gnss_run):
     cov = Ri @ Ri.T
     keys = [gtsam.symbol("x", i) for i in range(len(sm.keyframe_indices))]
     s_key = gtsam.symbol("s", 0)
-    dims = {k: 15 for k in keys}
+    dims = dict.fromkeys(keys, 15)
     dims[s_key] = sm.n_s
     P_x, P_s = chain_marginals(sm.last_bayes_net, keys, s_key, dims)
+
     # column order of jacobian(): gtsam orders the variables by key (s before x)
     def close(P, ref):
         d = np.sqrt(np.diag(ref))
         assert np.max(np.abs(P - ref) / np.outer(d, d)) < 1e-6
 
-    close(P_s, cov[:sm.n_s, :sm.n_s])
+    close(P_s, cov[: sm.n_s, : sm.n_s])
     for i in (0, len(keys) // 2, len(keys) - 1):
-        close(P_x[i], cov[sm.n_s + 15 * i: sm.n_s + 15 * (i + 1), sm.n_s + 15 * i: sm.n_s + 15 * (i + 1)])
+        close(P_x[i], cov[sm.n_s + 15 * i : sm.n_s + 15 * (i + 1), sm.n_s + 15 * i : sm.n_s + 15 * (i + 1)])
 
 
 def test_result_structure_and_convergence(short_gnss_run):
@@ -478,12 +536,19 @@ def _gnss_runs(keyframe_s=1.0, dynamic_error="rigid"):
         cfg = _nav_grade(200.0, amplified=True, sf_ppm=draw.normal(0.0, SF_PRIOR * 1e6, 3))
         imu, meas, R_truth = _record("sculling-lever-arm", cfg, seed, GNSS_T, srcs)
         a = cfg.accels[0]
-        sc = _smoother_config(cfg, sigma_K0_s2=K1_PRIOR, sigma_K0_cross_s2=K_CROSS_PRIOR,
-                              keyframe_interval_s=keyframe_s, dynamic_error=dynamic_error,
-                              sigma_gyro_matrix0=SF_PRIOR, sigma_attitude0_rad=ATT0, sigma_velocity0_m_per_s=VEL0,
-                              sigma_position0_m=POS0,
-                              sigma_gyro_bias0_rad_per_s=cfg.gyros[0].bias_repeatability_deg_per_h * np.pi / 180 / 3600,
-                              sigma_accel_bias0_m_per_s2=np.hypot(a.bias_repeatability_ug, a.bias_instability_ug) * UG)
+        sc = _smoother_config(
+            cfg,
+            sigma_K0_s2=K1_PRIOR,
+            sigma_K0_cross_s2=K_CROSS_PRIOR,
+            keyframe_interval_s=keyframe_s,
+            dynamic_error=dynamic_error,
+            sigma_gyro_matrix0=SF_PRIOR,
+            sigma_attitude0_rad=ATT0,
+            sigma_velocity0_m_per_s=VEL0,
+            sigma_position0_m=POS0,
+            sigma_gyro_bias0_rad_per_s=cfg.gyros[0].bias_repeatability_deg_per_h * np.pi / 180 / 3600,
+            sigma_accel_bias0_m_per_s2=np.hypot(a.bias_repeatability_ug, a.bias_instability_ug) * UG,
+        )
         C0 = rotvec_to_dcm(-draw.normal(0.0, ATT0, 3)) @ imu.C_nb[0]
         pos0 = E.ned_to_lla(draw.normal(0.0, POS0, 3), imu.pos[0])
         init = NavState(imu.t[0], pos0, imu.v_n[0] + draw.normal(0.0, VEL0, 3), C0)
@@ -583,14 +648,21 @@ def test_lab_calibration_K1_from_measured_regressors():
     from compensation.ekf import EkfConfig
     from compensation.smoother import BatchSmoother, SmootherConfig
     from ins_sim.core import earth as E
-    from ins_sim.core.units import ARCSEC, DEG_PER_SQRT_H
     from ins_sim.core.nav_state import NavState
+    from ins_sim.core.units import ARCSEC, DEG_PER_SQRT_H
 
     imu, ms, _, cfg = lab_record(0, 20.0)
     g = cfg.gyros[0]
-    sm = BatchSmoother(SmootherConfig.from_ekf(EkfConfig(
-        arw_rad_per_sqrt_s=g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H, gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC,
-        sigma_gyro_bias0_rad_per_s=3 * 0.005 * np.pi / 180 / 3600)), E.WGS84)
+    sm = BatchSmoother(
+        SmootherConfig.from_ekf(
+            EkfConfig(
+                arw_rad_per_sqrt_s=g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H,
+                gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC,
+                sigma_gyro_bias0_rad_per_s=3 * 0.005 * np.pi / 180 / 3600,
+            )
+        ),
+        E.WGS84,
+    )
     res = sm.run(imu, ms, NavState(0.0, imu.pos[0], imu.v_n[0], imu.C_nb[0]))
     k_true, k_hat, k_sig = res.K_true[0, 0], res.K_hat[0, 0], res.K_sigma[0, 0]
     assert abs(k_hat - k_true) < 0.02 * abs(k_true), (k_hat, k_true)
@@ -601,7 +673,7 @@ def test_lab_calibration_K1_from_measured_regressors():
 SCENARIO_SEEDS = list(range(10)) if FULL else [0, 1]
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _scenario_cases(name, unit_population=False, gyro_readout=None):
     """The calibration windows of ``name`` as the runner's stages make them
     (``ins_sim.app.runner``: ``simulate``, ``simulate_aiding``, the window with its
@@ -621,7 +693,9 @@ def _scenario_cases(name, unit_population=False, gyro_readout=None):
         sc = load_scenario(name, quick=not FULL).with_seed(100 + seed)
         sc = replace(sc, nav_rate_hz=base.nav_rate_hz)
         if gyro_readout is not None:
-            sc = replace(sc, sensor_overrides=MappingProxyType({**sc.sensor_overrides, "triad.gyro_readout": gyro_readout}))
+            sc = replace(
+                sc, sensor_overrides=MappingProxyType({**sc.sensor_overrides, "triad.gyro_readout": gyro_readout})
+            )
         traj = runner.trajectory_of(sc)
         unit = sc.with_unit_draw(np.random.default_rng([seed, 11])) if unit_population else sc
         imu, _ = runner.simulate(unit, False, traj)
@@ -636,7 +710,7 @@ def _scenario_cases(name, unit_population=False, gyro_readout=None):
 _SHARED_EKF_KEYS = ("gyro_errors", "sigma_gyro_matrix0")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _scenario_runs(name, estimator="smoother", unit_population=False, gyro_readout=None):
     """``estimator`` as the runner runs it (:data:`ins_sim.app.runner.ESTIMATORS`: tuning,
     measured regressors with the fixed-point pass) on :func:`_scenario_cases`; the smoother
@@ -676,18 +750,26 @@ def _post_fit_nis_below_dim(runs):
         assert 3.0 - 0.5 < q.mean() < 3.0 + 3.0 * np.sqrt(6.0 / len(q)), (kind, q.mean(), len(q))
 
 
-_SCULLING_ONE_UNIT = pytest.mark.xfail(FULL, strict=True, reason="one unit, not a population: full size (10 seeds, "
-                                       "60 s) all pairs within 2 sigma, but K1x is off by +1.2 to +2.5e-7 s^2 (0.7-1.4%, "
-                                       "z 0.8-1.75) on every seed, the EKF by as much, so its spread is 0.29 of sigma: the "
-                                       "unit's fixed 50 ppm accelerometer z scale factor is 49 ug of z bias under gravity, "
-                                       "which a K1x error's rectified vertical force mimics; with the unit drawn per seed "
-                                       "(the unit-population case) the truth is a draw from the prior")
+_SCULLING_ONE_UNIT = pytest.mark.xfail(
+    FULL,
+    strict=True,
+    reason="one unit, not a population: full size (10 seeds, "
+    "60 s) all pairs within 2 sigma, but K1x is off by +1.2 to +2.5e-7 s^2 (0.7-1.4%, "
+    "z 0.8-1.75) on every seed, the EKF by as much, so its spread is 0.29 of sigma: the "
+    "unit's fixed 50 ppm accelerometer z scale factor is 49 ug of z bias under gravity, "
+    "which a K1x error's rectified vertical force mimics; with the unit drawn per seed "
+    "(the unit-population case) the truth is a draw from the prior",
+)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name, unit_population", [
-    pytest.param("sculling-lever-arm-amplified", False, marks=_SCULLING_ONE_UNIT),
-    pytest.param("sculling-lever-arm-amplified", True, id="sculling-lever-arm-amplified-unit-population")])
+@pytest.mark.parametrize(
+    "name, unit_population",
+    [
+        pytest.param("sculling-lever-arm-amplified", False, marks=_SCULLING_ONE_UNIT),
+        pytest.param("sculling-lever-arm-amplified", True, id="sculling-lever-arm-amplified-unit-population"),
+    ],
+)
 def test_scenario_K_within_2_sigma_over_seeds(name, unit_population):
     """Issue-5 acceptance on the shipped scenarios, estimated regressors: K within 2 sigma for
     >= 90% of the coefficient-seed pairs; with >= 10 seeds (INS_SIM_FULL=1) the spread of the
@@ -718,8 +800,12 @@ def _rms_at_common_epochs(ekf, sm, dt):
     def rms(x):
         return float(np.sqrt(np.mean(np.sum(x**2, axis=1))))
 
-    return (rms(ekf.nav_errors.phi_n[i]), rms(sm.nav_errors.phi_n[common]),
-            rms(ekf.nav_errors.dpos_n[i]), rms(sm.nav_errors.dpos_n[common]))
+    return (
+        rms(ekf.nav_errors.phi_n[i]),
+        rms(sm.nav_errors.phi_n[common]),
+        rms(ekf.nav_errors.dpos_n[i]),
+        rms(sm.nav_errors.dpos_n[common]),
+    )
 
 
 @pytest.mark.slow
@@ -749,8 +835,8 @@ def test_start_edge_rotation_and_end_cut():
     keyframes after the first then has no offset (mean within 3 of its sigma); the keyframes
     end ``FIR_HALF_LENGTH`` intervals before the record, and a measurement after that is
     rejected."""
-    from ins_sim.app import runner
     from compensation.regressors import FIR_HALF_LENGTH as L
+    from ins_sim.app import runner
 
     name = "sculling-lever-arm-amplified"
     for (sc, cal, meas, init, earth), res in zip(_scenario_cases(name), _scenario_runs(name)):
@@ -764,7 +850,6 @@ def test_start_edge_rotation_and_end_cut():
     late = aiding.Measurement("gnss_velocity", float(cal.t[-1]), cal.v_n[-1], np.eye(3) * 1e-4)
     res = runner.run_smoother(sc, cal, list(meas) + [late], init, earth)
     assert len(res.rejected) == 1 and res.rejected[0][:2] == (late.t, "gnss_velocity")
-
 
 
 @pytest.mark.slow

@@ -1,12 +1,15 @@
 """Tests of the strapdown integrator against closed forms (coning, uniform motion, static Earth)."""
+
 from __future__ import annotations
+
+import itertools
 
 import numpy as np
 import pytest
 
 from ins_sim.core.earth import WGS84, FlatEarth, lla_to_ned
-from ins_sim.core.rotations import attitude_error_n, euler_to_dcm, rotvec_to_dcm
 from ins_sim.core.nav_state import NavState
+from ins_sim.core.rotations import attitude_error_n, euler_to_dcm, rotvec_to_dcm
 from ins_sim.strapdown.mechanization import CONING_SAMPLES, Strapdown, increment_coefficients, integrate
 
 LLA0 = np.array([np.radians(45.0), np.radians(10.0), 100.0])
@@ -14,6 +17,7 @@ C0 = euler_to_dcm(np.array([0.1, -0.2, 0.7]))
 
 
 # --- coefficient tables -------------------------------------------------------------------
+
 
 def test_coning_coefficients_are_the_published_sets():
     """Coning terms sum_{i<j} (B_ij - B_ji)/2 d_i x d_j: 2/3 and (9/20, 27/40) (PHYSICS.md §4)."""
@@ -66,6 +70,7 @@ def test_velocity_and_position_integrals_exact_for_polynomial_rates(coning):
 
 
 # --- classical coning -----------------------------------------------------------------------
+
 
 def _coning_truth(alpha: float, omega: float, dt: float, n: int):
     """Attitude ``C_nb = exp([phi x])``, ``phi = alpha (0, cos Wt, sin Wt)``, and exact increments.
@@ -125,11 +130,12 @@ def test_coning_residual_drift_matches_analytic_formula(coning, alpha, freq_hz, 
     omega = 2 * np.pi * freq_hz
     k = CONING_SAMPLES[coning]
     dt = lam / (k * omega)
-    n = int(round(200 * 2 * np.pi / (omega * dt)))  # 200 cone cycles
+    n = round(200 * 2 * np.pi / (omega * dt))  # 200 cone cycles
     n -= n % k
     _, C, dtheta = _coning_truth(alpha, omega, dt, n)
-    sol = integrate(NavState(0.0, np.zeros(3), np.zeros(3), C[0]), dtheta, np.zeros_like(dtheta), dt,
-                    FlatEarth(0.0), coning)
+    sol = integrate(
+        NavState(0.0, np.zeros(3), np.zeros(3), C[0]), dtheta, np.zeros_like(dtheta), dt, FlatEarth(0.0), coning
+    )
     err = attitude_error_n(sol.C_nb, C[::k])  # n-frame error; the cone axis is n-frame x
     drift = np.polyfit(sol.t, err[:, 0], 1)[0]
     expected = omega * np.sin(alpha) ** 2 * _RESIDUAL[coning](lam)
@@ -140,6 +146,7 @@ def test_coning_residual_drift_matches_analytic_formula(coning, alpha, freq_hz, 
 
 
 # --- backends, chunking ---------------------------------------------------------------------
+
 
 def _random_motion(n: int, dt: float, seed: int):
     """Random-ish increments around a static attitude: rates ~0.3 rad/s, forces ~ g."""
@@ -177,7 +184,7 @@ def test_chunked_run_equals_one_shot(coning, backend):
     sd = Strapdown(s0, dt, WGS84, coning, backend)
     rng = np.random.default_rng(5)
     cuts = np.unique(np.concatenate([[0, 1, 2], rng.integers(0, len(dtheta), 12), [len(dtheta)]]))
-    parts = [sd.run(dtheta[i:j], dv[i:j]) for i, j in zip(cuts[:-1], cuts[1:])]
+    parts = [sd.run(dtheta[i:j], dv[i:j]) for i, j in itertools.pairwise(cuts)]
     assert sd.n_pending == len(dtheta) % CONING_SAMPLES[coning]
     for name in ("t", "pos", "v_n", "C_nb"):
         np.testing.assert_array_equal(np.concatenate([getattr(p, name) for p in parts]), getattr(whole, name))
@@ -209,6 +216,7 @@ def test_copy_continues_identically_and_independently():
 
 # --- closed-form motions --------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("coning", list(CONING_SAMPLES))
 def test_flat_earth_uniform_acceleration_is_exact(coning):
     """Constant attitude and specific force: p = p0 + v0 t + a t^2/2, a = C_nb f_b + g."""
@@ -230,8 +238,9 @@ def test_static_on_wgs84_stays_put_for_600_s(coning):
     dt, n = 0.005, 120000
     w_b = C0.T @ WGS84.omega_ie_n(LLA0)
     f_b = -C0.T @ WGS84.gravity_n(LLA0)
-    sol = integrate(NavState(0.0, LLA0, np.zeros(3), C0), np.tile(w_b * dt, (n, 1)), np.tile(f_b * dt, (n, 1)),
-                    dt, WGS84, coning)
+    sol = integrate(
+        NavState(0.0, LLA0, np.zeros(3), C0), np.tile(w_b * dt, (n, 1)), np.tile(f_b * dt, (n, 1)), dt, WGS84, coning
+    )
     assert sol.t[-1] == pytest.approx(600.0, abs=1e-9)
     assert np.max(np.abs(lla_to_ned(sol.pos, LLA0))) < 1e-6
     assert np.max(np.abs(sol.v_n)) < 1e-9
@@ -239,6 +248,7 @@ def test_static_on_wgs84_stays_put_for_600_s(coning):
 
 
 # --- validation -----------------------------------------------------------------------------
+
 
 def _state():
     return NavState(0.0, LLA0, np.zeros(3), np.eye(3))

@@ -1,5 +1,6 @@
 """Dither stripping (ins_sim.sensors.stripping): dither removal, alignment (no delay), pass-band
 flatness against the flexure's dynamic error, latency, streaming."""
+
 import numpy as np
 import pytest
 
@@ -18,10 +19,17 @@ def _static(p, n, seed=0):
 
 def _slice_counts(c, i, j):
     """Counts of intervals i..j-1 (grid points i..j) as a chunk."""
-    return RlgCounts(pulses=c.pulses[i:j], pickoff_rad=c.pickoff_rad[i:j + 1],
-                     flexure_dynamic_rad=c.flexure_dynamic_rad[i:j + 1], bending_o_rad=c.bending_o_rad[i:j + 1],
-                     bending_s_rad=c.bending_s_rad[i:j + 1], sagnac_rad=c.sagnac_rad[i:j],
-                     tilt_rad=c.tilt_rad[i:j], lock_in_rad=c.lock_in_rad[i:j], start_index=c.start_index + i)
+    return RlgCounts(
+        pulses=c.pulses[i:j],
+        pickoff_rad=c.pickoff_rad[i : j + 1],
+        flexure_dynamic_rad=c.flexure_dynamic_rad[i : j + 1],
+        bending_o_rad=c.bending_o_rad[i : j + 1],
+        bending_s_rad=c.bending_s_rad[i : j + 1],
+        sagnac_rad=c.sagnac_rad[i:j],
+        tilt_rad=c.tilt_rad[i:j],
+        lock_in_rad=c.lock_in_rad[i:j],
+        start_index=c.start_index + i,
+    )
 
 
 @pytest.mark.parametrize("fd", [380.0, 440.0, 520.0])
@@ -68,7 +76,7 @@ def test_measured_delay_matches_documented(method, fd):
     out = s.process(c)
     te = out.epoch_index * h
     truth = amp / w * (np.cos(w * (te - 0.005)) - np.cos(w * te))
-    sel = te >= 0.1   # whole cycles from 0.1 s to 3 s
+    sel = te >= 0.1  # whole cycles from 0.1 s to 3 s
     basis = np.column_stack([np.cos(w * te[sel]), np.sin(w * te[sel])])
     zo = np.linalg.lstsq(basis, out.dtheta_rad[sel], rcond=None)[0]
     zt = np.linalg.lstsq(basis, truth[sel], rcond=None)[0]
@@ -87,7 +95,7 @@ def test_documented_delays_latencies_and_attenuation():
     assert make_stripper("pickoff_subtraction", p).latency_s == 0.0
     fir = make_stripper("fir", p)
     assert fir.latency_s == pytest.approx(0.5 * (len(fir.taps) - 1) * p.dt_s)
-    assert fir.dither_attenuation < 1e-5          # < 1e-3 pulse left on a 100-pulse dither
+    assert fir.dither_attenuation < 1e-5  # < 1e-3 pulse left on a 100-pulse dither
     # linear phase: symmetric taps, unit DC gain; independent evaluation of |H(f_d)|
     assert np.allclose(fir.taps, fir.taps[::-1]) and fir.taps.sum() == pytest.approx(1.0)
     k = np.arange(len(fir.taps))
@@ -100,7 +108,7 @@ def test_documented_delays_latencies_and_attenuation():
 @pytest.mark.parametrize("fd", [380.0, 440.0, 520.0])
 def test_fir_pass_band_is_flat_against_the_flexure_dynamic_error(fd):
     """A pass-band gain loss 1 - |H(f)| acts like a dynamic-error coefficient (1 - |H|)/(2 pi f)^2
-    on top of the flexure's K1 = 1/omega_n^2 (PHYSICS.md §2.1-2.2). Independent evaluation of
+    on top of the flexure's K1 = 1/omega_nat^2 (PHYSICS.md §2.1-2.2). Independent evaluation of
     H(f) = sum h_k exp(-2 pi i f k h): below 1e-3 K1 up to 20 Hz and 1e-2 K1 at 50 Hz (the
     51-tap equiripple design of before: 4.2 K1, a 1.15% gain loss at 20 Hz); the even moments
     of the taps about their centre vanish to order 6 (maximally flat at DC); >= 100 dB over
@@ -154,7 +162,7 @@ def test_vibration_output_is_the_aligned_truth_plus_the_flexure(method, fd):
     e = np.concatenate([[0], e])
     truth = amp * np.sin(w * e * h) + c.flexure_dynamic_rad[e]
     sf = p.scale_factor_rad_per_pulse
-    err = np.cumsum(out.dtheta_rad) - (truth[1:] - truth[0])   # from the first output on
+    err = np.cumsum(out.dtheta_rad) - (truth[1:] - truth[0])  # from the first output on
     weights = np.abs(s.taps).sum() if method == "fir" else 1.25 if method == "whole_period" else 1.0
     assert len(err) > 100
     assert np.abs(err).max() / sf < weights, (np.abs(err).max() / sf, weights)
@@ -171,8 +179,9 @@ def test_chunked_equals_one_shot(method):
         parts.append(s.process(_slice_counts(c, i, i + size)))
         i += size
     assert np.array_equal(one.epoch_index, np.concatenate([q.epoch_index for q in parts]))
-    np.testing.assert_allclose(np.concatenate([q.dtheta_rad for q in parts]), one.dtheta_rad,
-                               rtol=0, atol=1e-9 * p.scale_factor_rad_per_pulse)
+    np.testing.assert_allclose(
+        np.concatenate([q.dtheta_rad for q in parts]), one.dtheta_rad, rtol=0, atol=1e-9 * p.scale_factor_rad_per_pulse
+    )
 
 
 def test_bad_configuration_errors():

@@ -7,6 +7,7 @@
 - The two-point Hermite weights against monomial integrals and the classical error constant.
 - Hermite increments against Gauss-Legendre quadrature of the same rates on a slow path.
 """
+
 from math import factorial
 
 import numpy as np
@@ -37,7 +38,7 @@ def test_compiled_truth_matches_numpy_reference(name):
     t2 = t[t >= 0.6 * traj.duration_s]
     part = traj.evaluate(t2, 3)
     for k in range(4):
-        assert np.abs(part.omega[k] - ref.omega[k][-len(t2):]).max() <= 1e-12 * max(np.abs(ref.omega[k]).max(), 1e-12)
+        assert np.abs(part.omega[k] - ref.omega[k][-len(t2) :]).max() <= 1e-12 * max(np.abs(ref.omega[k]).max(), 1e-12)
 
 
 @pytest.mark.parametrize("name", ["benign-manoeuvres", "sculling-lever-arm", "missile", "coning"])
@@ -103,8 +104,11 @@ def _overlay_spec(earth):
     """Every compiled body term at once: a rate-table spin (ramped angle), tonal and random
     angular vibration, coning, sculling and linear vibration (sensor offsets), a lever arm and
     a mount rotation, over a manoeuvring path; ``earth`` is ``wgs84`` or ``flat``."""
-    init = ('lat_deg = 30.0\nlon_deg = 10.0\nheight_m = 500.0' if earth == "wgs84" else
-            'north_m = 10.0\neast_m = -5.0\nheight_m = 500.0')
+    init = (
+        "lat_deg = 30.0\nlon_deg = 10.0\nheight_m = 500.0"
+        if earth == "wgs84"
+        else "north_m = 10.0\neast_m = -5.0\nheight_m = 500.0"
+    )
     return f'''
 name = "all-overlays-{earth}"
 earth = "{earth}"
@@ -207,8 +211,11 @@ def test_compiled_body_terms_match_reference_at_every_order(earth):
 def test_compiled_gauss_increments_match_reference(spec):
     """Gauss-Legendre increments from the compiled evaluator (tone phases shared with the grid)
     against the numpy-jet nodes, early and late in the motion."""
-    traj = (Trajectory.from_toml(_overlay_spec(spec.split("-")[1])) if spec.startswith("all-")
-            else Trajectory.from_catalogue(spec))
+    traj = (
+        Trajectory.from_toml(_overlay_spec(spec.split("-")[1]))
+        if spec.startswith("all-")
+        else Trajectory.from_catalogue(spec)
+    )
     tested = 0
     for t0 in (0.9, 0.7 * traj.duration_s, 0.97 * traj.duration_s):
         t = t0 + np.arange(41) * 0.005

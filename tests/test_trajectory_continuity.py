@@ -1,5 +1,8 @@
 """Continuity guarantees: omega, omega_dot and omega_ddot are continuous across every segment
 boundary and ramp knot; omega_dddot is bounded. Chunked evaluation equals one-shot."""
+
+import itertools
+
 import numpy as np
 import pytest
 
@@ -44,7 +47,7 @@ def test_chunked_iteration_matches_one_shot():
     traj = Trajectory.from_catalogue("sculling-lever-arm")
     chunks = list(traj.iter_motion(rate_hz=200.0, chunk_s=0.37, t_end=2.0))
     whole = traj.motion(0.0, 400, 1.0 / 200.0)
-    for a, b in zip(chunks[:-1], chunks[1:]):
+    for a, b in itertools.pairwise(chunks):
         assert a.t[-1] == b.t[0]
     t = np.concatenate([chunks[0].t] + [c.t[1:] for c in chunks[1:]])
     dth = np.concatenate([c.dtheta_b for c in chunks])

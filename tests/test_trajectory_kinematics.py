@@ -9,6 +9,7 @@
 - Classical coning against its closed-form body rate.
 - Jets against closed-form derivatives.
 """
+
 from math import factorial
 
 import numpy as np
@@ -40,7 +41,7 @@ def trajs():
 def test_jet_matches_closed_form_derivatives():
     t = np.linspace(0.1, 2.0, 7)
     u = Jet.from_derivatives([t**2, 2 * t, 2 * np.ones_like(t), 0 * t, 0 * t])  # u = t^2
-    s, c = J.sin_cos(u)
+    s, _c = J.sin_cos(u)
     # d/dt sin(t^2) = 2t cos(t^2); d2 = 2 cos - 4t^2 sin; d3 = -12 t sin - 8 t^3 cos
     assert np.allclose(s.derivative(1), 2 * t * np.cos(t**2), rtol=1e-13)
     assert np.allclose(s.derivative(2), 2 * np.cos(t**2) - 4 * t**2 * np.sin(t**2), rtol=1e-12)
@@ -76,7 +77,9 @@ def test_rate_derivatives_converge_to_finite_differences(trajs, name):
         assert errs[1] < 1e-2, (name, k, errs)
 
 
-@pytest.mark.parametrize("name", ["benign-manoeuvres", "sculling-lever-arm", "field-isolator", "missile", "accel-ramps"])
+@pytest.mark.parametrize(
+    "name", ["benign-manoeuvres", "sculling-lever-arm", "field-isolator", "missile", "accel-ramps"]
+)
 def test_increments_match_adaptive_quadrature(trajs, name):
     traj = trajs[name]
     dt = 0.005
@@ -149,15 +152,19 @@ def test_classical_coning_matches_closed_form():
     t = np.linspace(1.5, 8.5, 50)
     w = traj.evaluate(t, 1).omega
     a, W = np.radians(2.0), 2 * np.pi * 3.0
-    closed = np.stack([np.full_like(t, -2 * W * np.sin(a / 2) ** 2), -W * np.sin(a) * np.sin(W * t),
-                       W * np.sin(a) * np.cos(W * t)], axis=-1)
+    closed = np.stack(
+        [np.full_like(t, -2 * W * np.sin(a / 2) ** 2), -W * np.sin(a) * np.sin(W * t), W * np.sin(a) * np.cos(W * t)],
+        axis=-1,
+    )
     assert np.abs(w[0] - closed).max() < 1e-13
-    dclosed = np.stack([0 * t, -W**2 * np.sin(a) * np.cos(W * t), -W**2 * np.sin(a) * np.sin(W * t)], axis=-1)
+    dclosed = np.stack([0 * t, -(W**2) * np.sin(a) * np.cos(W * t), -(W**2) * np.sin(a) * np.sin(W * t)], axis=-1)
     assert np.abs(w[1] - dclosed).max() < 1e-11
 
 
 def test_static_flat_and_wgs84_truth():
-    flat = Trajectory.from_toml('earth = "flat"\ngravity_m_per_s2 = 9.8\n[[segment]]\nkind = "hold"\nduration_s = 5.0\n')
+    flat = Trajectory.from_toml(
+        'earth = "flat"\ngravity_m_per_s2 = 9.8\n[[segment]]\nkind = "hold"\nduration_s = 5.0\n'
+    )
     tr = flat.evaluate(np.linspace(0, 5, 11))
     assert np.all(tr.omega[0] == 0.0) and np.allclose(tr.f_b, [0, 0, -9.8], atol=1e-15)
     wgs = Trajectory.from_catalogue("static")

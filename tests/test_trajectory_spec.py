@@ -1,4 +1,5 @@
 """Motion specs: every catalogue entry loads; bad specs give errors naming segment, field and rule."""
+
 import math
 import tomllib
 
@@ -9,8 +10,18 @@ from hypothesis import strategies as st
 from trajectories import SpecError, catalogue_path, listing, names, parse_spec
 from trajectories.spec import SEGMENT_FIELDS
 
-EXPECTED = {"static", "accel-ramps", "vibration-sweep", "coning", "inphase-vibration", "quadrature-vibration",
-            "sculling-lever-arm", "lab-calibration", "field-isolator", "missile"}
+EXPECTED = {
+    "static",
+    "accel-ramps",
+    "vibration-sweep",
+    "coning",
+    "inphase-vibration",
+    "quadrature-vibration",
+    "sculling-lever-arm",
+    "lab-calibration",
+    "field-isolator",
+    "missile",
+}
 
 GOOD = {
     "earth": "wgs84",
@@ -18,8 +29,12 @@ GOOD = {
     "segment": [
         {"kind": "hold", "duration_s": 5.0},
         {"kind": "turn", "duration_s": 10.0, "heading_change_deg": 45.0},
-        {"kind": "angular_vibration", "duration_s": 4.0, "axis": "y",
-         "tones": [{"frequency_hz": 10.0, "amplitude_deg": 0.1}]},
+        {
+            "kind": "angular_vibration",
+            "duration_s": 4.0,
+            "axis": "y",
+            "tones": [{"frequency_hz": 10.0, "amplitude_deg": 0.1}],
+        },
     ],
 }
 
@@ -50,8 +65,16 @@ _DELETE = object()
 
 BAD = [
     (("segment", 0, "kind"), "hover", r"segment 1: field 'kind' = 'hover' is invalid: allowed kinds"),
-    (("segment", 0, "duration_s"), -1.0, r"segment 1 \(hold\): field 'duration_s' = -1.0 is invalid: must be in \(0.0, 1000000.0\]"),
-    (("segment", 1, "duration_s"), math.nan, r"segment 2 \(turn\): field 'duration_s' = nan is invalid: must be finite"),
+    (
+        ("segment", 0, "duration_s"),
+        -1.0,
+        r"segment 1 \(hold\): field 'duration_s' = -1.0 is invalid: must be in \(0.0, 1000000.0\]",
+    ),
+    (
+        ("segment", 1, "duration_s"),
+        math.nan,
+        r"segment 2 \(turn\): field 'duration_s' = nan is invalid: must be finite",
+    ),
     (("segment", 1, "heading_change_deg"), _DELETE, r"segment 2 \(turn\): missing required field 'heading_change_deg'"),
     (("segment", 1, "heading_chnage_deg"), 3.0, r"segment 2 \(turn\): unknown field 'heading_chnage_deg'"),
     (("segment", 2, "axis"), "w", r"segment 3 \(angular_vibration\): field 'axis' = 'w' is invalid"),
@@ -78,8 +101,14 @@ def test_good_spec_parses():
     assert spec.duration_s == 19.0 and spec.segments[2].tones[0].amplitude == pytest.approx(math.radians(0.1))
 
 
-_NUMERIC = sorted({(k, f) for k, fields in SEGMENT_FIELDS.items() for f, spec in fields.items()
-                   if spec.kind == "float" and spec.required})
+_NUMERIC = sorted(
+    {
+        (k, f)
+        for k, fields in SEGMENT_FIELDS.items()
+        for f, spec in fields.items()
+        if spec.kind == "float" and spec.required
+    }
+)
 
 
 @settings(max_examples=150, deadline=None)
@@ -91,9 +120,15 @@ def test_any_required_number_rejects_garbage(kind_field, bad):
     seg = {"kind": kind}
     for f, spec in SEGMENT_FIELDS[kind].items():
         if spec.required:
-            seg[f] = {"float": 1.0, "axis": "x", "tones": [{"frequency_hz": 5.0, "accel_amplitude_rad_per_s2": 1.0}
-                                                            if kind != "linear_vibration" else
-                                                            {"frequency_hz": 5.0, "accel_amplitude_m_per_s2": 1.0}]}[spec.kind]
+            seg[f] = {
+                "float": 1.0,
+                "axis": "x",
+                "tones": [
+                    {"frequency_hz": 5.0, "accel_amplitude_rad_per_s2": 1.0}
+                    if kind != "linear_vibration"
+                    else {"frequency_hz": 5.0, "accel_amplitude_m_per_s2": 1.0}
+                ],
+            }[spec.kind]
     seg["duration_s"] = 10.0
     if kind in ("climb",):
         seg["flight_path_deg"] = 1.0

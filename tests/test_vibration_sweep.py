@@ -13,6 +13,7 @@ Runs the measurement of ``benchmarks/vibration_sweep.py`` at a few frequencies f
   equal to the closed-form one;
 - the triad's stripped output minus the ideal increment carries the same dynamic error.
 """
+
 from __future__ import annotations
 
 import importlib.util
@@ -74,7 +75,7 @@ def test_phasor_fits_recover_synthetic_tones():
 
 
 def test_departure_closed_form(gyro_x):
-    f_n, zeta, h = gyro_x
+    f_n, zeta, _h = gyro_x
     # |R - 1| = tol with x = r^2: x^2 + 4 zeta^2 x = tol^2 ((1 - x)^2 + 4 zeta^2 x), a quadratic
     tol = vs.AGREE_TOL
     a, b, c = 1.0 - tol**2, 4 * zeta**2 * (1.0 - tol**2) + 2 * tol**2, -(tol**2)

@@ -18,12 +18,15 @@ body is compiled with ``noalias`` arrays, which makes them 2-3x faster than a se
 function. Everything uses ``error_model="numpy"`` (IEEE division without zero-divisor
 checks, what numba applies inside ``prange`` bodies anyway).
 """
+
 from __future__ import annotations
 
 import numpy as np
 from numba import njit, prange
 
 _BLOCK = 256
+
+
 # --- compiled point-wise evaluator ------------------------------------------------------
 # The recurrences of :mod:`.jet` on one sample's coefficient vector ``c[0..p]``; ``*_k``
 # computes coefficient ``k`` from coefficients ``< k`` (so Taylor recursions can run
@@ -128,7 +131,6 @@ def _ramp_add(t, t0, duration, delta, n_int, table, out, p):
         scale /= duration
 
 
-
 @njit(cache=True, error_model="numpy")
 def _bisect(a, lo, hi, x, right):
     """First index in ``[lo, hi)`` with ``a[idx] > x`` (``right``) or ``>= x``, else ``hi``:
@@ -166,8 +168,31 @@ def _dense_position(t, piece_a, seg_off, t_old, h, F, y_old, scale, out):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _path_kernel(t, t_ref, base, ramps, table, p_att, q_v, q_pos, wgs84, mount, mount_id, g0, consts,
-                 piece_a, seg_off, t_old, h, F, y_old, scale, c_out, v_out, pos_out):
+def _path_kernel(
+    t,
+    t_ref,
+    base,
+    ramps,
+    table,
+    p_att,
+    q_v,
+    q_pos,
+    wgs84,
+    mount,
+    mount_id,
+    g0,
+    consts,
+    piece_a,
+    seg_off,
+    t_old,
+    h,
+    F,
+    y_old,
+    scale,
+    c_out,
+    v_out,
+    pos_out,
+):
     """Path attitude ``C_nb0 = Rz(chi) Ry(gamma) Rx(bank) C_mount`` (order ``p_att``), path
     velocity ``V [cos g cos chi, cos g sin chi, -sin g]`` (order ``q_v``) and path position
     (order ``q_pos``) as jets per sample; the point-wise twin of ``Trajectory._path_velocity``,
@@ -320,7 +345,9 @@ def _rates_kernel(c_nb, pos, v_n, m, n, wgs84, g_flat, consts, w_out, f_out):
                     en2[k] = _div_k(vs[k], d2, en2, k)
                     # gamma = gamma_e (1 + k sin^2) / sqrt(w) * (1 - H1 h + H2 sin^2 h + H3 h^2)
                     g[k] = _div_k(_GAMMA_E * _K * s2[k] + (_GAMMA_E if k == 0 else 0.0), sq, g, k)
-                    hp[k] = _H2 * _mul_k(s2, hgt, k) + _H3 * _mul_k(hgt, hgt, k) - _H1 * hgt[k] + (1.0 if k == 0 else 0.0)
+                    hp[k] = (
+                        _H2 * _mul_k(s2, hgt, k) + _H3 * _mul_k(hgt, hgt, k) - _H1 * hgt[k] + (1.0 if k == 0 else 0.0)
+                    )
                 for k in range(r + 1):
                     # w_in = ie + en with ie = RATE [cos lat, 0, -sin lat]; x = 2 ie + en
                     wi0[k] = en0[k] + _RATE * c[k]
@@ -525,9 +552,45 @@ def _envelope(t, start, end, ramp, table, up, dn, out, p):
 
 
 @njit(cache=True, error_model="numpy")
-def _body_block(lo, hi, t, n_per, tau, tau0, sc, tone_w, tone_coef, cb_tab, sb_tab, poly, use_poly, c0, ops_i, ops_f,
-                ops_m, ops_k, ops_k2, ramp_rows, off_i, off_f, off_axis, lever, has_lever, table, p_att, q_pos, q_v,
-                has_offsets, wgs84, consts, c_in, pos_in, c_out, pos_out, v_out):
+def _body_block(
+    lo,
+    hi,
+    t,
+    n_per,
+    tau,
+    tau0,
+    sc,
+    tone_w,
+    tone_coef,
+    cb_tab,
+    sb_tab,
+    poly,
+    use_poly,
+    c0,
+    ops_i,
+    ops_f,
+    ops_m,
+    ops_k,
+    ops_k2,
+    ramp_rows,
+    off_i,
+    off_f,
+    off_axis,
+    lever,
+    has_lever,
+    table,
+    p_att,
+    q_pos,
+    q_v,
+    has_offsets,
+    wgs84,
+    consts,
+    c_in,
+    pos_in,
+    c_out,
+    pos_out,
+    v_out,
+):
     """Samples ``lo..hi-1`` of :func:`_body_kernel` (serial; the wrapper runs blocks in parallel,
     module docstring)."""
     A_, E2_ = consts[0], consts[1]
@@ -569,20 +632,42 @@ def _body_block(lo, hi, t, n_per, tau, tau0, sc, tone_w, tone_coef, cb_tab, sb_t
                 for k in range(p + 1):
                     for a in range(3):
                         for bb in range(3):
-                            Cn[k, a, bb] = C[k, a, 0] * ops_m[r, 0, bb] + C[k, a, 1] * ops_m[r, 1, bb] + C[k, a, 2] * ops_m[r, 2, bb]
+                            Cn[k, a, bb] = (
+                                C[k, a, 0] * ops_m[r, 0, bb]
+                                + C[k, a, 1] * ops_m[r, 1, bb]
+                                + C[k, a, 2] * ops_m[r, 2, bb]
+                            )
             else:
                 if kind == 1:
                     for k in range(p + 1):
                         beta[k] = 0.0
                     for q in range(ops_i[r, 1], ops_i[r, 2]):
-                        _ramp_add(tg, ramp_rows[q, 0], ramp_rows[q, 1], ramp_rows[q, 2], int(ramp_rows[q, 3]), table, beta, p)
+                        _ramp_add(
+                            tg, ramp_rows[q, 0], ramp_rows[q, 1], ramp_rows[q, 2], int(ramp_rows[q, 3]), table, beta, p
+                        )
                 else:
                     _envelope(tg, ops_f[r, 0], ops_f[r, 1], ops_f[r, 2], table, up, dnr, env, p)
                 if kind == 2:
                     if use_poly:
                         _tone_poly(poly, ib, ops_i[r, 3], tau_g - c0, ts, p)
                     else:
-                        _tone_sum(sc, ib, ops_i[r, 1], ops_i[r, 2], tone_w, tone_coef, cb_tab, sb_tab, m, tau_g, tau0_g, rs, rc, ts, p)
+                        _tone_sum(
+                            sc,
+                            ib,
+                            ops_i[r, 1],
+                            ops_i[r, 2],
+                            tone_w,
+                            tone_coef,
+                            cb_tab,
+                            sb_tab,
+                            m,
+                            tau_g,
+                            tau0_g,
+                            rs,
+                            rc,
+                            ts,
+                            p,
+                        )
                     _mul(env, ts, beta, p)
                 if kind <= 2:
                     _sin_cos(beta, s, c, p)
@@ -630,7 +715,11 @@ def _body_block(lo, hi, t, n_per, tau, tau0, sc, tone_w, tone_coef, cb_tab, sb_t
                         for bb in range(3):
                             acc = 0.0
                             for j in range(k + 1):
-                                acc += C[j, a, 0] * R[k - j, 0, bb] + C[j, a, 1] * R[k - j, 1, bb] + C[j, a, 2] * R[k - j, 2, bb]
+                                acc += (
+                                    C[j, a, 0] * R[k - j, 0, bb]
+                                    + C[j, a, 1] * R[k - j, 1, bb]
+                                    + C[j, a, 2] * R[k - j, 2, bb]
+                                )
                             Cn[k, a, bb] = acc
             for k in range(p + 1):
                 for a in range(3):
@@ -651,7 +740,9 @@ def _body_block(lo, hi, t, n_per, tau, tau0, sc, tone_w, tone_coef, cb_tab, sb_t
             if use_poly:
                 _tone_poly(poly, ib, off_i[o, 2], tau_g - c0, ts, Q)
             else:
-                _tone_sum(sc, ib, off_i[o, 0], off_i[o, 1], tone_w, tone_coef, cb_tab, sb_tab, m, tau_g, tau0_g, rs, rc, ts, Q)
+                _tone_sum(
+                    sc, ib, off_i[o, 0], off_i[o, 1], tone_w, tone_coef, cb_tab, sb_tab, m, tau_g, tau0_g, rs, rc, ts, Q
+                )
             for k in range(Q + 1):
                 x = _mul_k(env, ts, k)
                 for a in range(3):
@@ -660,7 +751,11 @@ def _body_block(lo, hi, t, n_per, tau, tau0, sc, tone_w, tone_coef, cb_tab, sb_t
             for a in range(3):
                 acc = 0.0
                 for j in range(k + 1):
-                    acc += c_in[j, g, a, 0] * db[k - j, 0] + c_in[j, g, a, 1] * db[k - j, 1] + c_in[j, g, a, 2] * db[k - j, 2]
+                    acc += (
+                        c_in[j, g, a, 0] * db[k - j, 0]
+                        + c_in[j, g, a, 1] * db[k - j, 1]
+                        + c_in[j, g, a, 2] * db[k - j, 2]
+                    )
                 if has_lever:
                     acc += C[k, a, 0] * lever[0] + C[k, a, 1] * lever[1] + C[k, a, 2] * lever[2]
                 dn[k, a] = acc
@@ -702,9 +797,43 @@ def _body_block(lo, hi, t, n_per, tau, tau0, sc, tone_w, tone_coef, cb_tab, sb_t
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _body_kernel(t, n_per, tau, tau0, sc, tone_w, tone_coef, cb_tab, sb_tab, poly, use_poly, c0, ops_i, ops_f, ops_m, ops_k, ops_k2,
-                 ramp_rows, off_i, off_f, off_axis, lever, has_lever, table, p_att, q_pos, q_v, has_offsets, wgs84,
-                 consts, c_in, pos_in, c_out, pos_out, v_out):
+def _body_kernel(
+    t,
+    n_per,
+    tau,
+    tau0,
+    sc,
+    tone_w,
+    tone_coef,
+    cb_tab,
+    sb_tab,
+    poly,
+    use_poly,
+    c0,
+    ops_i,
+    ops_f,
+    ops_m,
+    ops_k,
+    ops_k2,
+    ramp_rows,
+    off_i,
+    off_f,
+    off_axis,
+    lever,
+    has_lever,
+    table,
+    p_att,
+    q_pos,
+    q_v,
+    has_offsets,
+    wgs84,
+    consts,
+    c_in,
+    pos_in,
+    c_out,
+    pos_out,
+    v_out,
+):
     """Body rotations and sensor offsets per sample: the point-wise twin of
     ``Trajectory._rotate`` and ``Trajectory._offset_point`` (module docstring of
     :mod:`.trajectory`, steps 1-2).
@@ -731,7 +860,42 @@ def _body_kernel(t, n_per, tau, tau0, sc, tone_w, tone_coef, cb_tab, sb_tab, pol
     n_s = len(t)
     nb = (n_s + _BLOCK - 1) // _BLOCK
     for b in prange(nb):
-        _body_block(b * _BLOCK, min(n_s, (b + 1) * _BLOCK), t, n_per, tau, tau0, sc, tone_w, tone_coef, cb_tab,
-                    sb_tab, poly, use_poly, c0, ops_i, ops_f, ops_m, ops_k, ops_k2, ramp_rows, off_i, off_f,
-                    off_axis, lever, has_lever, table, p_att, q_pos, q_v, has_offsets, wgs84, consts, c_in, pos_in,
-                    c_out, pos_out, v_out)
+        _body_block(
+            b * _BLOCK,
+            min(n_s, (b + 1) * _BLOCK),
+            t,
+            n_per,
+            tau,
+            tau0,
+            sc,
+            tone_w,
+            tone_coef,
+            cb_tab,
+            sb_tab,
+            poly,
+            use_poly,
+            c0,
+            ops_i,
+            ops_f,
+            ops_m,
+            ops_k,
+            ops_k2,
+            ramp_rows,
+            off_i,
+            off_f,
+            off_axis,
+            lever,
+            has_lever,
+            table,
+            p_att,
+            q_pos,
+            q_v,
+            has_offsets,
+            wgs84,
+            consts,
+            c_in,
+            pos_in,
+            c_out,
+            pos_out,
+            v_out,
+        )

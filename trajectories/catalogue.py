@@ -1,4 +1,5 @@
 """The benchmark catalogue: the motion of every scenario of SCENARIOS.md, shipped as TOML."""
+
 from __future__ import annotations
 
 from importlib import resources

@@ -3,6 +3,7 @@ exact time derivatives. Same formulas as :mod:`ins_sim.core.earth` (which works 
 
 Vectors are lists of three scalar jets ``[north, east, down]`` (or ``[lat, lon, h]``).
 """
+
 from __future__ import annotations
 
 from ins_sim.core import earth as E

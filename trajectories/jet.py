@@ -18,6 +18,7 @@ Recurrences used (``u``, ``v`` input jets, ``k >= 1``):
 The same recurrences are compiled point-wise (one sample's coefficient vector at a time) in
 :mod:`.trajectory`; this class is their vectorised numpy reference.
 """
+
 from __future__ import annotations
 
 from math import factorial
@@ -36,7 +37,7 @@ class Jet:
 
     # construction -------------------------------------------------------------------
     @staticmethod
-    def constant(value, order: int, shape: tuple[int, ...] | None = None) -> "Jet":
+    def constant(value, order: int, shape: tuple[int, ...] | None = None) -> Jet:
         """A jet with the given value and zero derivatives."""
         value = np.asarray(value, dtype=float)
         if shape is not None:
@@ -46,7 +47,7 @@ class Jet:
         return Jet(c)
 
     @staticmethod
-    def from_derivatives(derivs: list[np.ndarray]) -> "Jet":
+    def from_derivatives(derivs: list[np.ndarray]) -> Jet:
         """Jet from ``[f, f', f'', ...]`` (derivatives, not Taylor coefficients)."""
         return Jet(np.stack([np.asarray(d, dtype=float) / factorial(k) for k, d in enumerate(derivs)]))
 
@@ -63,15 +64,15 @@ class Jet:
         """The ``k``-th time derivative ``f^(k) = k! c_k``."""
         return self.c[k] * factorial(k)
 
-    def differentiate(self) -> "Jet":
+    def differentiate(self) -> Jet:
         """The jet of ``f'`` (one order less): ``c'_k = (k+1) c_{k+1}``."""
         k = np.arange(1, self.order + 1).reshape((-1,) + (1,) * (self.c.ndim - 1))
         return Jet(self.c[1:] * k)
 
-    def truncate(self, order: int) -> "Jet":
+    def truncate(self, order: int) -> Jet:
         return Jet(self.c[: order + 1])
 
-    def __getitem__(self, idx) -> "Jet":
+    def __getitem__(self, idx) -> Jet:
         """Index the value dimensions (not the coefficient axis)."""
         if not isinstance(idx, tuple):
             idx = (idx,)
@@ -122,7 +123,7 @@ class Jet:
     def __rtruediv__(self, other):
         return self.reciprocal() * other
 
-    def reciprocal(self) -> "Jet":
+    def reciprocal(self) -> Jet:
         """``1 / u`` by the quotient recurrence."""
         v = self.c
         q = np.empty_like(v)

@@ -15,6 +15,7 @@ All functions take a time array ``t`` (s) and the jet order ``P`` and return a
 :class:`~trajectories.jet.Jet` of shape ``(P+1, len(t))``. ``RAMP_TABLE`` holds the
 smoothstep polynomials and their derivatives for the compiled evaluator in :mod:`.trajectory`.
 """
+
 from __future__ import annotations
 
 from math import factorial
@@ -108,8 +109,14 @@ def envelope(t: np.ndarray, t_start: float, t_end: float, ramp: float, order: in
     return up - up * down
 
 
-def tones(t: np.ndarray, freq_hz: np.ndarray, amp: np.ndarray, phase_rad: np.ndarray, order: int,
-          split: tuple[np.ndarray, np.ndarray] | None = None) -> Jet:
+def tones(
+    t: np.ndarray,
+    freq_hz: np.ndarray,
+    amp: np.ndarray,
+    phase_rad: np.ndarray,
+    order: int,
+    split: tuple[np.ndarray, np.ndarray] | None = None,
+) -> Jet:
     """``sum_j amp_j sin(2 pi f_j t + phase_j)`` with exact derivatives.
 
     ``d^k/dt^k A sin(w t + p) = A w^k sin(w t + p + k pi / 2)``.

@@ -13,6 +13,7 @@ The motion is the composition of
 Continuity: every term is C3 in time (smoothstep ramps, smoothstep envelopes), so the body
 rate is C2, angular acceleration C1, angular jerk continuous and its derivative bounded.
 """
+
 from __future__ import annotations
 
 import math
@@ -97,7 +98,7 @@ class AxisRotation:
     tone_p: np.ndarray = field(default_factory=lambda: np.zeros(0))
     ramp_s: float = 0.0
     net_rate: float = 0.0
-    merged_from: "AxisRotation | None" = field(default=None, compare=False, repr=False)
+    merged_from: AxisRotation | None = field(default=None, compare=False, repr=False)
 
     def angle(self, t: np.ndarray, order: int, split: tuple[np.ndarray, np.ndarray] | None = None) -> Jet:
         """The angle jet; ``split = (t_base, tau)`` passes the tone phases as
@@ -208,15 +209,20 @@ class Program:
 
     def path_values(self, t: float) -> tuple[float, float, float]:
         """Speed, path heading and flight-path angle at one time."""
-        return (self.speed0 + sum(r.value(t) for r in self.speed_ramps),
-                self.heading0 + sum(r.value(t) for r in self.heading_ramps),
-                self.fpa0 + sum(r.value(t) for r in self.fpa_ramps))
+        return (
+            self.speed0 + sum(r.value(t) for r in self.speed_ramps),
+            self.heading0 + sum(r.value(t) for r in self.heading_ramps),
+            self.fpa0 + sum(r.value(t) for r in self.fpa_ramps),
+        )
 
     @cached_property
     def _ramp_rows(self) -> np.ndarray:
         """All path ramps as rows ``(q, t0, duration, delta, n_int)``."""
-        rows = [(q, r.t0, r.duration, r.delta, r.n_int)
-                for q, ramps in enumerate((self.speed_ramps, self.heading_ramps, self.fpa_ramps)) for r in ramps]
+        rows = [
+            (q, r.t0, r.duration, r.delta, r.n_int)
+            for q, ramps in enumerate((self.speed_ramps, self.heading_ramps, self.fpa_ramps))
+            for r in ramps
+        ]
         return np.array(rows, dtype=float).reshape(-1, 5)
 
     def path_table(self, t_lo: float, t_hi: float) -> tuple[np.ndarray, np.ndarray]:
@@ -246,7 +252,9 @@ class Program:
     def profile_knots(self) -> np.ndarray:
         """Every time where a term switches polynomial piece (ramp starts and ends, envelope
         corners): the points where the fourth derivative of a C3 profile may jump."""
-        knots = set(self.knots.tolist()) | set(self._ramp_rows[:, 1]) | set(self._ramp_rows[:, 1] + self._ramp_rows[:, 2])
+        knots = (
+            set(self.knots.tolist()) | set(self._ramp_rows[:, 1]) | set(self._ramp_rows[:, 1] + self._ramp_rows[:, 2])
+        )
         for term in self.rotations + self.offsets:
             for r in getattr(term, "ramps", ()):
                 knots |= {r.t0, r.t0 + r.duration}
@@ -289,8 +297,11 @@ def _vib_ramp(seg: Segment, f_low: float) -> float:
 
 
 def _tone_arrays(seg: Segment) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    return (np.array([t.frequency_hz for t in seg.tones]), np.array([t.amplitude for t in seg.tones]),
-            np.array([t.phase_rad for t in seg.tones]))
+    return (
+        np.array([t.frequency_hz for t in seg.tones]),
+        np.array([t.amplitude for t in seg.tones]),
+        np.array([t.phase_rad for t in seg.tones]),
+    )
 
 
 def _vibration_terms(seg: Segment) -> tuple[list[Rotation], list[LinearOffset]]:
@@ -298,7 +309,9 @@ def _vibration_terms(seg: Segment) -> tuple[list[Rotation], list[LinearOffset]]:
     if seg.kind == "angular_vibration":
         f, a, p = _tone_arrays(seg)
         ramp = _vib_ramp(seg, f.min())
-        return [AxisRotation(np.array(v["axis"]), Window(t0, t1, f.max()), tone_f=f, tone_a=a, tone_p=p, ramp_s=ramp)], []
+        return [
+            AxisRotation(np.array(v["axis"]), Window(t0, t1, f.max()), tone_f=f, tone_a=a, tone_p=p, ramp_s=ramp)
+        ], []
     if seg.kind == "linear_vibration":
         f, a, p = _tone_arrays(seg)
         ramp = _vib_ramp(seg, f.min())
@@ -306,16 +319,31 @@ def _vibration_terms(seg: Segment) -> tuple[list[Rotation], list[LinearOffset]]:
     if seg.kind == "coning":
         f = v["frequency_hz"]
         ramp = _vib_ramp(seg, f)
-        return [ConingRotation(_cone_frame(np.array(v["axis"])), math.radians(v["half_angle_deg"]), f,
-                               Window(t0, t1, f), ramp)], []
+        return [
+            ConingRotation(
+                _cone_frame(np.array(v["axis"])), math.radians(v["half_angle_deg"]), f, Window(t0, t1, f), ramp
+            )
+        ], []
     if seg.kind == "sculling":
         f = v["frequency_hz"]
         ramp = _vib_ramp(seg, f)
         win = Window(t0, t1, f)
-        rot = AxisRotation(np.array(v["angular_axis"]), win, tone_f=np.array([f]),
-                           tone_a=np.array([math.radians(v["angular_amplitude_deg"])]), tone_p=np.zeros(1), ramp_s=ramp)
-        off = LinearOffset(np.array(v["linear_axis"]), win, np.array([f]),
-                           np.array([v["linear_accel_amplitude_m_per_s2"]]), np.array([math.radians(v["phase_deg"])]), ramp)
+        rot = AxisRotation(
+            np.array(v["angular_axis"]),
+            win,
+            tone_f=np.array([f]),
+            tone_a=np.array([math.radians(v["angular_amplitude_deg"])]),
+            tone_p=np.zeros(1),
+            ramp_s=ramp,
+        )
+        off = LinearOffset(
+            np.array(v["linear_axis"]),
+            win,
+            np.array([f]),
+            np.array([v["linear_accel_amplitude_m_per_s2"]]),
+            np.array([math.radians(v["phase_deg"])]),
+            ramp,
+        )
         return [rot], [off]
     if seg.kind == "random_angular_vibration":
         rng = np.random.default_rng(v["seed"])
@@ -349,7 +377,7 @@ def _spin(seg: Segment, previous: Rotation | None) -> AxisRotation:
         net = acc * (dur - ramp)
         peak = abs(net)
     start, merged = t0, None
-    if (isinstance(previous, AxisRotation) and previous.ramps and np.allclose(previous.axis, axis)):
+    if isinstance(previous, AxisRotation) and previous.ramps and np.allclose(previous.axis, axis):
         ramps = previous.ramps + ramps
         net += previous.net_rate
         peak = max(peak + abs(previous.net_rate), previous.window.f_max_hz * 2 * math.pi)

@@ -10,13 +10,15 @@ the field, the value and what is allowed. Nothing is clipped or guessed.
 The segment kinds, their fields and defaults are listed in :data:`SEGMENT_FIELDS`; the
 README's trajectory section documents them with the continuity each guarantees.
 """
+
 from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 
 class SpecError(ValueError):
@@ -139,9 +141,7 @@ SEGMENT_FIELDS: dict[str, dict[str, Field]] = {
 }
 
 #: Kinds allowed in ``[[overlay]]`` (they change no path variable).
-VIBRATION_KINDS = frozenset(
-    {"angular_vibration", "coning", "sculling", "linear_vibration", "random_angular_vibration"}
-)
+VIBRATION_KINDS = frozenset({"angular_vibration", "coning", "sculling", "linear_vibration", "random_angular_vibration"})
 
 TONE_FIELDS: dict[str, Field] = {
     "frequency_hz": _req("float", _between(0.0, 5000.0, lo_open=True)),
@@ -283,8 +283,11 @@ def _check_table(where: str, table: Any, fields: dict[str, Field]) -> dict:
 def _tones(where: str, raw: Any, linear: bool) -> tuple[Tone, ...]:
     if not isinstance(raw, list) or not raw:
         raise _fail(where, "tones", raw, "must be a non-empty list of tables")
-    amp_keys = ("accel_amplitude_m_per_s2",) if linear else (
-        "amplitude_deg", "rate_amplitude_deg_per_s", "accel_amplitude_rad_per_s2")
+    amp_keys = (
+        ("accel_amplitude_m_per_s2",)
+        if linear
+        else ("amplitude_deg", "rate_amplitude_deg_per_s", "accel_amplitude_rad_per_s2")
+    )
     out = []
     for i, t in enumerate(raw):
         tw = f"{where} tone {i + 1}"
@@ -310,7 +313,9 @@ def _segment(where: str, index: int, raw: Any, start_s: float) -> Segment:
         raise SpecError(f"{where}: must be a table, got {raw!r}")
     kind = raw.get("kind")
     if kind not in SEGMENT_FIELDS:
-        raise SpecError(f"{where}: field 'kind' = {kind!r} is invalid: allowed kinds: {', '.join(sorted(SEGMENT_FIELDS))}")
+        raise SpecError(
+            f"{where}: field 'kind' = {kind!r} is invalid: allowed kinds: {', '.join(sorted(SEGMENT_FIELDS))}"
+        )
     where = f"{where} ({kind})"
     vals = _check_table(where, raw, SEGMENT_FIELDS[kind])
     tones: tuple[Tone, ...] = ()
@@ -333,7 +338,9 @@ def parse_spec(data: dict, source: str = "<spec>") -> MotionSpec:
         raise SpecError(f"{source}: a spec must be a table")
     unknown = sorted(set(data) - HEADER_FIELDS)
     if unknown:
-        raise SpecError(f"{source}: unknown top-level field '{unknown[0]}'; allowed: {', '.join(sorted(HEADER_FIELDS))}")
+        raise SpecError(
+            f"{source}: unknown top-level field '{unknown[0]}'; allowed: {', '.join(sorted(HEADER_FIELDS))}"
+        )
     earth = data.get("earth", "wgs84")
     if earth not in ("wgs84", "flat"):
         raise _fail(source, "earth", earth, "allowed values are 'wgs84' and 'flat'")
@@ -346,7 +353,9 @@ def parse_spec(data: dict, source: str = "<spec>") -> MotionSpec:
     if earth == "wgs84" and ({"north_m", "east_m"} & set(raw_init)):
         raise SpecError(f"{source} [initial]: north_m/east_m apply to earth = 'flat'; on wgs84 use lat_deg/lon_deg")
     if earth == "flat" and ({"lat_deg", "lon_deg"} & set(raw_init)):
-        raise SpecError(f"{source} [initial]: lat_deg/lon_deg apply to earth = 'wgs84'; on a flat Earth use north_m/east_m")
+        raise SpecError(
+            f"{source} [initial]: lat_deg/lon_deg apply to earth = 'wgs84'; on a flat Earth use north_m/east_m"
+        )
 
     raw_segments = data.get("segment", [])
     if not isinstance(raw_segments, list) or not raw_segments:
@@ -364,13 +373,20 @@ def parse_spec(data: dict, source: str = "<spec>") -> MotionSpec:
         where = f"{source} overlay {i + 1}"
         if not isinstance(raw, dict) or raw.get("kind") not in VIBRATION_KINDS:
             kind = raw.get("kind") if isinstance(raw, dict) else raw
-            raise SpecError(f"{where}: field 'kind' = {kind!r} is invalid: overlays must be one of {', '.join(sorted(VIBRATION_KINDS))}")
+            raise SpecError(
+                f"{where}: field 'kind' = {kind!r} is invalid: overlays must be one of {', '.join(sorted(VIBRATION_KINDS))}"
+            )
         start = _number(where, "start_s", raw.get("start_s", 0.0), "float")
         if start < 0.0:
             raise _fail(where, "start_s", start, "must be >= 0")
         seg = _segment(where, i, raw, float(start))
         if seg.end_s > t + 1e-9:
-            raise _fail(seg.where, "duration_s", seg.duration_s, f"overlay must end by the last segment's end, {t} s (start_s + duration_s <= {t})")
+            raise _fail(
+                seg.where,
+                "duration_s",
+                seg.duration_s,
+                f"overlay must end by the last segment's end, {t} s (start_s + duration_s <= {t})",
+            )
         overlays.append(seg)
     _check_speed(source, initial, segments)
     return MotionSpec(
@@ -394,11 +410,17 @@ def _check_speed(source: str, initial: dict, segments: list[Segment]) -> None:
         elif seg.kind == "decelerate":
             v -= seg.values["delta_speed_m_per_s"]
             if v < -1e-12:
-                raise _fail(seg.where, "delta_speed_m_per_s", seg.values["delta_speed_m_per_s"],
-                            f"must be <= the speed at the segment start, {v + seg.values['delta_speed_m_per_s']} m/s")
+                raise _fail(
+                    seg.where,
+                    "delta_speed_m_per_s",
+                    seg.values["delta_speed_m_per_s"],
+                    f"must be <= the speed at the segment start, {v + seg.values['delta_speed_m_per_s']} m/s",
+                )
         elif seg.kind in ("turn", "climb", "descend") and v <= 0.0:
-            raise SpecError(f"{seg.where}: needs a forward speed > 0 at its start (speed is {v} m/s); "
-                            "use a 'rate' segment to rotate a stationary body")
+            raise SpecError(
+                f"{seg.where}: needs a forward speed > 0 at its start (speed is {v} m/s); "
+                "use a 'rate' segment to rotate a stationary body"
+            )
 
 
 def load_spec(path_or_text: str | Path) -> MotionSpec:

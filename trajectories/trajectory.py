@@ -46,8 +46,10 @@ a jet of latitude and height), with ``_body_kernel`` between them (body rotation
 tonal and random vibration, coning; sensor offsets: linear vibration, sculling, lever arm).
 :meth:`Trajectory._truth_reference` is the numpy-jet reference they are tested against.
 """
+
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -86,7 +88,9 @@ def _gauss_error_bound(n: int, wh: float) -> float:
     """``(n!)^4 / ((2n+1) ((2n)!)^3) (w h)^(2n)``: the n-point Gauss-Legendre error on an
     interval ``h`` relative to ``h max|f|`` for content up to ``w`` rad/s (the remainder
     ``h^(2n+1) (n!)^4 / ((2n+1) ((2n)!)^3) f^(2n)``, Abramowitz & Stegun 25.4.30)."""
-    return math.exp(4.0 * math.lgamma(n + 1) - math.log(2 * n + 1) - 3.0 * math.lgamma(2 * n + 1) + 2 * n * math.log(wh))
+    return math.exp(
+        4.0 * math.lgamma(n + 1) - math.log(2 * n + 1) - 3.0 * math.lgamma(2 * n + 1) + 2 * n * math.log(wh)
+    )
 
 
 def gauss_size(w_h: float) -> tuple[int, int]:
@@ -107,7 +111,9 @@ def _gauss_rule(n: int, n_sub: int) -> tuple[np.ndarray, np.ndarray]:
     """Composite Gauss-Legendre rule on [0, 1]: node fractions ``u`` and weights."""
     x, w = np.polynomial.legendre.leggauss(n)
     sub = np.arange(n_sub)[:, None]
-    return ((sub + 0.5 * (x[None, :] + 1.0)) / n_sub).ravel(), np.broadcast_to(0.5 * w / n_sub, (n_sub, n)).ravel().copy()
+    return ((sub + 0.5 * (x[None, :] + 1.0)) / n_sub).ravel(), np.broadcast_to(
+        0.5 * w / n_sub, (n_sub, n)
+    ).ravel().copy()
 
 
 @dataclass(frozen=True)
@@ -124,7 +130,7 @@ class _Phases:
     sc: np.ndarray
     amp: np.ndarray
 
-    def rows(self, idx) -> "_Phases":
+    def rows(self, idx) -> _Phases:
         return _Phases(self.cols, self.w, self.coef, self.p, np.ascontiguousarray(self.sc[idx]), self.amp)
 
     def group(self, term) -> int:
@@ -217,8 +223,9 @@ _HERMITE_A, _HERMITE_B = _hermite_weights(4)
 HERMITE_MAX_WH = 0.05
 #: Earth constants for the compiled kernels, passed as an argument (numba's cache would
 #: otherwise keep stale copies of another module's globals).
-_EARTH_CONSTS = np.array([E.A, E.E2, E.RATE, E.GAMMA_E, E.SOMIGLIANA_K, 2.0 / E.A * (1.0 + E.F + E.M_RATIO),
-                          4.0 * E.F / E.A, 3.0 / E.A**2])
+_EARTH_CONSTS = np.array(
+    [E.A, E.E2, E.RATE, E.GAMMA_E, E.SOMIGLIANA_K, 2.0 / E.A * (1.0 + E.F + E.M_RATIO), 4.0 * E.F / E.A, 3.0 / E.A**2]
+)
 
 
 @dataclass(frozen=True)
@@ -249,7 +256,9 @@ def _euler_dcm(roll: Jet, pitch: Jet, yaw: Jet) -> Jet:
 
 def _vee(m: Jet) -> Jet:
     c = m.c
-    return Jet(0.5 * np.stack([c[..., 2, 1] - c[..., 1, 2], c[..., 0, 2] - c[..., 2, 0], c[..., 1, 0] - c[..., 0, 1]], axis=-1))
+    return Jet(
+        0.5 * np.stack([c[..., 2, 1] - c[..., 1, 2], c[..., 0, 2] - c[..., 2, 0], c[..., 1, 0] - c[..., 0, 1]], axis=-1)
+    )
 
 
 class Trajectory:
@@ -269,11 +278,11 @@ class Trajectory:
 
     # construction ---------------------------------------------------------------------
     @classmethod
-    def from_toml(cls, path_or_text: str | Path) -> "Trajectory":
+    def from_toml(cls, path_or_text: str | Path) -> Trajectory:
         return cls(load_spec(path_or_text))
 
     @classmethod
-    def from_catalogue(cls, name: str) -> "Trajectory":
+    def from_catalogue(cls, name: str) -> Trajectory:
         from .catalogue import catalogue_path
 
         return cls.from_toml(catalogue_path(name))
@@ -308,7 +317,7 @@ class Trajectory:
 
         pieces = []
         knots = self.program.knots
-        for a, b in zip(knots[:-1], knots[1:]):
+        for a, b in itertools.pairwise(knots):
             if b - a < 1e-12:
                 continue
             sol = solve_ivp(rhs, (a, b), pos * scale, method="DOP853", rtol=1e-13, atol=1e-9, dense_output=True)
@@ -327,11 +336,18 @@ class Trajectory:
                 h.append(ip.h)
                 F.append(ip.F)
                 y_old.append(ip.y_old)
-            if not np.array_equal(sol.ts[:-1], np.array(t_old[seg_off[-1]:])):
+            if not np.array_equal(sol.ts[:-1], np.array(t_old[seg_off[-1] :])):
                 raise AssertionError("dense output segments out of order")
             seg_off.append(len(t_old))
-        return (np.array([p[0] for p in self._pieces]), np.array(seg_off, dtype=np.int64), np.array(t_old),
-                np.array(h), np.ascontiguousarray(np.array(F)), np.array(y_old), np.array(self._pieces[0][3], dtype=float))
+        return (
+            np.array([p[0] for p in self._pieces]),
+            np.array(seg_off, dtype=np.int64),
+            np.array(t_old),
+            np.array(h),
+            np.ascontiguousarray(np.array(F)),
+            np.array(y_old),
+            np.array(self._pieces[0][3], dtype=float),
+        )
 
     def _path_position_value(self, t: np.ndarray) -> np.ndarray:
         out = np.empty(t.shape + (3,))
@@ -398,11 +414,23 @@ class Trajectory:
         if t.ndim == 1:
             return tr
         sh = t.shape
-        return Truth(t, tr.pos.reshape(sh + (3,)), tr.v_n.reshape(sh + (3,)), tr.C_nb.reshape(sh + (3, 3)),
-                     [w.reshape(sh + (3,)) for w in tr.omega], tr.f_b.reshape(sh + (3,)))
+        return Truth(
+            t,
+            tr.pos.reshape(sh + (3,)),
+            tr.v_n.reshape(sh + (3,)),
+            tr.C_nb.reshape(sh + (3, 3)),
+            [w.reshape(sh + (3,)) for w in tr.omega],
+            tr.f_b.reshape(sh + (3,)),
+        )
 
-    def _truth(self, t: np.ndarray, omega_order: int, f_order: int, split: tuple[np.ndarray, np.ndarray] | None = None,
-               phases: _Phases | None = None) -> tuple[Truth, np.ndarray, np.ndarray]:
+    def _truth(
+        self,
+        t: np.ndarray,
+        omega_order: int,
+        f_order: int,
+        split: tuple[np.ndarray, np.ndarray] | None = None,
+        phases: _Phases | None = None,
+    ) -> tuple[Truth, np.ndarray, np.ndarray]:
         """Truth at the 1-D times ``t`` by the compiled evaluator, plus ``omega_ib_b`` and
         ``f_b`` with their derivatives as arrays ``(omega_order + 1, N, 3)`` and
         ``(f_order + 1, N, 3)``. Same equations as
@@ -430,9 +458,25 @@ class Trajectory:
         c_out = np.empty((p_att + 1, n_s, 3, 3))
         v_out = np.empty((q_v + 1, 3, n_s))
         pos_out = np.empty((q_pos + 1, 3, n_s))
-        _path_kernel(t, t_lo, base, ramps, RAMP_TABLE, p_att, q_v, q_pos, wgs84,
-                     np.ascontiguousarray(prog.C_mount), bool(np.array_equal(prog.C_mount, np.eye(3))), G0_BANK,
-                     _EARTH_CONSTS, *self._dense, c_out, v_out, pos_out)
+        _path_kernel(
+            t,
+            t_lo,
+            base,
+            ramps,
+            RAMP_TABLE,
+            p_att,
+            q_v,
+            q_pos,
+            wgs84,
+            np.ascontiguousarray(prog.C_mount),
+            bool(np.array_equal(prog.C_mount, np.eye(3))),
+            G0_BANK,
+            _EARTH_CONSTS,
+            *self._dense,
+            c_out,
+            v_out,
+            pos_out,
+        )
         ops = self._body_ops(t_lo, t_hi)
         offs = [o for o in prog.offsets if o.window.overlaps(t_lo, t_hi)]
         if ops or has_offsets:
@@ -447,8 +491,9 @@ class Trajectory:
                 order = max(p_att, q_pos if has_offsets else 0)
                 w_r = float(np.abs(phases.w).max()) * 0.5 * float(tau.max() - tau.min())
                 degree = tone_taylor_degree(w_r, order)
-                if degree is not None and not _taylor_pays(len(phases.w), len(phases.cols), tau.shape[1],
-                                                           degree, order):
+                if degree is not None and not _taylor_pays(
+                    len(phases.w), len(phases.cols), tau.shape[1], degree, order
+                ):
                     degree = None
             poly = np.zeros((1, 1, 1)) if degree is None else phases.taylor(c0, degree)
             off_i = np.array([phases.cols[id(o)] + (phases.group(o),) for o in offs], dtype=np.int64).reshape(-1, 3)
@@ -457,11 +502,38 @@ class Trajectory:
             c_nb = np.empty_like(c_out)
             pos_b = np.empty((q_pos + 1, 3, n_s)) if has_offsets else pos_out
             v_b = np.empty((q_v + 1, 3, n_s)) if has_offsets else v_out
-            _body_kernel(t, tau.shape[1], np.ascontiguousarray(tau), tau0, phases.sc, phases.w, phases.coef,
-                         np.cos(arg), np.sin(arg), poly, degree is not None, c0, *self._ops_arrays(ops, phases),
-                         off_i, off_f, off_axis,
-                         prog.lever_arm_b.astype(float), bool(np.any(prog.lever_arm_b != 0.0)), RAMP_TABLE,
-                         p_att, q_pos, q_v, has_offsets, wgs84, _EARTH_CONSTS, c_out, pos_out, c_nb, pos_b, v_b)
+            _body_kernel(
+                t,
+                tau.shape[1],
+                np.ascontiguousarray(tau),
+                tau0,
+                phases.sc,
+                phases.w,
+                phases.coef,
+                np.cos(arg),
+                np.sin(arg),
+                poly,
+                degree is not None,
+                c0,
+                *self._ops_arrays(ops, phases),
+                off_i,
+                off_f,
+                off_axis,
+                prog.lever_arm_b.astype(float),
+                bool(np.any(prog.lever_arm_b != 0.0)),
+                RAMP_TABLE,
+                p_att,
+                q_pos,
+                q_v,
+                has_offsets,
+                wgs84,
+                _EARTH_CONSTS,
+                c_out,
+                pos_out,
+                c_nb,
+                pos_b,
+                v_b,
+            )
             pos_arr, v_arr = pos_b, v_b
         else:
             c_nb, pos_arr, v_arr = c_out, pos_out, v_out
@@ -469,8 +541,14 @@ class Trajectory:
         f_out = np.empty((n + 1, n_s, 3))
         g_flat = 0.0 if wgs84 else float(self.earth.gravity_m_per_s2)
         _rates_kernel(c_nb, pos_arr, v_arr, m, n, wgs84, g_flat, _EARTH_CONSTS, w_out, f_out)
-        tr = Truth(t, np.ascontiguousarray(pos_arr[0].T), np.ascontiguousarray(v_arr[0].T), c_nb[0],
-                   [w_out[k] for k in range(m + 1)], f_out[0])
+        tr = Truth(
+            t,
+            np.ascontiguousarray(pos_arr[0].T),
+            np.ascontiguousarray(v_arr[0].T),
+            c_nb[0],
+            [w_out[k] for k in range(m + 1)],
+            f_out[0],
+        )
         return tr, w_out, f_out
 
     @staticmethod
@@ -517,7 +595,14 @@ class Trajectory:
                 if const is not None:
                     ops.append((0, const))
                     const = None
-                ops.append((1 if isinstance(rot, AxisRotation) and rot.ramps else (2 if isinstance(rot, AxisRotation) else 3), rot))
+                ops.append(
+                    (
+                        1
+                        if isinstance(rot, AxisRotation) and rot.ramps
+                        else (2 if isinstance(rot, AxisRotation) else 3),
+                        rot,
+                    )
+                )
             else:
                 m = rot.matrix(np.array([t_lo]), 0).c[0, 0]
                 const = m if const is None else const @ m
@@ -554,8 +639,9 @@ class Trajectory:
                 ops_f[r, :3] = (x.window.start, x.window.end, x.ramp_s)
         return ops_i, ops_f, ops_m, ops_k, ops_k2, np.array(ramp_rows, dtype=float).reshape(-1, 4)
 
-    def _offset_point(self, t: np.ndarray, c_nb0: Jet, c_nb: Jet, base: list[Jet], q: int,
-                      split=None) -> tuple[list[Jet], list[Jet]]:
+    def _offset_point(
+        self, t: np.ndarray, c_nb0: Jet, c_nb: Jet, base: list[Jet], q: int, split=None
+    ) -> tuple[list[Jet], list[Jet]]:
         """Position (order ``q + 1``) and velocity (order ``q``) of the displaced sensor point."""
         kind = self.program.earth
         d_b = Jet.constant(0.0, q + 1, t.shape + (3,))
@@ -567,8 +653,9 @@ class Trajectory:
         pos = EJ.offset_position(kind, base, [d_n[..., i] for i in range(3)])
         return pos, EJ.velocity_from_position(kind, pos)
 
-    def _truth_reference(self, t: np.ndarray, omega_order: int = 3,
-                         split: tuple[np.ndarray, np.ndarray] | None = None) -> Truth:
+    def _truth_reference(
+        self, t: np.ndarray, omega_order: int = 3, split: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> Truth:
         """The numpy-jet reference evaluator of the truth (module docstring, steps 1-3);
         ``split = (t_base, tau)`` (same shape as ``t``) as in :func:`.profiles.tones`."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
@@ -615,8 +702,9 @@ class Trajectory:
             return self._increments_hermite(t, w_h, w, f, phases)
         return self._increments_gauss(t, w_h, phases=phases)
 
-    def _increments_hermite(self, t: np.ndarray, w_h: float, w: np.ndarray, f: np.ndarray,
-                            phases: _Phases | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def _increments_hermite(
+        self, t: np.ndarray, w_h: float, w: np.ndarray, f: np.ndarray, phases: _Phases | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Two-point Hermite quadrature from the derivatives ``w``, ``f`` (0..3) on the grid,
         except on intervals that touch a profile knot (closed interval): there the third
         derivative of the rate may jump and a grid point exactly on the knot carries only one
@@ -643,8 +731,14 @@ class Trajectory:
         """``2 pi f_max h_max`` of the grid ``t``: what selects the quadrature."""
         return 2.0 * math.pi * self.program.f_max_hz(float(t[0]), float(t[-1])) * float(np.diff(t).max())
 
-    def _increments_gauss(self, t: np.ndarray, w_h: float, reference: bool = False,
-                          select: np.ndarray | None = None, phases: _Phases | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def _increments_gauss(
+        self,
+        t: np.ndarray,
+        w_h: float,
+        reference: bool = False,
+        select: np.ndarray | None = None,
+        phases: _Phases | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Increments by Gauss-Legendre quadrature of the rates at interior nodes (module
         docstring, step 4) over all intervals of ``t`` or the ``select``-ed ones;
         ``reference`` evaluates the nodes with the numpy-jet evaluator. Node ``m`` of the
@@ -681,9 +775,19 @@ class Trajectory:
             dtheta, dv = self._increments_hermite(t, w_h, w, f, phases)
         else:
             dtheta, dv = self._increments_gauss(t, w_h, phases=phases)
-        return MotionChunk(t=t, pos=tr.pos, v_n=tr.v_n, C_nb=tr.C_nb, omega_ib_b=tr.omega[0],
-                           omega_dot_ib_b=tr.omega[1], omega_ddot_ib_b=tr.omega[2], omega_dddot_ib_b=tr.omega[3],
-                           f_b=tr.f_b, dtheta_b=dtheta, dv_b=dv)
+        return MotionChunk(
+            t=t,
+            pos=tr.pos,
+            v_n=tr.v_n,
+            C_nb=tr.C_nb,
+            omega_ib_b=tr.omega[0],
+            omega_dot_ib_b=tr.omega[1],
+            omega_ddot_ib_b=tr.omega[2],
+            omega_dddot_ib_b=tr.omega[3],
+            f_b=tr.f_b,
+            dtheta_b=dtheta,
+            dv_b=dv,
+        )
 
     def iter_motion(self, rate_hz: float, chunk_s: float = 10.0, t_end: float | None = None) -> Iterator[MotionChunk]:
         """Consecutive chunks at ``rate_hz`` from 0 to ``t_end`` (default: the whole trajectory).
@@ -699,8 +803,8 @@ class Trajectory:
         if not 0.0 < t_end <= self.duration_s + 1e-9:
             raise ValueError(f"t_end = {t_end!r}: must be in (0, {self.duration_s}] s")
         dt = 1.0 / rate_hz
-        n_total = int(math.floor(t_end * rate_hz + 1e-9))
-        per = max(1, int(round(chunk_s * rate_hz)))
+        n_total = math.floor(t_end * rate_hz + 1e-9)
+        per = max(1, round(chunk_s * rate_hz))
         k = 0
         while k < n_total:
             n = min(per, n_total - k)

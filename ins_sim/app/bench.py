@@ -4,13 +4,14 @@ and the error-free-IMU navigation check of the strapdown (``run_ideal``).
 With :mod:`ins_sim.app.cli` and :mod:`ins_sim.app` the only place that knows
 ``trajectories``, ``compensation`` and the base of ``ins_sim`` together.
 """
+
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 from .montecarlo import SPAWN
 from .scenario import Scenario, load_scenario
@@ -19,8 +20,12 @@ from .scenario import Scenario, load_scenario
 QUICK = ("lab-calibration", "sculling-lever-arm-amplified", "field-isolator-amplified")
 
 
-def run_bench(scenarios: list[Scenario], out_dir: str | Path | None = None, jobs: int = 1,
-              on_done: Callable[[dict], None] | None = None) -> list[dict]:
+def run_bench(
+    scenarios: list[Scenario],
+    out_dir: str | Path | None = None,
+    jobs: int = 1,
+    on_done: Callable[[dict], None] | None = None,
+) -> list[dict]:
     """Run each scenario once (its own seed). With ``out_dir`` every run is written to
     ``out_dir/<scenario>/`` (summary.json, timeseries.npz, plots) and a report to
     ``out_dir/report.md``. A failed run gives ``{"scenario", "status": "failed", "message"}``
@@ -87,8 +92,9 @@ def _summary_only(spec: dict, source: str) -> dict:
     from .scenario import scenario_from_dict
 
     try:
-        sc = replace(scenario_from_dict(_strip(spec), source), name=spec["name"],
-                     amplification=spec.get("amplification", 1.0))
+        sc = replace(
+            scenario_from_dict(_strip(spec), source), name=spec["name"], amplification=spec.get("amplification", 1.0)
+        )
     except Exception as exc:
         return {"scenario": spec["name"], "seed": spec["seed"], "status": "failed", "message": str(exc)}
     return _safe(run_scenario, sc)
@@ -123,15 +129,15 @@ class NavRun:
     wall_s: float
 
 
-def run_ideal(name: str, rate_hz: float, t_end: float | None, coning: str = "two-sample",
-              progress: bool = False) -> NavRun:
+def run_ideal(
+    name: str, rate_hz: float, t_end: float | None, coning: str = "two-sample", progress: bool = False
+) -> NavRun:
     """Error-free IMU on a catalogue trajectory -> strapdown -> errors against truth."""
     from tqdm import tqdm
 
-    from trajectories import Trajectory
-
     from ins_sim.core.earth import earth_from_name
     from ins_sim.strapdown.free_inertial import navigate_chunks
+    from trajectories import Trajectory
 
     traj = Trajectory.from_catalogue(name)
     earth = earth_from_name(traj.spec.earth, traj.spec.gravity_m_per_s2)

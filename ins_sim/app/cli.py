@@ -5,6 +5,7 @@ Subcommands: ``trajectories``, ``scenarios``, ``simulate``, ``navigate``, ``cali
 (arguments, scenario/spec/config files), 1 a failure while running (including a batch with
 failed runs: the others are kept and reported).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -62,9 +63,16 @@ def _cmd_trajectories(args: argparse.Namespace) -> int:
         path = p
     spec = T.load_spec(path)
     if args.json:
-        _print_json({"name": spec.name, "description": spec.description, "duration_s": spec.duration_s,
-                     "earth": spec.earth, "segments": [s.kind for s in spec.segments],
-                     "overlays": [s.kind for s in spec.overlays]})
+        _print_json(
+            {
+                "name": spec.name,
+                "description": spec.description,
+                "duration_s": spec.duration_s,
+                "earth": spec.earth,
+                "segments": [s.kind for s in spec.segments],
+                "overlays": [s.kind for s in spec.overlays],
+            }
+        )
     else:
         print(path.read_text())
     return EXIT_OK
@@ -76,12 +84,24 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
     if args.action == "list":
         rows = [S.load_scenario(n) for n in S.names()]
         if args.json:
-            _print_json([{"name": s.name, "trajectory": s.trajectory, "amplification": s.amplification,
-                          "estimators": list(s.estimators), "description": s.description} for s in rows])
+            _print_json(
+                [
+                    {
+                        "name": s.name,
+                        "trajectory": s.trajectory,
+                        "amplification": s.amplification,
+                        "estimators": list(s.estimators),
+                        "description": s.description,
+                    }
+                    for s in rows
+                ]
+            )
         else:
             for s in rows:
-                print(f"{s.name:28s} x{s.amplification:<5g} {s.calibration_duration_s:7.0f} s cal + "
-                      f"{s.free_inertial_duration_s:5.0f} s free  {s.description[:70]}")
+                print(
+                    f"{s.name:28s} x{s.amplification:<5g} {s.calibration_duration_s:7.0f} s cal + "
+                    f"{s.free_inertial_duration_s:5.0f} s free  {s.description[:70]}"
+                )
         return EXIT_OK
     if not args.name:
         raise BadInput("scenarios show: give a scenario name (see 'ins-sim scenarios list')")
@@ -96,10 +116,18 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     sc = _scenario(args.scenario, args.quick, args.seed)
     imu = simulate_imu(sc, progress=not (args.quiet or args.json))
     out = imu.save(args.out)
-    info = {"file": str(out), "scenario": sc.name, "seed": sc.seed, "n_intervals": imu.n_intervals,
-            "rate_hz": 1.0 / imu.dt, "duration_s": float(imu.t[-1] - imu.t[0])}
-    _print_json(info) if args.json else print(f"wrote {out}: {sc.name} seed {sc.seed}, {imu.n_intervals} intervals "
-                                              f"at {1.0 / imu.dt:g} Hz ({info['duration_s']:g} s)")
+    info = {
+        "file": str(out),
+        "scenario": sc.name,
+        "seed": sc.seed,
+        "n_intervals": imu.n_intervals,
+        "rate_hz": 1.0 / imu.dt,
+        "duration_s": float(imu.t[-1] - imu.t[0]),
+    }
+    _print_json(info) if args.json else print(
+        f"wrote {out}: {sc.name} seed {sc.seed}, {imu.n_intervals} intervals "
+        f"at {1.0 / imu.dt:g} Hz ({info['duration_s']:g} s)"
+    )
     return EXIT_OK
 
 
@@ -141,15 +169,23 @@ def _cmd_navigate(args: argparse.Namespace) -> int:
     if args.trajectory:
         from . import bench
 
-        r = bench.run_ideal(args.trajectory, args.rate_hz, args.duration_s, args.coning,
-                            progress=not (args.quiet or args.json))
-        res = {"trajectory": r.trajectory, "rate_hz": r.rate_hz, "coning": r.coning, "increments": "error-free",
-               "wall_s": r.wall_s, **r.summary}
+        r = bench.run_ideal(
+            args.trajectory, args.rate_hz, args.duration_s, args.coning, progress=not (args.quiet or args.json)
+        )
+        res = {
+            "trajectory": r.trajectory,
+            "rate_hz": r.rate_hz,
+            "coning": r.coning,
+            "increments": "error-free",
+            "wall_s": r.wall_s,
+            **r.summary,
+        }
     else:
         if not args.imu:
             raise BadInput("navigate: give an IMU data file (from 'ins-sim simulate') or --trajectory NAME")
-        from .runner import free_inertial_variants, navigate
         from ins_sim.core.earth import earth_from_name
+
+        from .runner import free_inertial_variants, navigate
 
         imu = _load_imu(args.imu)
         sc = _file_scenario(imu, args.imu)
@@ -159,15 +195,21 @@ def _cmd_navigate(args: argparse.Namespace) -> int:
         earth = earth_from_name(spec.earth, spec.gravity_m_per_s2)
         win, k1, k2 = _window(imu, args.start_s, args.end_s)
         variants = free_inertial_variants(imu, k1, k2, {})
-        res = {"file": args.imu, "start_s": float(win.t[0]), "end_s": float(win.t[-1]),
-               **{k: navigate(win, dth, dv, earth, args.coning).summary() for k, (dth, dv) in variants.items()}}
+        res = {
+            "file": args.imu,
+            "start_s": float(win.t[0]),
+            "end_s": float(win.t[-1]),
+            **{k: navigate(win, dth, dv, earth, args.coning).summary() for k, (dth, dv) in variants.items()},
+        }
     if args.json:
         _print_json(res)
     else:
         for k, v in res.items():
             if isinstance(v, dict):
-                print(f"{k:10s} pos final {v['position_m_final']:.4g} m, max {v['position_m_max']:.4g} m; "
-                      f"vel final {v['velocity_m_per_s_final']:.4g} m/s; att final {v['attitude_rad_final']:.4g} rad")
+                print(
+                    f"{k:10s} pos final {v['position_m_final']:.4g} m, max {v['position_m_max']:.4g} m; "
+                    f"vel final {v['velocity_m_per_s_final']:.4g} m/s; att final {v['attitude_rad_final']:.4g} rad"
+                )
             else:
                 print(f"{k}: {v}")
     return EXIT_OK
@@ -197,18 +239,20 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
             print(f"{name}: {e['status']} {e.get('message', '')}")
             if e["status"] == "ok":
                 for j, (kh, ks, kt) in enumerate(zip(e["K_hat"], e["K_sigma"], e["K_true"])):
-                    print(f"  gyro {'xyz'[j]}: " + "  ".join(f"{a:+.4e} ± {b:.1e} (true {c:+.4e})"
-                                                            for a, b, c in zip(kh, ks, kt)))
+                    print(
+                        f"  gyro {'xyz'[j]}: "
+                        + "  ".join(f"{a:+.4e} ± {b:.1e} (true {c:+.4e})" for a, b, c in zip(kh, ks, kt))
+                    )
                 print(f"  regime: {e['regime']['regime']} (sigma/|K1| = {e['regime']['sigma_over_K']:.3g})")
     return EXIT_FAILURE if failed else EXIT_OK
 
 
 # ------------------------------------------------------------------ bench / montecarlo / report
 def _cmd_bench(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
     from . import bench
     from .report import format_table, table_rows
-
-    from dataclasses import replace
 
     scenarios = bench.resolve(args.scenario, args.quick)
     if args.estimator:
@@ -235,8 +279,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.json:
         _print_json({"runs": res, "table": table_rows(ok)})
     else:
-        print("Free-inertial errors at the end of the window after calibration (final values; K1 error: the "
-              "best-determined gyro; regime: median over the gyros of sigma(K1)/|K1|):")
+        print(
+            "Free-inertial errors at the end of the window after calibration (final values; K1 error: the "
+            "best-determined gyro; regime: median over the gyros of sigma(K1)/|K1|):"
+        )
         print(format_table(table_rows(ok)))
         for r in ok:
             bad = {k: e.get("message") for k, e in r["metrics"]["estimators"].items() if e["status"] != "ok"}
@@ -255,24 +301,40 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
     sc = _scenario(args.scenario, args.quick)
     seeds = list(range(args.first_seed, args.first_seed + args.runs))
     bar = _bar(len(seeds), f"montecarlo {sc.name}", args.quiet or args.json)
-    res = run_batch(sc, seeds, args.out, workers=args.workers, scheduler=args.scheduler, plots=not args.no_plots,
-                    on_done=(lambda r: bar.update(1)) if bar is not None else None)
+    res = run_batch(
+        sc,
+        seeds,
+        args.out,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        plots=not args.no_plots,
+        on_done=(lambda r: bar.update(1)) if bar is not None else None,
+    )
     if bar is not None:
         bar.close()
     agg = aggregate(args.out)
-    out = {"batch_dir": str(res.batch_dir), "done": res.done, "skipped_finished": res.skipped,
-           "failed": {str(k): v for k, v in res.failed.items()}, "aggregate": agg}
+    out = {
+        "batch_dir": str(res.batch_dir),
+        "done": res.done,
+        "skipped_finished": res.skipped,
+        "failed": {str(k): v for k, v in res.failed.items()},
+        "aggregate": agg,
+    }
     if args.json:
         _print_json(out)
     else:
-        print(f"{sc.name}: {len(res.done)} run(s) done, {len(res.skipped)} already finished, "
-              f"{len(res.failed)} failed -> {res.batch_dir}")
+        print(
+            f"{sc.name}: {len(res.done)} run(s) done, {len(res.skipped)} already finished, "
+            f"{len(res.failed)} failed -> {res.batch_dir}"
+        )
         for k, v in res.failed.items():
             print(f"  seed {k} FAILED: {v}", file=sys.stderr)
         for e in ("ekf", "smoother"):
             if e in agg:
-                print(f"  {e}: median K relative error {agg[e]['K_relative_error_median']}, "
-                      f"fraction within 2 sigma {agg[e]['fraction_within_2sigma']:.2f}, n = {agg[e]['n']}")
+                print(
+                    f"  {e}: median K relative error {agg[e]['K_relative_error_median']}, "
+                    f"fraction within 2 sigma {agg[e]['fraction_within_2sigma']:.2f}, n = {agg[e]['n']}"
+                )
     return EXIT_FAILURE if res.failed else EXIT_OK
 
 
@@ -323,8 +385,11 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="ins-sim", description="Strapdown INS simulator with dithered ring laser gyros: "
-                                "scenarios, dynamic-error calibration (EKF, gtsam smoother) and benchmarks.")
+    p = argparse.ArgumentParser(
+        prog="ins-sim",
+        description="Strapdown INS simulator with dithered ring laser gyros: "
+        "scenarios, dynamic-error calibration (EKF, gtsam smoother) and benchmarks.",
+    )
     sub = p.add_subparsers(dest="command", required=True)
 
     t = sub.add_parser("trajectories", help="list the shipped trajectories or show one")
@@ -348,8 +413,11 @@ def build_parser() -> argparse.ArgumentParser:
     _common(m)
     m.set_defaults(func=_cmd_simulate)
 
-    n = sub.add_parser("navigate", help="free-inertial navigation of an IMU data file (or error-free increments of a "
-                                        "trajectory) and its errors against truth")
+    n = sub.add_parser(
+        "navigate",
+        help="free-inertial navigation of an IMU data file (or error-free increments of a "
+        "trajectory) and its errors against truth",
+    )
     n.add_argument("imu", nargs="?", help="IMU data file from 'ins-sim simulate'")
     n.add_argument("--start-s", type=float, help="start of the window (default: start of the record)")
     n.add_argument("--end-s", type=float, help="end of the window (default: end of the record)")
@@ -362,21 +430,34 @@ def build_parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("calibrate", help="estimate K (EKF and/or smoother) on the calibration window of an IMU file")
     c.add_argument("imu", help="IMU data file from 'ins-sim simulate' (its scenario gives the aiding plan)")
-    c.add_argument("--estimator", action="append", choices=["ekf", "smoother"],
-                   help="estimator to run (repeatable; default: the scenario's)")
+    c.add_argument(
+        "--estimator",
+        action="append",
+        choices=["ekf", "smoother"],
+        help="estimator to run (repeatable; default: the scenario's)",
+    )
     _common(c)
     c.set_defaults(func=_cmd_calibrate)
 
     b = sub.add_parser("bench", help="run scenarios end to end; print the raw vs compensated comparison table")
-    b.add_argument("scenario", nargs="*", help="scenario names (default: the whole catalogue and its -amplified variants)")
+    b.add_argument(
+        "scenario", nargs="*", help="scenario names (default: the whole catalogue and its -amplified variants)"
+    )
     b.add_argument("--quick", action="store_true", help="a short built-in selection, shortened (about a minute)")
     b.add_argument("--out", "-o", help="write every run (summary.json, timeseries.npz, plots) and report.md here")
     b.add_argument("--jobs", "-j", type=_positive_int, default=1, help="scenarios run in parallel processes")
-    b.add_argument("--estimator", action="append", choices=["ekf", "smoother", "none"],
-                   help="override the scenarios' estimators (repeatable; 'none': raw vs true-K only)")
-    b.add_argument("--sensor-mode", choices=["model", "physics"],
-                   help="override the scenarios' sensor mode (physics: dithered flexure and pulse counting at "
-                        "the counter rate, much slower)")
+    b.add_argument(
+        "--estimator",
+        action="append",
+        choices=["ekf", "smoother", "none"],
+        help="override the scenarios' estimators (repeatable; 'none': raw vs true-K only)",
+    )
+    b.add_argument(
+        "--sensor-mode",
+        choices=["model", "physics"],
+        help="override the scenarios' sensor mode (physics: dithered flexure and pulse counting at "
+        "the counter rate, much slower)",
+    )
     _common(b)
     b.set_defaults(func=_cmd_bench)
 
@@ -385,8 +466,13 @@ def build_parser() -> argparse.ArgumentParser:
     mc.add_argument("--runs", "-n", type=_positive_int, default=10, help="number of seeds (default 10)")
     mc.add_argument("--first-seed", type=_nonneg_int, default=0, help="seeds are first-seed .. first-seed+runs-1")
     mc.add_argument("--out", "-o", required=True, help="batch folder (rerun the same command to resume)")
-    mc.add_argument("--workers", "-w", type=_nonneg_int, default=None,
-                    help="local processes (default: CPU count; 0 = in this process)")
+    mc.add_argument(
+        "--workers",
+        "-w",
+        type=_nonneg_int,
+        default=None,
+        help="local processes (default: CPU count; 0 = in this process)",
+    )
     mc.add_argument("--scheduler", help="Dask distributed scheduler address, e.g. tcp://host:8786")
     mc.add_argument("--quick", action="store_true", help="the scenario's shortened [quick] form")
     mc.add_argument("--no-plots", action="store_true", help="skip the per-run PNG plots")
@@ -408,8 +494,10 @@ def main(argv: list[str] | None = None) -> int:
 
     args = build_parser().parse_args(argv)
     if getattr(args, "scheduler", None) and not args.scheduler.startswith(("tcp://", "tls://", "inproc://", "ws://")):
-        print(f"ins-sim: error: --scheduler {args.scheduler!r}: expected an address such as tcp://host:8786",
-              file=sys.stderr)
+        print(
+            f"ins-sim: error: --scheduler {args.scheduler!r}: expected an address such as tcp://host:8786",
+            file=sys.stderr,
+        )
         return EXIT_BAD_INPUT
     try:
         return args.func(args)

@@ -22,6 +22,7 @@ accelerometer z scale factor under gravity looks like a z bias, and a K1x error 
 vertical specific force), the single unit puts the same offset into every seed, and the
 fixed-unit statistics measure that conditional bias.
 """
+
 from __future__ import annotations
 
 import time
@@ -37,8 +38,8 @@ def perturbed_initial(true, cfg, earth, rng: np.random.Generator):
     the filter's prior; started from the true state, an unobservable heading keeps its prior
     sigma against a zero error and the attitude NEES reads 0.5 on a consistent filter)."""
     from ins_sim.core import earth as E
-    from ins_sim.core.rotations import rotvec_to_dcm
     from ins_sim.core.nav_state import NavState
+    from ins_sim.core.rotations import rotvec_to_dcm
 
     phi = rng.normal(0.0, cfg.sigma_attitude0_rad, 3)
     dv = rng.normal(0.0, cfg.sigma_velocity0_m_per_s, 3)
@@ -77,13 +78,19 @@ def run_seed(args: tuple[str, bool, int, bool, float | None]) -> dict:
     wall = time.perf_counter() - t0
     from compensation.ekf import k_prior_sigma
 
-    return {"seed": seed, "wall_s": wall, "n_samples": cal.n_intervals,
-            "sigma_K0": np.tile(k_prior_sigma(cfg.dynamic_error, cfg.sigma_K0_s2, cfg.sigma_K0_cross_s2), 3).tolist(),
-            "nees_attitude": np.asarray(res.nees_attitude, dtype=float).tolist(),
-            "nis": {k: np.asarray(v, dtype=float).tolist() for k, v in res.nis.items() if len(v)},
-            "K_hat": res.K_hat.tolist(), "K_true": res.K_true.tolist(), "K_cov": res.K_cov.tolist(),
-            "K_names": list(res.state_names[-res.K_hat.size:]) if res.K_hat.size else [],
-            "rejected": sum(np.isfinite(r[2]) for r in res.rejected)}  # gated (NaN: outside the usable record)
+    return {
+        "seed": seed,
+        "wall_s": wall,
+        "n_samples": cal.n_intervals,
+        "sigma_K0": np.tile(k_prior_sigma(cfg.dynamic_error, cfg.sigma_K0_s2, cfg.sigma_K0_cross_s2), 3).tolist(),
+        "nees_attitude": np.asarray(res.nees_attitude, dtype=float).tolist(),
+        "nis": {k: np.asarray(v, dtype=float).tolist() for k, v in res.nis.items() if len(v)},
+        "K_hat": res.K_hat.tolist(),
+        "K_true": res.K_true.tolist(),
+        "K_cov": res.K_cov.tolist(),
+        "K_names": list(res.state_names[-res.K_hat.size :]) if res.K_hat.size else [],
+        "rejected": sum(np.isfinite(r[2]) for r in res.rejected),
+    }  # gated (NaN: outside the usable record)
 
 
 def band(dof: int, n: int, p: float = 0.95) -> tuple[float, float]:
@@ -98,19 +105,27 @@ def epoch_test(series: list[list[float]], dof: int) -> dict:
     ok = np.isfinite(a).all(axis=0)
     avg = a[:, ok].mean(axis=0)
     lo, hi = band(dof, len(series))
-    return {"epochs": int(avg.size), "mean": float(avg.mean()), "band": [lo, hi],
-            "fraction_in_band": float(np.mean((avg >= lo) & (avg <= hi)))}
+    return {
+        "epochs": int(avg.size),
+        "mean": float(avg.mean()),
+        "band": [lo, hi],
+        "fraction_in_band": float(np.mean((avg >= lo) & (avg <= hi))),
+    }
 
 
 def summarise(all_runs: list[dict]) -> dict:
     failed = [{"seed": r["seed"], "message": r["failed"]} for r in all_runs if "failed" in r]
     runs = [r for r in all_runs if "failed" not in r]
     n = len(runs)
-    out = {"seeds": n, "failed": failed, "wall_s_mean": float(np.mean([r["wall_s"] for r in runs])),
-           "samples_per_s": float(np.sum([r["n_samples"] for r in runs]) / np.sum([r["wall_s"] for r in runs])),
-           "rejected_total": int(sum(r["rejected"] for r in runs)),
-           "nees_attitude": epoch_test([r["nees_attitude"] for r in runs], 3),
-           "nis": {k: epoch_test([r["nis"][k] for r in runs], 3) for k in runs[0]["nis"]}}
+    out = {
+        "seeds": n,
+        "failed": failed,
+        "wall_s_mean": float(np.mean([r["wall_s"] for r in runs])),
+        "samples_per_s": float(np.sum([r["n_samples"] for r in runs]) / np.sum([r["wall_s"] for r in runs])),
+        "rejected_total": int(sum(r["rejected"] for r in runs)),
+        "nees_attitude": epoch_test([r["nees_attitude"] for r in runs], 3),
+        "nis": {k: epoch_test([r["nis"][k] for r in runs], 3) for k in runs[0]["nis"]},
+    }
     K_hat = np.array([np.ravel(r["K_hat"]) for r in runs])
     K_true = np.array([np.ravel(r["K_true"]) for r in runs])
     cov = np.array([r["K_cov"] for r in runs])
@@ -126,10 +141,17 @@ def summarise(all_runs: list[dict]) -> dict:
             "nees_determined_mean": float(np.mean(nees)) if idx.size else float("nan"),
             "nees_band": list(band(int(idx.size), n)) if idx.size else [],
             "per_coefficient": [
-                {"name": runs[0]["K_names"][i], "determined": bool(det[i]), "z_mean": float(z[:, i].mean()),
-                 "z_std": float(z[:, i].std(ddof=1)) if n > 1 else float("nan"),
-                 "rel_err_median": float(np.median(rel[:, i])), "rel_err_max_abs": float(np.max(np.abs(rel[:, i]))),
-                 "sigma_over_K": float(np.median(sig[:, i] / np.abs(K_true[:, i])))} for i in range(K_hat.shape[1])],
+                {
+                    "name": runs[0]["K_names"][i],
+                    "determined": bool(det[i]),
+                    "z_mean": float(z[:, i].mean()),
+                    "z_std": float(z[:, i].std(ddof=1)) if n > 1 else float("nan"),
+                    "rel_err_median": float(np.median(rel[:, i])),
+                    "rel_err_max_abs": float(np.max(np.abs(rel[:, i]))),
+                    "sigma_over_K": float(np.median(sig[:, i] / np.abs(K_true[:, i]))),
+                }
+                for i in range(K_hat.shape[1])
+            ],
             "fraction_within_3sigma": float(np.mean(np.abs(z[:, idx]) < 3.0)) if idx.size else float("nan"),
         }
     return out
@@ -137,29 +159,45 @@ def summarise(all_runs: list[dict]) -> dict:
 
 def report(name: str, s: dict) -> str:
     lines = [f"{name}: FAILED seed {f['seed']}: {f['message']}" for f in s["failed"]]
-    lines += [f"{name}: {s['seeds']} seeds, EKF {s['wall_s_mean']:.1f} s per seed "
-             f"({s['samples_per_s'] / 1e3:.0f} k IMU samples/s), {s['rejected_total']} measurements gated in all"]
+    lines += [
+        f"{name}: {s['seeds']} seeds, EKF {s['wall_s_mean']:.1f} s per seed "
+        f"({s['samples_per_s'] / 1e3:.0f} k IMU samples/s), {s['rejected_total']} measurements gated in all"
+    ]
     a = s["nees_attitude"]
-    lines.append(f"  attitude NEES (seed average per epoch): mean {a['mean']:.2f}, 95% band "
-                 f"[{a['band'][0]:.2f}, {a['band'][1]:.2f}], {100 * a['fraction_in_band']:.0f}% of {a['epochs']} epochs inside")
+    lines.append(
+        f"  attitude NEES (seed average per epoch): mean {a['mean']:.2f}, 95% band "
+        f"[{a['band'][0]:.2f}, {a['band'][1]:.2f}], {100 * a['fraction_in_band']:.0f}% of {a['epochs']} epochs inside"
+    )
     for k, v in s["nis"].items():
-        lines.append(f"  NIS {k}: mean {v['mean']:.2f}, band [{v['band'][0]:.2f}, {v['band'][1]:.2f}], "
-                     f"{100 * v['fraction_in_band']:.0f}% of {v['epochs']} epochs inside")
+        lines.append(
+            f"  NIS {k}: mean {v['mean']:.2f}, band [{v['band'][0]:.2f}, {v['band'][1]:.2f}], "
+            f"{100 * v['fraction_in_band']:.0f}% of {v['epochs']} epochs inside"
+        )
     if "K" in s:
         k = s["K"]
-        lines.append(f"  K determined in every seed: {', '.join(k['determined']) or 'none'}; NEES mean "
-                     f"{k['nees_determined_mean']:.2f}, band {np.round(k['nees_band'], 2).tolist()}; "
-                     f"{100 * k['fraction_within_3sigma']:.0f}% of pairs within 3 sigma")
+        lines.append(
+            f"  K determined in every seed: {', '.join(k['determined']) or 'none'}; NEES mean "
+            f"{k['nees_determined_mean']:.2f}, band {np.round(k['nees_band'], 2).tolist()}; "
+            f"{100 * k['fraction_within_3sigma']:.0f}% of pairs within 3 sigma"
+        )
         lines.append("  coefficient   z mean  z std  rel err median  rel err max  sigma/|K|")
         for c in k["per_coefficient"]:
             if c["determined"]:
-                lines.append(f"  {c['name']:<12} {c['z_mean']:7.2f} {c['z_std']:6.2f} {100 * c['rel_err_median']:13.2f}% "
-                             f"{100 * c['rel_err_max_abs']:10.2f}% {100 * c['sigma_over_K']:8.2f}%")
+                lines.append(
+                    f"  {c['name']:<12} {c['z_mean']:7.2f} {c['z_std']:6.2f} {100 * c['rel_err_median']:13.2f}% "
+                    f"{100 * c['rel_err_max_abs']:10.2f}% {100 * c['sigma_over_K']:8.2f}%"
+                )
     return "\n".join(lines)
 
 
-def run(name: str, seeds, quick: bool = False, unit_population: bool = False, jobs: int = 1,
-        calibration_s: float | None = None) -> dict:
+def run(
+    name: str,
+    seeds,
+    quick: bool = False,
+    unit_population: bool = False,
+    jobs: int = 1,
+    calibration_s: float | None = None,
+) -> dict:
     """:func:`summarise` of :func:`run_seed` over ``seeds`` (``jobs`` worker processes,
     spawned: see :data:`ins_sim.app.montecarlo.SPAWN`)."""
     args = [(name, quick, int(s), unit_population, calibration_s) for s in seeds]

@@ -14,15 +14,16 @@ worker, atomically, so an interrupted batch keeps what finished; ``run_batch`` s
 whose ``summary.json`` exists. A run is a pure function of (scenario, seed): the same seed
 gives bit-identical metrics whichever executor ran it.
 """
+
 from __future__ import annotations
 
 import json
 import multiprocessing
 import os
+from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable
 
 import numpy as np
 
@@ -80,8 +81,15 @@ class BatchResult:
         return not self.failed
 
 
-def run_batch(sc: Scenario, seeds: Iterable[int], batch_dir: str | Path, workers: int | None = None,
-              scheduler=None, plots: bool = True, on_done: Callable[[dict], None] | None = None) -> BatchResult:
+def run_batch(
+    sc: Scenario,
+    seeds: Iterable[int],
+    batch_dir: str | Path,
+    workers: int | None = None,
+    scheduler=None,
+    plots: bool = True,
+    on_done: Callable[[dict], None] | None = None,
+) -> BatchResult:
     """Run ``sc`` for every seed not finished yet in ``batch_dir`` (module docstring).
     ``on_done(record)`` is called in this process after each run (progress bars)."""
     batch = Path(batch_dir)
@@ -130,7 +138,8 @@ def run_batch(sc: Scenario, seeds: Iterable[int], batch_dir: str | Path, workers
 
 
 def _run_dask(scheduler, args: list, record: Callable[[dict], None]) -> None:
-    from distributed import Client, as_completed as d_completed
+    from distributed import Client
+    from distributed import as_completed as d_completed
 
     own = isinstance(scheduler, str)
     client = Client(scheduler) if own else (scheduler if isinstance(scheduler, Client) else Client(scheduler))
@@ -188,10 +197,13 @@ def aggregate(batch_dir: str | Path) -> dict:
                 d["nees_K"].append(e["nees_K"])
     for name, d in ests.items():
         rel, z = np.array(d["rel"]), np.array(d["z"])
-        out[name] = {"K_relative_error_median": np.median(rel, axis=0).tolist(),
-                     "K_error_over_sigma_std": np.std(z, axis=0).tolist(),
-                     "fraction_within_2sigma": float(np.mean(np.abs(z) <= 2.0)),
-                     "nees_K_mean": float(np.mean(d["nees_K"])), "n": len(d["nees_K"])}
+        out[name] = {
+            "K_relative_error_median": np.median(rel, axis=0).tolist(),
+            "K_error_over_sigma_std": np.std(z, axis=0).tolist(),
+            "fraction_within_2sigma": float(np.mean(np.abs(z) <= 2.0)),
+            "nees_K_mean": float(np.mean(d["nees_K"])),
+            "n": len(d["nees_K"]),
+        }
     fi: dict = {}
     for s in runs.values():
         for v, e in s["metrics"]["free_inertial"]["errors"].items():

@@ -1,5 +1,6 @@
 """PNG plots of one run, from the arrays of its ``timeseries.npz`` (keys as in
 :func:`ins_sim.app.runner._timeseries`, ``/`` separated)."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -7,12 +8,19 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from scipy.stats import chi2  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from scipy.stats import chi2
 
-_STYLE = {"raw": ("k", "-"), "true_K": ("g", "--"), "true_dyn": ("0.6", ":"), "ekf_K": ("b", "-"),
-          "ekf_full": ("b", ":"), "smoother_K": ("r", "-"), "smoother_full": ("r", ":")}
+_STYLE = {
+    "raw": ("k", "-"),
+    "true_K": ("g", "--"),
+    "true_dyn": ("0.6", ":"),
+    "ekf_K": ("b", "-"),
+    "ekf_full": ("b", ":"),
+    "smoother_K": ("r", "-"),
+    "smoother_full": ("r", ":"),
+}
 
 
 def _save(fig, path: Path) -> Path:
@@ -57,8 +65,13 @@ def k_convergence_plot(a: dict, names: list[str], title: str, path: Path) -> Pat
             x.plot(t, K[:, j, i], "b", lw=1, label="EKF ±3σ")
             x.axhline(Kt[j, i], color="g", ls="--", label="truth")
             if "smoother/K_hat" in a and a["smoother/K_hat"].size:
-                x.errorbar([t[-1]], [a["smoother/K_hat"][j, i]], yerr=[a["smoother/K_sigma"][j, i]], fmt="ro",
-                           label="smoother ±σ")
+                x.errorbar(
+                    [t[-1]],
+                    [a["smoother/K_hat"][j, i]],
+                    yerr=[a["smoother/K_sigma"][j, i]],
+                    fmt="ro",
+                    label="smoother ±σ",
+                )
             x.set_title(f"gyro {'xyz'[j]} {names[i] if i < len(names) else i}", fontsize=8)
             x.tick_params(labelsize=7)
     ax[0, 0].legend(fontsize=6)
@@ -96,8 +109,9 @@ def allan_plot(a: dict, title: str, path: Path) -> Path | None:
         return None
     fig, ax = plt.subplots(figsize=(6, 4))
     for j in range(3):
-        taus, adev, _, _ = allantools.oadev(err[:, j] * (180.0 / np.pi) * 3600.0, rate=rate, data_type="freq",
-                                            taus="octave")
+        taus, adev, _, _ = allantools.oadev(
+            err[:, j] * (180.0 / np.pi) * 3600.0, rate=rate, data_type="freq", taus="octave"
+        )
         ax.loglog(taus, adev, label=f"gyro {'xyz'[j]}")
     ax.set_xlabel("τ s")
     ax.set_ylabel("Allan deviation °/h")
@@ -133,9 +147,11 @@ def run_plots(a: dict, summary: dict, out: Path) -> list[Path]:
     """Every plot of one run into ``out``; returns the files written."""
     title = f"{summary['scenario']} (seed {summary['seed']})"
     names = summary["metrics"].get("K_names", [])
-    made = [free_inertial_plot(a, title, out / "free_inertial.png"),
-            k_convergence_plot(a, names, title, out / "k_convergence.png"),
-            dynamic_error_plot(a, title, out / "dynamic_error.png"),
-            allan_plot(a, title, out / "allan.png"),
-            nees_nis_plot(a, title, out / "nees_nis.png")]
+    made = [
+        free_inertial_plot(a, title, out / "free_inertial.png"),
+        k_convergence_plot(a, names, title, out / "k_convergence.png"),
+        dynamic_error_plot(a, title, out / "dynamic_error.png"),
+        allan_plot(a, title, out / "allan.png"),
+        nees_nis_plot(a, title, out / "nees_nis.png"),
+    ]
     return [p for p in made if p is not None]

@@ -1,6 +1,7 @@
 """Markdown report of a set of runs: one table of all scenarios, then a section per scenario
 with its K estimates, free-inertial errors, consistency, timings and plots (PNG files linked
 relative to the report, so the folder renders as is)."""
+
 from __future__ import annotations
 
 import json
@@ -34,9 +35,14 @@ def table_rows(summaries: list[dict]) -> list[dict]:
     for s in summaries:
         m = s["metrics"]
         fe = m["free_inertial"]["errors"]
-        row = {"scenario": s["scenario"], "seed": s["seed"], "status": s["status"],
-               "regime": m["observability"].get("regime"),
-               "amplification": s["config"].get("amplification", 1.0), "wall_s": sum(s["wall_s"].values())}
+        row = {
+            "scenario": s["scenario"],
+            "seed": s["seed"],
+            "status": s["status"],
+            "regime": m["observability"].get("regime"),
+            "amplification": s["config"].get("amplification", 1.0),
+            "wall_s": sum(s["wall_s"].values()),
+        }
         for v in VARIANTS:
             row[f"pos_final_m/{v}"] = fe[v]["position_m_final"] if v in fe else None
             row[f"att_final_rad/{v}"] = fe[v]["attitude_rad_final"] if v in fe else None
@@ -57,13 +63,22 @@ def table_rows(summaries: list[dict]) -> list[dict]:
 
 def format_table(rows: list[dict], markdown: bool = False) -> str:
     """The comparison table (plain text or Markdown)."""
-    cols = [("scenario", "scenario", "s"), ("K x", "amplification", "g"), ("regime", "regime", "s"),
-            ("K1 err EKF", "K1_rel_err/ekf", ".2%"), ("K1 err smoother", "K1_rel_err/smoother", ".2%"),
-            ("pos raw m", "pos_final_m/raw", ".3g"), ("pos EKF-K m", "pos_final_m/ekf_K", ".3g"),
-            ("pos smoother-K m", "pos_final_m/smoother_K", ".3g"), ("pos true-K m", "pos_final_m/true_K", ".3g"),
-            ("att raw \"", "att_final_rad/raw", "arcsec"), ("att EKF-K \"", "att_final_rad/ekf_K", "arcsec"),
-            ("att true-K \"", "att_final_rad/true_K", "arcsec"), ("gap closed EKF", "gap_closed_pos/ekf", ".0%"),
-            ("wall s", "wall_s", ".1f")]
+    cols = [
+        ("scenario", "scenario", "s"),
+        ("K x", "amplification", "g"),
+        ("regime", "regime", "s"),
+        ("K1 err EKF", "K1_rel_err/ekf", ".2%"),
+        ("K1 err smoother", "K1_rel_err/smoother", ".2%"),
+        ("pos raw m", "pos_final_m/raw", ".3g"),
+        ("pos EKF-K m", "pos_final_m/ekf_K", ".3g"),
+        ("pos smoother-K m", "pos_final_m/smoother_K", ".3g"),
+        ("pos true-K m", "pos_final_m/true_K", ".3g"),
+        ('att raw "', "att_final_rad/raw", "arcsec"),
+        ('att EKF-K "', "att_final_rad/ekf_K", "arcsec"),
+        ('att true-K "', "att_final_rad/true_K", "arcsec"),
+        ("gap closed EKF", "gap_closed_pos/ekf", ".0%"),
+        ("wall s", "wall_s", ".1f"),
+    ]
 
     def cell(r, key, fmt):
         x = r.get(key)
@@ -76,8 +91,9 @@ def format_table(rows: list[dict], markdown: bool = False) -> str:
     body = [[cell(r, k, f) for _, k, f in cols] for r in rows]
     head = [c[0] for c in cols]
     if markdown:
-        return "\n".join(["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-                         + ["| " + " | ".join(b) + " |" for b in body])
+        return "\n".join(
+            ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + ["| " + " | ".join(b) + " |" for b in body]
+        )
     w = [max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(head)]
     lines = ["  ".join(h.rjust(w[i]) if i else h.ljust(w[i]) for i, h in enumerate(head))]
     lines.append("-" * len(lines[0]))
@@ -88,8 +104,10 @@ def format_table(rows: list[dict], markdown: bool = False) -> str:
 def _section(s: dict, run_dir: Path, report_dir: Path) -> str:
     m = s["metrics"]
     out = [f"## {s['scenario']} (seed {s['seed']}, {s['status']})", "", s["config"].get("description", ""), ""]
-    out.append(f"Observability regime: **{m['observability'].get('regime')}** "
-               f"(σ(K1)/|K1| = {_g(m['observability'].get('sigma_over_K'))}, from {m['observability'].get('source')}).")
+    out.append(
+        f"Observability regime: **{m['observability'].get('regime')}** "
+        f"(σ(K1)/|K1| = {_g(m['observability'].get('sigma_over_K'))}, from {m['observability'].get('source')})."
+    )
     out.append("")
     names = m.get("K_names", [])
     for e, est in m["estimators"].items():
@@ -100,27 +118,45 @@ def _section(s: dict, run_dir: Path, report_dir: Path) -> str:
         out += ["", "| gyro | coef | K̂ | σ | truth | (K̂−K)/σ |", "|---|---|---|---|---|---|"]
         for j in range(len(est["K_hat"])):
             for i in range(len(est["K_hat"][j])):
-                out.append(f"| {'xyz'[j]} | {names[i] if i < len(names) else i} | {_g(est['K_hat'][j][i])} | "
-                           f"{_g(est['K_sigma'][j][i])} | {_g(est['K_true'][j][i])} | "
-                           f"{_g(est['K_error_over_sigma'][j][i], '.2f')} |")
-        out += ["", f"NEES(K) = {_g(est['nees_K'])} (95% band {[_g(x) for x in est['nees_K_band95']]}, "
-                    f"{est['nees_K_dof']} dof); mean attitude NEES = {_g(est.get('nees_attitude_mean'))} "
-                    f"(band {[_g(x) for x in est.get('nees_attitude_mean_band95', [])]}); "
-                    f"rejected measurements: {est['rejected']}; χ²/dof = {_g(est['chi2'])}/{_g(est['dof'])}.", ""]
+                out.append(
+                    f"| {'xyz'[j]} | {names[i] if i < len(names) else i} | {_g(est['K_hat'][j][i])} | "
+                    f"{_g(est['K_sigma'][j][i])} | {_g(est['K_true'][j][i])} | "
+                    f"{_g(est['K_error_over_sigma'][j][i], '.2f')} |"
+                )
+        out += [
+            "",
+            f"NEES(K) = {_g(est['nees_K'])} (95% band {[_g(x) for x in est['nees_K_band95']]}, "
+            f"{est['nees_K_dof']} dof); mean attitude NEES = {_g(est.get('nees_attitude_mean'))} "
+            f"(band {[_g(x) for x in est.get('nees_attitude_mean_band95', [])]}); "
+            f"rejected measurements: {est['rejected']}; χ²/dof = {_g(est['chi2'])}/{_g(est['dof'])}.",
+            "",
+        ]
         for kind, n in est.get("nis", {}).items():
             out.append(f"- NIS {kind}: mean {_g(n['mean'])} over {n['n']} (band {[_g(x) for x in n['mean_band95']]})")
         out.append("")
-    out += ["### free inertial", "", "| variant | pos RMS m | pos final m | pos max m | vel final m/s | att final ″ | "
-            "reduction (pos final) |", "|---|---|---|---|---|---|---|"]
+    out += [
+        "### free inertial",
+        "",
+        "| variant | pos RMS m | pos final m | pos max m | vel final m/s | att final ″ | reduction (pos final) |",
+        "|---|---|---|---|---|---|---|",
+    ]
     fi = m["free_inertial"]
     for v, e in fi["errors"].items():
         red = fi["reduction_ratio_final"].get(v, {}).get("position_m")
-        out.append(f"| {v} | {_g(e['position_m_rms'])} | {_g(e['position_m_final'])} | {_g(e['position_m_max'])} | "
-                   f"{_g(e['velocity_m_per_s_final'])} | {_g(e['attitude_rad_final'] * 206264.806)} | {_g(red)} |")
+        out.append(
+            f"| {v} | {_g(e['position_m_rms'])} | {_g(e['position_m_final'])} | {_g(e['position_m_max'])} | "
+            f"{_g(e['velocity_m_per_s_final'])} | {_g(e['attitude_rad_final'] * 206264.806)} | {_g(red)} |"
+        )
     gaps = fi["gap_closed_vs_true_K"]
     if gaps:
-        out += ["", "Gap between raw and true-K closed: " + "; ".join(
-            f"{k}: position {_g(g['position_m'], '.0%')}, attitude {_g(g['attitude_rad'], '.0%')}" for k, g in gaps.items())]
+        out += [
+            "",
+            "Gap between raw and true-K closed: "
+            + "; ".join(
+                f"{k}: position {_g(g['position_m'], '.0%')}, attitude {_g(g['attitude_rad'], '.0%')}"
+                for k, g in gaps.items()
+            ),
+        ]
     out += ["", "Wall time: " + ", ".join(f"{k} {v:.2f} s" for k, v in s["wall_s"].items()), ""]
     rel = os.path.relpath(run_dir, report_dir)
     for p in s.get("plots", []):
@@ -137,7 +173,9 @@ def write_report(root: str | Path, out: str | Path | None = None, title: str = "
     out = Path(out) if out else Path(root) / "report.md"
     summaries = [json.loads(p.read_text()) for p in runs]
     parts = [f"# {title}", "", format_table(table_rows(summaries), markdown=True), ""]
-    parts += [_section(s, p.parent, out.parent.resolve() if out.parent.exists() else out.parent)
-              for s, p in zip(summaries, [r.resolve() for r in runs])]
+    parts += [
+        _section(s, p.parent, out.parent.resolve() if out.parent.exists() else out.parent)
+        for s, p in zip(summaries, [r.resolve() for r in runs])
+    ]
     atomic_write_text(out, "\n".join(parts))
     return out

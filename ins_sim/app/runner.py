@@ -28,6 +28,7 @@ Stages (wall time of each recorded in ``summary["wall_s"]``):
 Randomness: ``SeedSequence(scenario.seed).spawn(2)`` -> sensors, aiding. The same scenario
 and seed give bit-identical ``summary["metrics"]``.
 """
+
 from __future__ import annotations
 
 import importlib.metadata
@@ -37,9 +38,9 @@ import os
 import platform
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 from scipy.stats import chi2
@@ -47,9 +48,9 @@ from scipy.stats import chi2
 from ins_sim.core.earth import EarthModel
 from ins_sim.core.imu_data import ImuData
 from ins_sim.core.metrics import NavErrors, nav_errors
+from ins_sim.core.nav_state import NavState
 from ins_sim.core.units import ARCSEC, DEG_PER_H, DEG_PER_SQRT_H, M_PER_S_PER_SQRT_H, UG
 from ins_sim.sensors.triad import SensorTriad
-from ins_sim.core.nav_state import NavState
 from ins_sim.strapdown.mechanization import CONING_SAMPLES, Strapdown
 
 from .scenario import Scenario, ScenarioError
@@ -97,30 +98,47 @@ def simulate(sc: Scenario, progress: bool = False, traj=None) -> tuple[ImuData, 
     # where it ends first, the record ends that much before it (run_scenario clips the window)
     lag_s = triad.latency_intervals / cfg.nav_rate_hz
     t_keep = min(traj.duration_s, sc.end_s + MARGIN_INTERVALS / cfg.nav_rate_hz + lag_s)
-    n_keep = int(math.floor(t_keep * cfg.nav_rate_hz + 1e-9))
+    n_keep = math.floor(t_keep * cfg.nav_rate_hz + 1e-9)
     t_end = max(t_keep, min(traj.duration_s, (sc.allan_record_s or 0.0) + lag_s))
     chunks = traj.iter_motion(grid, chunk_s=10.0, t_end=t_end)
     if progress:
         from tqdm import tqdm
 
-        chunks = tqdm(chunks, total=math.ceil(t_end / 10.0 - 1e-9), desc=f"{sc.name}: simulate", unit="chunk",
-                      leave=False)
+        chunks = tqdm(
+            chunks, total=math.ceil(t_end / 10.0 - 1e-9), desc=f"{sc.name}: simulate", unit="chunk", leave=False
+        )
     eps = np.array([g.scale_factor_error_ppm * 1e-6 for g in cfg.gyros])
     kept, errors, n = [], [], 0
     for ch in chunks:
         d = triad.process(ch)
         if not d.n_intervals:  # physics mode: all held back by the strippers' latency
             continue
-        dth = d.dtheta + (sc.amplification - 1.0) * (1.0 + eps) * d.dyn_error if sc.amplified else d.dtheta
-        errors.append((dth - d.dtheta_true) / d.dt)  # the operations of amplify(), then the error
+        dth = d.dtheta_b + (sc.amplification - 1.0) * (1.0 + eps) * d.dyn_error if sc.amplified else d.dtheta_b
+        errors.append((dth - d.dtheta_true_b) / d.dt)  # the operations of amplify(), then the error
         if n < n_keep:
             kept.append(d.slice(0, min(d.n_intervals, n_keep - n)))
         n += d.n_intervals
     imu = ImuData.concatenate(kept)
     meta = dict(imu.metadata)
     meta["scenario"] = sc.to_dict()
-    imu = ImuData(**{k: getattr(imu, k) for k in ("t", "dtheta", "dv", "pos", "v_n", "C_nb", "dtheta_true",
-                                                   "dv_true", "dyn_error", "K_true")}, metadata=meta)
+    imu = ImuData(
+        **{
+            k: getattr(imu, k)
+            for k in (
+                "t",
+                "dtheta_b",
+                "dv_b",
+                "pos",
+                "v_n",
+                "C_nb",
+                "dtheta_true_b",
+                "dv_true_b",
+                "dyn_error",
+                "K_true",
+            )
+        },
+        metadata=meta,
+    )
     return (amplify(imu, sc.amplification) if sc.amplified else imu), np.concatenate(errors)
 
 
@@ -132,9 +150,19 @@ def amplify(imu: ImuData, factor: float) -> ImuData:
     truth["K_full"] = (np.asarray(truth["K_full"]) * factor).tolist()
     meta["sensor_truth"] = truth
     meta["amplification"] = factor
-    return ImuData(t=imu.t, dtheta=imu.dtheta + (factor - 1.0) * (1.0 + eps) * imu.dyn_error, dv=imu.dv, pos=imu.pos,
-                   v_n=imu.v_n, C_nb=imu.C_nb, dtheta_true=imu.dtheta_true, dv_true=imu.dv_true,
-                   dyn_error=imu.dyn_error * factor, K_true=imu.K_true * factor, metadata=meta)
+    return ImuData(
+        t=imu.t,
+        dtheta_b=imu.dtheta_b + (factor - 1.0) * (1.0 + eps) * imu.dyn_error,
+        dv_b=imu.dv_b,
+        pos=imu.pos,
+        v_n=imu.v_n,
+        C_nb=imu.C_nb,
+        dtheta_true_b=imu.dtheta_true_b,
+        dv_true_b=imu.dv_true_b,
+        dyn_error=imu.dyn_error * factor,
+        K_true=imu.K_true * factor,
+        metadata=meta,
+    )
 
 
 def index_of(imu: ImuData, t: float) -> int:
@@ -142,7 +170,7 @@ def index_of(imu: ImuData, t: float) -> int:
     k = (t - imu.t[0]) / imu.dt
     if abs(k - round(k)) > 1e-6 or not 0 <= round(k) <= imu.n_intervals:
         raise ScenarioError(f"time {t} s is not on the IMU grid [{imu.t[0]}, {imu.t[-1]}] s step {imu.dt} s")
-    return int(round(k))
+    return round(k)
 
 
 def calibration_window(sc: Scenario, imu: ImuData) -> tuple[ImuData, int]:
@@ -175,9 +203,18 @@ def simulate_aiding(sc: Scenario, traj, earth: EarthModel) -> list:
     from compensation import aiding
 
     _, rng = _seeds(sc.seed)
-    sources = [aiding.AidingSource(a.kind, a.rate_hz, a.sigma, start_s=sc.calibration_start_s,
-                                   end_s=sc.calibration_end_s, offset_s=a.offset_s, lever_arm_b=a.lever_arm_m)
-               for a in sc.aiding]
+    sources = [
+        aiding.AidingSource(
+            a.kind,
+            a.rate_hz,
+            a.sigma,
+            start_s=sc.calibration_start_s,
+            end_s=sc.calibration_end_s,
+            offset_s=a.offset_s,
+            lever_arm_b=a.lever_arm_m,
+        )
+        for a in sc.aiding
+    ]
     return aiding.simulate(sources, truth_function(traj, earth), sc.calibration_end_s, earth, rng)
 
 
@@ -218,7 +255,7 @@ def tuning(sc: Scenario, imu: ImuData) -> dict:
     scale factors and misalignments: their magnitudes, :func:`_gyro_matrix_magnitude`;
     accelerometer biases: :func:`_accel_bias_like_ug` per axis).
     K, prior mean 0: K1 sigma 3 x the largest nominal
-    ``1/omega_n^2`` of the triad's flexures (PHYSICS.md §2.1; times the scenario's
+    ``1/omega_nat^2`` of the triad's flexures (PHYSICS.md §2.1; times the scenario's
     amplification), the rigid cross terms ``K2 = theta_s K1``, ``K3 = -theta_o K1`` (eq 35,
     :func:`ins_sim.sensors.dynamic_error.rigid_coefficients`) the largest dither-axis
     misalignment ``|theta|`` of the triad (floor 1") times that. (At 1e-3 of K1's sigma, ~10
@@ -237,26 +274,31 @@ def tuning(sc: Scenario, imu: ImuData) -> dict:
     kind = imu.metadata.get("dynamic_error_model", "none")
     sigma_k1 = 3.0 * sc.amplification * max(1.0 / (2.0 * math.pi * x.natural_frequency_hz) ** 2 for x in cfg.gyros)
     theta_rad = max(max(abs(t) for x in cfg.gyros for t in x.dither_axis_misalignment_arcsec), 1.0) * ARCSEC
-    f_b = [(x.bending_natural_frequency_o_hz, x.bending_damping_ratio_o) for x in cfg.gyros] + \
-          [(x.bending_natural_frequency_s_hz, x.bending_damping_ratio_s) for x in cfg.gyros]
-    bending = (max(1.0 / (2.0 * math.pi * f) ** 2 for f, _ in f_b), max(2.0 * xi / (2.0 * math.pi * f) for f, xi in f_b))
-    group = CONING_SAMPLES[sc.coning]
-    return dict(
-        dynamic_error=None if kind == "none" else kind,
-        coning=sc.coning,
-        propagation_samples=group * -(-EKF_STEP_SAMPLES // group),
-        arw_rad_per_sqrt_s=max(g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H, 1e-9),
-        vrw_m_per_s_per_sqrt_s=max(a.vrw_m_per_s_per_sqrt_h * M_PER_S_PER_SQRT_H, 1e-6),
-        gyro_quantum_rad=max(x.scale_factor_arcsec_per_pulse for x in cfg.gyros) * ARCSEC,
-        sigma_gyro_bias0_rad_per_s=max(max(x.bias_repeatability_deg_per_h for x in cfg.gyros), 1e-4) * DEG_PER_H,
-        sigma_accel_bias0_m_per_s2=tuple(max(_accel_bias_like_ug(x, i), 1.0) * UG for i, x in enumerate(cfg.accels)),
-        accel_bias_rw_m_per_s2_per_sqrt_s=max(max(x.bias_instability_ug * UG * math.sqrt(2.0 / x.bias_correlation_time_s)
-                                                  for x in cfg.accels), 1e-7),
-        sigma_gyro_matrix0=_gyro_matrix_magnitude(cfg.gyros),
-        sigma_K0_s2=sigma_k1,
-        sigma_K0_cross_s2=theta_rad * sigma_k1,
-        flexible_bending=bending,
+    f_b = [(x.bending_natural_frequency_o_hz, x.bending_damping_ratio_o) for x in cfg.gyros] + [
+        (x.bending_natural_frequency_s_hz, x.bending_damping_ratio_s) for x in cfg.gyros
+    ]
+    bending = (
+        max(1.0 / (2.0 * math.pi * f) ** 2 for f, _ in f_b),
+        max(2.0 * xi / (2.0 * math.pi * f) for f, xi in f_b),
     )
+    group = CONING_SAMPLES[sc.coning]
+    return {
+        "dynamic_error": None if kind == "none" else kind,
+        "coning": sc.coning,
+        "propagation_samples": group * -(-EKF_STEP_SAMPLES // group),
+        "arw_rad_per_sqrt_s": max(g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H, 1e-9),
+        "vrw_m_per_s_per_sqrt_s": max(a.vrw_m_per_s_per_sqrt_h * M_PER_S_PER_SQRT_H, 1e-6),
+        "gyro_quantum_rad": max(x.scale_factor_arcsec_per_pulse for x in cfg.gyros) * ARCSEC,
+        "sigma_gyro_bias0_rad_per_s": max(max(x.bias_repeatability_deg_per_h for x in cfg.gyros), 1e-4) * DEG_PER_H,
+        "sigma_accel_bias0_m_per_s2": tuple(max(_accel_bias_like_ug(x, i), 1.0) * UG for i, x in enumerate(cfg.accels)),
+        "accel_bias_rw_m_per_s2_per_sqrt_s": max(
+            max(x.bias_instability_ug * UG * math.sqrt(2.0 / x.bias_correlation_time_s) for x in cfg.accels), 1e-7
+        ),
+        "sigma_gyro_matrix0": _gyro_matrix_magnitude(cfg.gyros),
+        "sigma_K0_s2": sigma_k1,
+        "sigma_K0_cross_s2": theta_rad * sigma_k1,
+        "flexible_bending": bending,
+    }
 
 
 def _config(cls, base: dict, options) -> object:
@@ -320,9 +362,9 @@ def output_regressors(kind: str, dtheta: np.ndarray, dt: float, K: np.ndarray) -
     ``a (f/f_n)^2`` of the motion (28% at 20 Hz with K x100), and compensating with the *true*
     K through them injected more error than it removed in several amplified scenarios. A rigid
     K of the unphysical sign (an estimate) has no inverse: raw-output regressors then."""
-    from ins_sim.sensors.geometry import NOMINAL_GYRO_AXES
     from compensation.fixed_point import compensated_regressors
     from compensation.regressors import measured_regressors
+    from ins_sim.sensors.geometry import NOMINAL_GYRO_AXES
 
     axes = np.asarray(NOMINAL_GYRO_AXES)
     try:
@@ -349,23 +391,30 @@ def free_inertial_variants(rec: ImuData, k1: int, k2: int, estimates: dict) -> d
 
     kind = imu.metadata.get("dynamic_error_model", "none")
     has_k = kind != "none" and imu.K_true.size > 0
-    out = {"raw": (imu.dtheta, imu.dv)}
+    out = {"raw": (imu.dtheta_b, imu.dv_b)}
 
     def regressors(K):
-        return output_regressors(kind, wide.dtheta, wide.dt, K)[k1 - a: k2 - a]
+        return output_regressors(kind, wide.dtheta_b, wide.dt, K)[k1 - a : k2 - a]
 
     if has_k:
-        out["true_K"] = (imu.dtheta - np.einsum("njp,jp->nj", regressors(imu.K_true), imu.K_true), imu.dv)
-    out["true_dyn"] = (imu.dtheta - imu.dyn_error, imu.dv)
+        out["true_K"] = (imu.dtheta_b - np.einsum("njp,jp->nj", regressors(imu.K_true), imu.K_true), imu.dv_b)
+    out["true_dyn"] = (imu.dtheta_b - imu.dyn_error, imu.dv_b)
     for name, res in estimates.items():
         use_k = has_k and res.K_hat.size > 0
         R = regressors(res.K_hat) if use_k else None
         if use_k:
-            out[f"{name}_K"] = (imu.dtheta - np.einsum("njp,jp->nj", R, res.K_hat), imu.dv)
+            out[f"{name}_K"] = (imu.dtheta_b - np.einsum("njp,jp->nj", R, res.K_hat), imu.dv_b)
         s = res.sensor_hat
-        out[f"{name}_full"] = compensate(imu.dtheta, imu.dv, imu.dt, np.asarray(s["gyro_bias_rad_s"]),
-                                         np.asarray(s["accel_bias_m_s2"]), _gyro_matrix(s),
-                                         res.K_hat if use_k else np.zeros((3, 0)), R)
+        out[f"{name}_full"] = compensate(
+            imu.dtheta_b,
+            imu.dv_b,
+            imu.dt,
+            np.asarray(s["gyro_bias_rad_per_s"]),
+            np.asarray(s["accel_bias_m_per_s2"]),
+            _gyro_matrix(s),
+            res.K_hat if use_k else np.zeros((3, 0)),
+            R,
+        )
     return out
 
 
@@ -381,15 +430,21 @@ def estimator_metrics(res) -> dict:
     K_sig = res.K_sigma
     err = res.K_hat - res.K_true
     out = {
-        "K_hat": res.K_hat.tolist(), "K_sigma": K_sig.tolist(), "K_true": res.K_true.tolist(),
+        "K_hat": res.K_hat.tolist(),
+        "K_sigma": K_sig.tolist(),
+        "K_true": res.K_true.tolist(),
         "K_error_over_sigma": (err / np.where(K_sig > 0, K_sig, np.nan)).tolist() if res.K_hat.size else [],
         "K_relative_error": (err / np.where(res.K_true != 0, np.abs(res.K_true), np.nan)).tolist()
-        if res.K_hat.size else [],
-        "nees_K": res.nees_K(), "nees_K_dof": int(res.K_hat.size),
+        if res.K_hat.size
+        else [],
+        "nees_K": res.nees_K(),
+        "nees_K_dof": int(res.K_hat.size),
         "nees_K_band95": _chi2_band(res.K_hat.size) if res.K_hat.size else [],
         "sensor_hat": {k: np.asarray(v).tolist() for k, v in res.sensor_hat.items()},
         "sensor_sigma": {k: np.asarray(v).tolist() for k, v in res.sensor_sigma.items()},
-        "rejected": len(res.rejected), "chi2": res.chi2, "dof": res.dof,
+        "rejected": len(res.rejected),
+        "chi2": res.chi2,
+        "dof": res.dof,
     }
     nees = np.asarray(res.nees_attitude, dtype=float)
     nees = nees[np.isfinite(nees)]
@@ -411,13 +466,18 @@ def regime(res) -> dict:
     median over the three gyros (strong < REGIME_STRONG <= weak < REGIME_WEAK <= unobservable)."""
     if not res.K_hat.size:
         return {"regime": "no K states", "sigma_over_K": float("nan")}
+
     def name(r):
         return "strong" if r < REGIME_STRONG else "weak" if r < REGIME_WEAK else "unobservable"
 
     per = res.K_sigma[:, 0] / np.abs(res.K_true[:, 0])
     r = float(np.median(per))
-    return {"regime": name(r), "sigma_over_K": r, "source": res.method,
-            "per_gyro": [{"gyro": "xyz"[j], "sigma_over_K1": float(per[j]), "regime": name(per[j])} for j in range(3)]}
+    return {
+        "regime": name(r),
+        "sigma_over_K": r,
+        "source": res.method,
+        "per_gyro": [{"gyro": "xyz"[j], "sigma_over_K1": float(per[j]), "regime": name(per[j])} for j in range(3)],
+    }
 
 
 def _gap(raw: float, comp: float, ref: float) -> float:
@@ -432,12 +492,16 @@ def free_inertial_metrics(errs: dict[str, NavErrors]) -> dict:
     for k, s in out["errors"].items():
         if k == "raw":
             continue
-        ratios[k] = {q: (raw[f"{q}_final"] / s[f"{q}_final"] if s[f"{q}_final"] > 0 else float("inf"))
-                     for q in ("position_m", "velocity_m_per_s", "attitude_rad")}
+        ratios[k] = {
+            q: (raw[f"{q}_final"] / s[f"{q}_final"] if s[f"{q}_final"] > 0 else float("inf"))
+            for q in ("position_m", "velocity_m_per_s", "attitude_rad")
+        }
         if "true_K" in out["errors"] and k.endswith("_K") and k != "true_K":
             t = out["errors"]["true_K"]
-            gaps[k] = {q: _gap(raw[f"{q}_final"], s[f"{q}_final"], t[f"{q}_final"])
-                       for q in ("position_m", "velocity_m_per_s", "attitude_rad")}
+            gaps[k] = {
+                q: _gap(raw[f"{q}_final"], s[f"{q}_final"], t[f"{q}_final"])
+                for q in ("position_m", "velocity_m_per_s", "attitude_rad")
+            }
     out["reduction_ratio_final"] = ratios
     out["gap_closed_vs_true_K"] = gaps
     return out
@@ -478,7 +542,7 @@ def run_scenario(sc: Scenario, progress: bool = False, imu: ImuData | None = Non
     if imu is None:
         imu, rate_error = simulate(sc, progress, traj)
     else:
-        rate_error = (imu.dtheta - imu.dtheta_true) / imu.dt
+        rate_error = (imu.dtheta_b - imu.dtheta_true_b) / imu.dt
     wall["simulate"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -511,11 +575,17 @@ def run_scenario(sc: Scenario, progress: bool = False, imu: ImuData | None = Non
     ref = estimates.get("smoother") or estimates.get("ekf")
     status = "ok" if all(e["status"] == "ok" for e in est_summary.values()) else "partial"
     summary = {
-        "scenario": sc.name, "seed": sc.seed, "status": status, "config": sc.to_dict(),
-        "sensor_config": imu.metadata.get("config"), "versions": versions(),
+        "scenario": sc.name,
+        "seed": sc.seed,
+        "status": status,
+        "config": sc.to_dict(),
+        "sensor_config": imu.metadata.get("config"),
+        "versions": versions(),
         "metrics": {
-            "K_true": imu.K_true.tolist(), "K_names": imu.metadata.get("K_names", []),
-            "estimators": est_summary, "free_inertial": fi,
+            "K_true": imu.K_true.tolist(),
+            "K_names": imu.metadata.get("K_names", []),
+            "estimators": est_summary,
+            "free_inertial": fi,
             "observability": regime(ref) if ref is not None else {"regime": "no estimator result"},
             "n_measurements": {k: sum(m.kind == k for m in meas) for k in {m.kind for m in meas}},
             "n_samples": int(imu.n_intervals),
@@ -548,7 +618,7 @@ def _timeseries(imu: ImuData, cal: ImuData, errs: dict, estimates: dict, rate_er
     # dynamic error over 1 s in the middle of the calibration window: truth of the sensor mode
     # vs the analytic model on measured regressors (interior ones: MARGIN_INTERVALS each side)
     kind = imu.metadata.get("dynamic_error_model", "none")
-    n = min(cal.n_intervals, max(int(round(1.0 / cal.dt)), 8))
+    n = min(cal.n_intervals, max(round(1.0 / cal.dt), 8))
     mid = (cal.n_intervals - n) // 2
     lo, hi = max(0, mid - MARGIN_INTERVALS), min(cal.n_intervals, mid + n + MARGIN_INTERVALS)
     if n >= 4 and hi - lo >= 4 and kind != "none" and imu.K_true.size:
@@ -557,7 +627,7 @@ def _timeseries(imu: ImuData, cal: ImuData, errs: dict, estimates: dict, rate_er
         a["dyn/t"] = seg.t[:-1] + 0.5 * seg.dt
         a["dyn/truth"] = seg.dyn_error
         for name, K in [("true_K", imu.K_true)] + [(k, r.K_hat) for k, r in estimates.items() if r.K_hat.size]:
-            R = output_regressors(kind, wide.dtheta, wide.dt, K)[mid - lo: mid - lo + n]
+            R = output_regressors(kind, wide.dtheta_b, wide.dt, K)[mid - lo : mid - lo + n]
             a[f"dyn/model_{name}"] = np.einsum("njp,jp->nj", R, K)
     # gyro error rate for the Allan deviation (whole record)
     a["allan/rate_error"] = rate_error

@@ -51,27 +51,33 @@ a tone at ``f`` is ``a (f/f_n)^2`` times the motion itself, so with ``a (f/f_n)^
 above 1 the gyro output is dominated by its own dynamic error and regressors formed from the
 measured output (the only honest ones) no longer converge; each file keeps
 ``a (f_max/f_n)^2 <~ 0.3`` (f_n = 380 Hz, the lowest navigation-grade dither frequency).
-(The sensor configuration cannot do it: K1 = -1/omega_n^2 would need natural frequencies
+(The sensor configuration cannot do it: K1 = -1/omega_nat^2 would need natural frequencies
 of 38-52 Hz, below ``GYRO_RANGES['natural_frequency_hz']`` = [50, 5000] Hz and closer than
 ``MIN_DITHER_SEPARATION_HZ``.) ``quick=True`` applies ``[quick]``.
 
 Every mistake (unknown key, wrong type, NaN, out of range, windows outside the trajectory)
 raises :class:`ScenarioError` naming the file, the field, the value and what is allowed.
 """
+
 from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Mapping
+from typing import Any
 
 AMPLIFIED_SUFFIX = "-amplified"
 AIDING_KINDS = ("gnss_position", "gnss_velocity", "attitude", "zupt")
-SIGMA_KEY = {"gnss_position": "sigma_m", "gnss_velocity": "sigma_m_per_s", "attitude": "sigma_arcsec",
-             "zupt": "sigma_m_per_s"}
+SIGMA_KEY = {
+    "gnss_position": "sigma_m",
+    "gnss_velocity": "sigma_m_per_s",
+    "attitude": "sigma_arcsec",
+    "zupt": "sigma_m_per_s",
+}
 ESTIMATOR_NAMES = ("ekf", "smoother")
 CONING = ("none", "two-sample", "three-sample")
 MODES = ("model", "physics")
@@ -99,7 +105,9 @@ def _keys(src: str, where: str, table: Any, allowed: set[str], required: set[str
         _fail(src, where or "top level", table, "expected a table")
     for k in table:
         if k not in allowed:
-            _fail(src, f"{where + '.' if where else ''}{k}", table[k], f"unknown key; allowed keys are {sorted(allowed)}")
+            _fail(
+                src, f"{where + '.' if where else ''}{k}", table[k], f"unknown key; allowed keys are {sorted(allowed)}"
+            )
     for k in required:
         if k not in table:
             raise ScenarioError(f"{src}: missing required field {where + '.' if where else ''}{k}")
@@ -165,16 +173,18 @@ class Scenario:
         except ValueError as exc:
             raise ScenarioError(f"{self.source}: [sensors]: {exc}") from None
 
-    def with_unit_draw(self, rng) -> "Scenario":
+    def with_unit_draw(self, rng) -> Scenario:
         """This scenario with another unit of its sensor preset's population
         (:func:`ins_sim.sensors.config.unit_draw`); the estimators should still be tuned from
         the nominal scenario, whose specification they know."""
         from ins_sim.sensors.config import unit_draw
 
-        return replace(self, sensor_overrides=MappingProxyType({**dict(self.sensor_overrides),
-                                                                **unit_draw(self.sensor_config(), rng)}))
+        return replace(
+            self,
+            sensor_overrides=MappingProxyType({**dict(self.sensor_overrides), **unit_draw(self.sensor_config(), rng)}),
+        )
 
-    def with_seed(self, seed: int) -> "Scenario":
+    def with_seed(self, seed: int) -> Scenario:
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ScenarioError(f"seed = {seed!r}: must be an integer >= 0")
         return replace(self, seed=seed)
@@ -182,15 +192,28 @@ class Scenario:
     def to_dict(self) -> dict:
         """Plain dict (JSON friendly), enough to rebuild the scenario with :func:`scenario_from_dict`."""
         return {
-            "name": self.name, "description": self.description, "trajectory": self.trajectory, "seed": self.seed,
-            "coning": self.coning, "estimators": list(self.estimators),
-            "sensors": {"preset": self.sensor_preset, "mode": self.sensor_mode, "nav_rate_hz": self.nav_rate_hz,
-                        "overrides": dict(self.sensor_overrides)},
-            "calibration": {"start_s": self.calibration_start_s, "duration_s": self.calibration_duration_s,
-                            "aiding": [_aiding_dict(a) for a in self.aiding]},
+            "name": self.name,
+            "description": self.description,
+            "trajectory": self.trajectory,
+            "seed": self.seed,
+            "coning": self.coning,
+            "estimators": list(self.estimators),
+            "sensors": {
+                "preset": self.sensor_preset,
+                "mode": self.sensor_mode,
+                "nav_rate_hz": self.nav_rate_hz,
+                "overrides": dict(self.sensor_overrides),
+            },
+            "calibration": {
+                "start_s": self.calibration_start_s,
+                "duration_s": self.calibration_duration_s,
+                "aiding": [_aiding_dict(a) for a in self.aiding],
+            },
             "free_inertial": {"duration_s": self.free_inertial_duration_s},
-            "ekf": dict(self.ekf_options), "smoother": dict(self.smoother_options),
-            "amplified": {"factor": self.amplified_factor}, "amplification": self.amplification,
+            "ekf": dict(self.ekf_options),
+            "smoother": dict(self.smoother_options),
+            "amplified": {"factor": self.amplified_factor},
+            "amplification": self.amplification,
             "quick": dict(self.quick),
             **({"allan_record_s": self.allan_record_s} if self.allan_record_s is not None else {}),
         }
@@ -226,8 +249,23 @@ def _aiding(src: str, i: int, d: Any) -> AidingSpec:
     return AidingSpec(kind, rate, sig, lev, off)
 
 
-_TOP = {"name", "description", "trajectory", "seed", "coning", "estimators", "sensors", "calibration",
-        "free_inertial", "ekf", "smoother", "amplified", "quick", "amplification", "allan_record_s"}
+_TOP = {
+    "name",
+    "description",
+    "trajectory",
+    "seed",
+    "coning",
+    "estimators",
+    "sensors",
+    "calibration",
+    "free_inertial",
+    "ekf",
+    "smoother",
+    "amplified",
+    "quick",
+    "amplification",
+    "allan_record_s",
+}
 _QUICK = {"calibration_duration_s", "free_inertial_duration_s", "nav_rate_hz", "aiding_rate_hz"}
 
 
@@ -298,11 +336,26 @@ def scenario_from_dict(d: Mapping[str, Any], source: str = "<dict>") -> Scenario
     for k, v in quick.items():
         quick[k] = _number(src, f"quick.{k}", v, 0.0, 1e7, lo_open=True)
     sc = Scenario(
-        name=name, description=desc, trajectory=traj, seed=seed, coning=coning, estimators=tuple(est),
-        sensor_preset=preset, sensor_mode=mode, nav_rate_hz=rate, sensor_overrides=MappingProxyType(dict(ov)),
-        calibration_start_s=c0, calibration_duration_s=cd, aiding=aiding, free_inertial_duration_s=fd,
-        ekf_options=MappingProxyType(ekf), smoother_options=MappingProxyType(dict(d.get("smoother", {}))),
-        amplification=amplification, amplified_factor=factor, quick=MappingProxyType(quick), allan_record_s=allan,
+        name=name,
+        description=desc,
+        trajectory=traj,
+        seed=seed,
+        coning=coning,
+        estimators=tuple(est),
+        sensor_preset=preset,
+        sensor_mode=mode,
+        nav_rate_hz=rate,
+        sensor_overrides=MappingProxyType(dict(ov)),
+        calibration_start_s=c0,
+        calibration_duration_s=cd,
+        aiding=aiding,
+        free_inertial_duration_s=fd,
+        ekf_options=MappingProxyType(ekf),
+        smoother_options=MappingProxyType(dict(d.get("smoother", {}))),
+        amplification=amplification,
+        amplified_factor=factor,
+        quick=MappingProxyType(quick),
+        allan_record_s=allan,
         source=src,
     )
     _check_windows(sc, T.load_spec(T.catalogue_path(traj)).duration_s)
@@ -317,25 +370,36 @@ def _check_windows(sc: Scenario, duration_s: float) -> None:
         raise ScenarioError(
             f"{sc.source}: calibration [{sc.calibration_start_s:g}, {sc.calibration_end_s:g}] s + free_inertial "
             f"{sc.free_inertial_duration_s:g} s ends at {sc.end_s:g} s, after the end of trajectory "
-            f"{sc.trajectory!r} ({duration_s:g} s)")
+            f"{sc.trajectory!r} ({duration_s:g} s)"
+        )
     for a in sc.aiding:
         if a.rate_hz * sc.calibration_duration_s < 1.0:
-            raise ScenarioError(f"{sc.source}: aiding {a.kind} at {a.rate_hz:g} Hz gives no measurement in the "
-                                f"{sc.calibration_duration_s:g} s calibration window")
+            raise ScenarioError(
+                f"{sc.source}: aiding {a.kind} at {a.rate_hz:g} Hz gives no measurement in the "
+                f"{sc.calibration_duration_s:g} s calibration window"
+            )
     if sc.amplification != 1.0 and sc.sensor_mode != "model":
-        raise ScenarioError(f"{sc.source}: the amplified variant needs sensors.mode = 'model' (it scales the "
-                            f"analytic dynamic error); got {sc.sensor_mode!r}")
+        raise ScenarioError(
+            f"{sc.source}: the amplified variant needs sensors.mode = 'model' (it scales the "
+            f"analytic dynamic error); got {sc.sensor_mode!r}"
+        )
 
 
 def apply_quick(sc: Scenario) -> Scenario:
     """The shortened scenario of ``[quick]`` (windows, nav rate, aiding rates capped)."""
     q = sc.quick
     cap = q.get("aiding_rate_hz", math.inf)
-    aid = tuple(replace(a, rate_hz=min(a.rate_hz, cap), offset_s=a.offset_s if a.rate_hz <= cap else 0.0)
-                for a in sc.aiding)
-    out = replace(sc, calibration_duration_s=q.get("calibration_duration_s", sc.calibration_duration_s),
-                  free_inertial_duration_s=q.get("free_inertial_duration_s", sc.free_inertial_duration_s),
-                  nav_rate_hz=q.get("nav_rate_hz", sc.nav_rate_hz), aiding=aid, allan_record_s=None)
+    aid = tuple(
+        replace(a, rate_hz=min(a.rate_hz, cap), offset_s=a.offset_s if a.rate_hz <= cap else 0.0) for a in sc.aiding
+    )
+    out = replace(
+        sc,
+        calibration_duration_s=q.get("calibration_duration_s", sc.calibration_duration_s),
+        free_inertial_duration_s=q.get("free_inertial_duration_s", sc.free_inertial_duration_s),
+        nav_rate_hz=q.get("nav_rate_hz", sc.nav_rate_hz),
+        aiding=aid,
+        allan_record_s=None,
+    )
     out.sensor_config()
     return out
 

@@ -18,6 +18,7 @@ Sources: NIMA TR8350.2 (WGS-84 constants, Somigliana normal gravity and its heig
 expansion, eq 4-1 and 4-3); Titterton & Weston, *Strapdown Inertial Navigation Technology*,
 2nd ed., section 3.7 (radii of curvature, transport rate).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -175,9 +176,7 @@ class Wgs84:
         lat, h = pos[..., 0], pos[..., 2]
         r_m, r_n = principal_radii(lat)
         ve = v_n[..., 1]
-        return np.stack(
-            [ve / (r_n + h), -v_n[..., 0] / (r_m + h), -ve * np.tan(lat) / (r_n + h)], axis=-1
-        )
+        return np.stack([ve / (r_n + h), -v_n[..., 0] / (r_m + h), -ve * np.tan(lat) / (r_n + h)], axis=-1)
 
     @staticmethod
     def position_rate(pos: np.ndarray, v_n: np.ndarray) -> np.ndarray:
@@ -186,9 +185,7 @@ class Wgs84:
         v_n = np.asarray(v_n, dtype=float)
         lat, h = pos[..., 0], pos[..., 2]
         r_m, r_n = principal_radii(lat)
-        return np.stack(
-            [v_n[..., 0] / (r_m + h), v_n[..., 1] / ((r_n + h) * np.cos(lat)), -v_n[..., 2]], axis=-1
-        )
+        return np.stack([v_n[..., 0] / (r_m + h), v_n[..., 1] / ((r_n + h) * np.cos(lat)), -v_n[..., 2]], axis=-1)
 
     @staticmethod
     def gravity_n(pos: np.ndarray) -> np.ndarray:

@@ -10,13 +10,13 @@ File format (``.npz``, written by :meth:`ImuData.save`, read by :meth:`ImuData.l
 key                shape         meaning
 =================  ============  ====================================================
 ``t``              (N+1,)        grid times, s
-``dtheta``         (N, 3)        measured angle increments, rad (gyro x, y, z outputs)
-``dv``             (N, 3)        measured velocity increments, m/s (accel x, y, z)
+``dtheta_b``       (N, 3)        measured angle increments, rad (gyro x, y, z outputs)
+``dv_b``           (N, 3)        measured velocity increments, m/s (accel x, y, z)
 ``pos``            (N+1, 3)      true position (lla rad, rad, m, or flat-Earth NED m)
 ``v_n``            (N+1, 3)      true velocity, NED, m/s
 ``C_nb``           (N+1, 3, 3)   true attitude
-``dtheta_true``    (N, 3)        exact body-frame angle increments, rad
-``dv_true``        (N, 3)        exact body-frame velocity increments, m/s
+``dtheta_true_b``  (N, 3)        exact body-frame angle increments, rad
+``dv_true_b``      (N, 3)        exact body-frame velocity increments, m/s
 ``dyn_error``      (N, 3)        true dynamic error of each gyro per interval, rad
                                  (model mode: the analytic model's; physics mode:
                                  the increment of the case-driven flexure angle)
@@ -31,21 +31,23 @@ key                shape         meaning
 The file is written to a temporary name in the target directory and moved into place with
 ``os.replace``, so a reader never sees a partial file.
 """
+
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import tempfile
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import Iterable, Iterator
 
 import numpy as np
 
 FORMAT = "ins-sim-imu"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 _POINT_KEYS = ("t", "pos", "v_n", "C_nb")
-_INTERVAL_KEYS = ("dtheta", "dv", "dtheta_true", "dv_true", "dyn_error")
+_INTERVAL_KEYS = ("dtheta_b", "dv_b", "dtheta_true_b", "dv_true_b", "dyn_error")
 
 
 @dataclass(frozen=True)
@@ -53,13 +55,13 @@ class ImuData:
     """Measured increments plus truth; see the module docstring for shapes and units."""
 
     t: np.ndarray
-    dtheta: np.ndarray
-    dv: np.ndarray
+    dtheta_b: np.ndarray
+    dv_b: np.ndarray
     pos: np.ndarray
     v_n: np.ndarray
     C_nb: np.ndarray
-    dtheta_true: np.ndarray
-    dv_true: np.ndarray
+    dtheta_true_b: np.ndarray
+    dv_true_b: np.ndarray
     dyn_error: np.ndarray
     K_true: np.ndarray
     metadata: dict = field(default_factory=dict)
@@ -85,7 +87,7 @@ class ImuData:
     def dt(self) -> float:
         return float(self.t[1] - self.t[0])
 
-    def slice(self, start: int, stop: int) -> "ImuData":
+    def slice(self, start: int, stop: int) -> ImuData:
         """Intervals ``start .. stop-1`` (grid points ``start .. stop``), as views."""
         if not 0 <= start < stop <= self.n_intervals:
             raise ValueError(f"slice [{start}, {stop}) is outside [0, {self.n_intervals})")
@@ -93,7 +95,7 @@ class ImuData:
         kw.update({k: getattr(self, k)[start:stop] for k in _INTERVAL_KEYS})
         return replace(self, **kw)
 
-    def iter_chunks(self, n_intervals: int) -> Iterator["ImuData"]:
+    def iter_chunks(self, n_intervals: int) -> Iterator[ImuData]:
         """Consecutive chunks of ``n_intervals`` intervals (the last one may be shorter)."""
         if n_intervals < 1:
             raise ValueError(f"n_intervals = {n_intervals} must be >= 1")
@@ -101,15 +103,17 @@ class ImuData:
             yield self.slice(start, min(start + n_intervals, self.n_intervals))
 
     @staticmethod
-    def concatenate(chunks: Iterable["ImuData"]) -> "ImuData":
+    def concatenate(chunks: Iterable[ImuData]) -> ImuData:
         """Join consecutive chunks (each starting at the previous one's last grid point);
         the metadata and ``K_true`` of the first chunk are kept."""
         chunks = list(chunks)
         if not chunks:
             raise ValueError("ImuData.concatenate needs at least one chunk")
-        for a, b in zip(chunks[:-1], chunks[1:]):
+        for a, b in itertools.pairwise(chunks):
             if b.t[0] != a.t[-1]:
-                raise ValueError(f"chunks are not consecutive: one ends at t={a.t[-1]!r}, the next starts at t={b.t[0]!r}")
+                raise ValueError(
+                    f"chunks are not consecutive: one ends at t={a.t[-1]!r}, the next starts at t={b.t[0]!r}"
+                )
         kw = {k: np.concatenate([getattr(chunks[0], k)] + [getattr(c, k)[1:] for c in chunks[1:]]) for k in _POINT_KEYS}
         kw.update({k: np.concatenate([getattr(c, k) for c in chunks]) for k in _INTERVAL_KEYS})
         return replace(chunks[0], **kw)
@@ -132,7 +136,7 @@ class ImuData:
         return path
 
     @classmethod
-    def load(cls, path: str | Path) -> "ImuData":
+    def load(cls, path: str | Path) -> ImuData:
         """Read a file written by :meth:`save` (checks the format tag and version)."""
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z["metadata_json"]))

@@ -3,6 +3,7 @@
 Position errors are expressed in the local NED frame at the true position (exact, through
 ECEF on WGS-84); attitude errors use the phi-angle convention of :mod:`ins_sim.core.rotations`.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -35,7 +36,7 @@ class NavErrors:
         return out
 
     @staticmethod
-    def concatenate(parts: list["NavErrors"]) -> "NavErrors":
+    def concatenate(parts: list[NavErrors]) -> NavErrors:
         return NavErrors(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("t", "dpos_n", "dv_n", "phi_n")))
 
 

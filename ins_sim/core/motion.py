@@ -7,6 +7,7 @@ A chunk covers the grid points ``t_0 .. t_N`` (``N + 1`` points) and the ``N`` i
 between them. Consecutive chunks share their boundary point: chunk ``k+1`` starts at the
 last time of chunk ``k``.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

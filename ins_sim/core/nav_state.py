@@ -1,5 +1,6 @@
 """The navigation state at one epoch and the navigation output at many: the one state type that
 the strapdown, the estimators and the application share."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass

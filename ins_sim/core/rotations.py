@@ -18,6 +18,7 @@ Hot loops (strapdown, sensors) inline their own maths in numba; these functions 
 vectorised numpy versions used by tests, generators and analysis. Where scipy's
 ``Rotation`` is the robust choice (DCM to rotation vector at large angles) it is used.
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -2,6 +2,7 @@
 
 A key such as ``bias_deg_per_h`` holds a value in deg/h; ``value * DEG_PER_H`` is rad/s.
 """
+
 from __future__ import annotations
 
 import math

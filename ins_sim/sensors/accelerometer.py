@@ -21,6 +21,7 @@ accelerometer's Generator at construction; the VRW and Gauss-Markov normals come
 child streams spawned from it, each consumed one value per interval in order, so a record cut
 into chunks gives bit-identical output to the one-shot run.
 """
+
 from __future__ import annotations
 
 import math
@@ -76,26 +77,26 @@ class Accelerometer:
     def __init__(self, cfg: AccelConfig, rng: np.random.Generator, axis_b: np.ndarray | None = None):
         self.cfg = cfg
         self.axis_b = np.array([1.0, 0.0, 0.0]) if axis_b is None else np.ascontiguousarray(axis_b, dtype=float)
-        self.bias_m_s2 = (cfg.bias_ug + cfg.bias_repeatability_ug * rng.standard_normal()) * UG
-        self.sigma_gm_m_s2 = cfg.bias_instability_ug * UG
-        self.gm_state = self.sigma_gm_m_s2 * rng.standard_normal()
+        self.bias_m_per_s2 = (cfg.bias_ug + cfg.bias_repeatability_ug * rng.standard_normal()) * UG
+        self.sigma_gm_m_per_s2 = cfg.bias_instability_ug * UG
+        self.gm_state = self.sigma_gm_m_per_s2 * rng.standard_normal()
         self.remainder = float(rng.uniform())
         self._rng_vrw, self._rng_gm = rng.spawn(2)
         self.scale_factor_error = cfg.scale_factor_error_ppm * 1e-6
-        self.vrw_m_s_per_sqrt_s = cfg.vrw_m_per_s_per_sqrt_h * M_PER_S_PER_SQRT_H
+        self.vrw_m_per_s_per_sqrt_s = cfg.vrw_m_per_s_per_sqrt_h * M_PER_S_PER_SQRT_H
         self.quantum = cfg.quantum_m_per_s
         self._gm_dt = None
         self._phi = self._q = 0.0
 
     def _gm_coeffs(self, dt: float) -> tuple[float, float]:
-        if self.sigma_gm_m_s2 > 0.0 and self._gm_dt != dt:
+        if self.sigma_gm_m_per_s2 > 0.0 and self._gm_dt != dt:
             phi = math.exp(-dt / self.cfg.bias_correlation_time_s)
-            self._phi, self._q, self._gm_dt = phi, self.sigma_gm_m_s2 * math.sqrt(1.0 - phi * phi), dt
+            self._phi, self._q, self._gm_dt = phi, self.sigma_gm_m_per_s2 * math.sqrt(1.0 - phi * phi), dt
         return self._phi, self._q
 
     def _draws(self, n: int) -> tuple[np.ndarray, np.ndarray]:
-        gm_w = self._rng_gm.standard_normal(n) if self.sigma_gm_m_s2 > 0.0 else np.zeros(0)
-        vrw = self._rng_vrw.standard_normal(n) if self.vrw_m_s_per_sqrt_s > 0.0 else np.zeros(0)
+        gm_w = self._rng_gm.standard_normal(n) if self.sigma_gm_m_per_s2 > 0.0 else np.zeros(0)
+        vrw = self._rng_vrw.standard_normal(n) if self.vrw_m_per_s_per_sqrt_s > 0.0 else np.zeros(0)
         return gm_w, vrw
 
     def process(self, dv_b: np.ndarray, dt: float) -> np.ndarray:
@@ -104,8 +105,19 @@ class Accelerometer:
         gm_w, vrw = self._draws(len(dv_b))
         phi, q = self._gm_coeffs(dt)
         y, self.gm_state, self.remainder = accel_kernel(
-            self.axis_b, dv_b, 1.0 + self.scale_factor_error, self.bias_m_s2 * dt, gm_w, self.gm_state,
-            phi, q, dt, self.vrw_m_s_per_sqrt_s * math.sqrt(dt), vrw, self.quantum, self.remainder,
+            self.axis_b,
+            dv_b,
+            1.0 + self.scale_factor_error,
+            self.bias_m_per_s2 * dt,
+            gm_w,
+            self.gm_state,
+            phi,
+            q,
+            dt,
+            self.vrw_m_per_s_per_sqrt_s * math.sqrt(dt),
+            vrw,
+            self.quantum,
+            self.remainder,
         )
         return y
 
@@ -114,13 +126,13 @@ class Accelerometer:
         ax = self.axis_b
         gm_w, vrw = self._draws(len(dv_b))
         dv_in = ax[0] * dv_b[:, 0] + ax[1] * dv_b[:, 1] + ax[2] * dv_b[:, 2]
-        y = (1.0 + self.scale_factor_error) * dv_in + self.bias_m_s2 * dt
+        y = (1.0 + self.scale_factor_error) * dv_in + self.bias_m_per_s2 * dt
         if len(gm_w):
             phi, q = self._gm_coeffs(dt)
             g, self.gm_state = gauss_markov_reference(gm_w, self.gm_state, phi, q)
             y = y + g * dt
         if len(vrw):
-            y = y + (self.vrw_m_s_per_sqrt_s * math.sqrt(dt)) * vrw
+            y = y + (self.vrw_m_per_s_per_sqrt_s * math.sqrt(dt)) * vrw
         if self.quantum > 0.0:
             pulses, self.remainder = quantize_carry_reference(y / self.quantum, self.remainder)
             y = pulses * self.quantum

@@ -19,15 +19,17 @@ frequency (``counter_rate_hz >= 2 * 4 * max f_d``), be at least the physics gyro
 ``MIN_COUNTER_RATE_HZ`` (4.5 kHz, PHYSICS.md 3) and be an integer multiple of the
 navigation rate.
 """
+
 from __future__ import annotations
 
 import dataclasses
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from ins_sim.core.units import ARCSEC, DEG_PER_SQRT_H
 from ins_sim.sensors.dynamic_error import KINDS as _DYN_KINDS
@@ -155,7 +157,7 @@ class GyroConfig:
 
     # SI views
     @property
-    def natural_frequency_rad_s(self) -> float:
+    def natural_frequency_rad_per_s(self) -> float:
         return 2.0 * math.pi * self.natural_frequency_hz
 
     @property
@@ -238,8 +240,11 @@ class TriadConfig:
         _check_choice("triad.stripping", self.stripping, STRIPPING_METHODS)
         _check_choice("triad.gyro_readout", self.gyro_readout, GYRO_READOUTS)
         if self.mode == "physics" and self.gyro_readout != GYRO_READOUTS[0]:
-            _fail("triad.gyro_readout", self.gyro_readout,
-                  f"model mode only; physics mode reads out through triad.stripping (keep {GYRO_READOUTS[0]!r})")
+            _fail(
+                "triad.gyro_readout",
+                self.gyro_readout,
+                f"model mode only; physics mode reads out through triad.stripping (keep {GYRO_READOUTS[0]!r})",
+            )
         models = [g.dynamic_error_model for g in self.gyros]
         for ax, m in zip(AXES[1:], models[1:]):
             if m != models[0]:
@@ -288,7 +293,7 @@ class TriadConfig:
     @property
     def decimation(self) -> int:
         """Counter samples per navigation interval."""
-        return int(round(self.counter_rate_hz / self.nav_rate_hz))
+        return round(self.counter_rate_hz / self.nav_rate_hz)
 
     def to_dict(self) -> dict:
         """Plain nested dict (JSON/TOML friendly), the exact values of every field."""
@@ -306,7 +311,7 @@ class TriadConfig:
         }
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> "TriadConfig":
+    def from_dict(cls, d: Mapping[str, Any]) -> TriadConfig:
         """Inverse of :meth:`to_dict`; also accepts the TOML layout (shared + per-axis tables)."""
         return _build(d)
 

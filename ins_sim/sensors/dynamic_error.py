@@ -22,11 +22,11 @@ regressor)::
 
 Units slip and sign convention (PHYSICS.md 2.1)
 -----------------------------------------------
-The paper's ``J`` is the flexure compliance ``1/omega_n^2`` (s^2), not an inertia. The sign
+The paper's ``J`` is the flexure compliance ``1/omega_nat^2`` (s^2), not an inertia. The sign
 is physical: the case acceleration puts the inertial torque ``-J omega_dot`` on the block
-(the block lags the case), so the quasi-static deflection is ``theta ~ -omega_dot/omega_n^2``
-and the Sagnac output error is ``theta' ~ -omega_ddot/omega_n^2``. Hence
-``K1 = DITHER_SIGN cos(theta_o) cos(theta_s) / omega_n^2`` with ``DITHER_SIGN = -1``
+(the block lags the case), so the quasi-static deflection is ``theta ~ -omega_dot/omega_nat^2``
+and the Sagnac output error is ``theta' ~ -omega_ddot/omega_nat^2``. Hence
+``K1 = DITHER_SIGN cos(theta_o) cos(theta_s) / omega_nat^2`` with ``DITHER_SIGN = -1``
 (the paper's eq (15) writes ``+J omega_dot``; its K1 has the opposite sign). The same lag
 sign applies to the bending of eq (37) (``theta_o = -c_o (w1_o - tau_o w2_o)`` with the
 compliance ``c_o > 0``, s^2, the corrected reading of the paper's ``J_o``), with the tilt
@@ -62,6 +62,7 @@ periodic motion the end corrections telescope and the trapezoid is exact.
 
 As in the paper, the flexible models leave out the rigid misalignment terms of eq (35).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -147,32 +148,32 @@ def _as_ios(a: np.ndarray, name: str) -> np.ndarray:
 # ---------------------------------------------------------------- coefficients from physics
 
 
-def rigid_coefficients(natural_frequency_rad_s: float, theta_o_rad: float, theta_s_rad: float) -> np.ndarray:
+def rigid_coefficients(natural_frequency_rad_per_s: float, theta_o_rad: float, theta_s_rad: float) -> np.ndarray:
     """Eq (35) with the units slip and the K3 sign fixed: ``(K1, K2, K3)`` in s^2.
 
-    ``K1 = DITHER_SIGN cos(theta_o) cos(theta_s) / omega_n^2``, ``K2 = K1 theta_s``,
+    ``K1 = DITHER_SIGN cos(theta_o) cos(theta_s) / omega_nat^2``, ``K2 = K1 theta_s``,
     ``K3 = -K1 theta_o`` (from the projection ``w1_i + theta_s w1_o - theta_o w1_s`` of eq 34).
     """
-    if not natural_frequency_rad_s > 0:
-        raise ValueError(f"natural_frequency_rad_s={natural_frequency_rad_s} must be > 0")
-    k1 = DITHER_SIGN * np.cos(theta_o_rad) * np.cos(theta_s_rad) / natural_frequency_rad_s**2
+    if not natural_frequency_rad_per_s > 0:
+        raise ValueError(f"natural_frequency_rad_per_s={natural_frequency_rad_per_s} must be > 0")
+    k1 = DITHER_SIGN * np.cos(theta_o_rad) * np.cos(theta_s_rad) / natural_frequency_rad_per_s**2
     return np.array([k1, k1 * theta_s_rad, -k1 * theta_o_rad])
 
 
 def flexible_coefficients(
-    natural_frequency_rad_s: float,
+    natural_frequency_rad_per_s: float,
     compliance_o_s2: float,
     compliance_s_s2: float,
     bending_damping_ratio: float | tuple[float, float],
-    bending_natural_frequency_rad_s: float | tuple[float, float],
+    bending_natural_frequency_rad_per_s: float | tuple[float, float],
 ) -> np.ndarray:
     """Eq (45) coefficients ``(K1..K6)`` from physical parameters, units slip fixed.
 
     Bending (eq 37, 40-41, lag sign): ``theta_o = -c_o (w1_o - tau_o w2_o)``,
-    ``theta_s = -c_s (w1_s - tau_s w2_s)``, ``tau = 2 xi1 / omega_n1``, with the compliances
+    ``theta_s = -c_s (w1_s - tau_s w2_s)``, ``tau = 2 xi1 / omega_bend``, with the compliances
     ``c_o, c_s >= 0`` in s^2 (the paper's ``J_o, J_s``; for a bending mode driven by the
-    block's own inertia ``c = 1/omega_n1^2``). The paper has one ``xi1, omega_n1``; a pair
-    ``(o, s)`` may be given for each instead. With ``a = DITHER_SIGN/omega_n^2`` and the
+    block's own inertia ``c = 1/omega_bend^2``). The paper has one ``xi1, omega_bend``; a pair
+    ``(o, s)`` may be given for each instead. With ``a = DITHER_SIGN/omega_nat^2`` and the
     signed compliances ``k = DITHER_SIGN c``, the exact derivative of
     ``w1_i + theta_s w1_o - theta_o w1_s`` (PHYSICS.md 2.3) gives::
 
@@ -184,11 +185,11 @@ def flexible_coefficients(
     holds exactly in floating point.
     """
     xi_o, xi_s = np.broadcast_to(np.asarray(bending_damping_ratio, dtype=float), (2,))
-    wb_o, wb_s = np.broadcast_to(np.asarray(bending_natural_frequency_rad_s, dtype=float), (2,))
+    wb_o, wb_s = np.broadcast_to(np.asarray(bending_natural_frequency_rad_per_s, dtype=float), (2,))
     checks = (
-        ("natural_frequency_rad_s", natural_frequency_rad_s, 0.0, False),
-        ("bending_natural_frequency_rad_s (o)", wb_o, 0.0, False),
-        ("bending_natural_frequency_rad_s (s)", wb_s, 0.0, False),
+        ("natural_frequency_rad_per_s", natural_frequency_rad_per_s, 0.0, False),
+        ("bending_natural_frequency_rad_per_s (o)", wb_o, 0.0, False),
+        ("bending_natural_frequency_rad_per_s (s)", wb_s, 0.0, False),
         ("compliance_o_s2", compliance_o_s2, 0.0, True),
         ("compliance_s_s2", compliance_s_s2, 0.0, True),
         ("bending_damping_ratio (o)", xi_o, 0.0, True),
@@ -197,7 +198,7 @@ def flexible_coefficients(
     for name, val, lo, inclusive in checks:
         if not (val >= lo if inclusive else val > lo) or not np.isfinite(val):
             raise ValueError(f"{name}={val} must be {'>=' if inclusive else '>'} {lo} and finite")
-    a = DITHER_SIGN / natural_frequency_rad_s**2
+    a = DITHER_SIGN / natural_frequency_rad_per_s**2
     kap_o = DITHER_SIGN * compliance_o_s2
     kap_s = DITHER_SIGN * compliance_s_s2
     tau_o = 2.0 * xi_o / wb_o
@@ -364,7 +365,9 @@ def basis_weights(kind: str, K_full: np.ndarray) -> np.ndarray:
     return w
 
 
-def increment_error(kind: str, K_full: np.ndarray, w1: np.ndarray, w2: np.ndarray, w3: np.ndarray, dt: float) -> np.ndarray:
+def increment_error(
+    kind: str, K_full: np.ndarray, w1: np.ndarray, w2: np.ndarray, w3: np.ndarray, dt: float
+) -> np.ndarray:
     """Integrated error over each interval (rad), ``(N-1,)``.
 
     ``sum_c weight_c * integral(basis_c)``: the potential terms are exact differences; the A

@@ -2,21 +2,21 @@
 
 Model (paper eq 8, 10, 15 and 37, with the units slip of PHYSICS.md §2.1 corrected)::
 
-    theta'' + 2 zeta omega_n theta' + omega_n^2 theta = u(t)                      (1)
+    theta'' + 2 zeta omega_nat theta' + omega_nat^2 theta = u(t)                      (1)
 
 with ``theta`` the angle of the laser block *relative to the case* and ``u`` the torque per unit
 inertia. For the dither flexure ``u = drive(t) - omega_dot_d(t)``; for the bending of the dither
 axis about O (or S) ``u = -omega_dot_o`` (``-omega_dot_s``).
 
 Sign convention: the inertial torque on the block is ``-J omega_dot`` (the block lags the
-accelerating case), so the quasi-static deflection is ``theta ~= -omega_dot / omega_n^2 +
-2 zeta omega_ddot / omega_n^3`` and its rate ``theta' ~= -omega_ddot / omega_n^2``. The paper
+accelerating case), so the quasi-static deflection is ``theta ~= -omega_dot / omega_nat^2 +
+2 zeta omega_ddot / omega_nat^3`` and its rate ``theta' ~= -omega_ddot / omega_nat^2``. The paper
 writes ``+J omega_dot`` on the right of eq (15) and eq (37), i.e. its angle is the case relative
 to the block; its ``J`` in the steady-state solutions (eq 16, 20, 24, 40) is the compliance
-``J/K = 1/omega_n^2`` (PHYSICS.md §2.1).
+``J/K = 1/omega_nat^2`` (PHYSICS.md §2.1).
 
 Discretisation: (1) is the LTI system ``x' = A x + B u`` with ``x = (theta, theta')``,
-``A = [[0, 1], [-omega_n^2, -2 zeta omega_n]]``, ``B = (0, 1)``. With ``u`` linear between grid
+``A = [[0, 1], [-omega_nat^2, -2 zeta omega_nat]]``, ``B = (0, 1)``. With ``u`` linear between grid
 points (first-order hold, FOH) the solution over one step ``h`` is *exact*::
 
     x_{k+1} = Phi x_k + Gamma0 u_k + Gamma1 (u_{k+1} - u_k)                       (2)
@@ -29,6 +29,7 @@ piecewise-constant input (zero-order hold, used for the drive noise) enters thro
 alone. The sinusoidal dither drive is handled in closed form instead (:func:`dither_angle`), which
 is exact at any step: the system is linear, so the total angle is the sum of the responses.
 """
+
 from __future__ import annotations
 
 import math
@@ -38,18 +39,18 @@ from numba import njit
 from scipy.linalg import expm
 
 
-def foh_discretization(omega_n: float, zeta: float, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(Phi, Gamma0, Gamma1)`` of eq (2) for step ``h`` (s), natural frequency ``omega_n`` (rad/s).
+def foh_discretization(omega_nat: float, zeta: float, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(Phi, Gamma0, Gamma1)`` of eq (2) for step ``h`` (s), natural frequency ``omega_nat`` (rad/s).
 
     Uses ``expm([[A h, B h, 0], [0, 0, 1], [0, 0, 0]]) = [[Phi, Gamma0, Gamma1], [0, 1, 1],
     [0, 0, 1]]`` with the FOH input written as ``u(t) = u_k + w (t - t_k)/h``, ``w = u_{k+1} - u_k``.
     """
-    if not (omega_n > 0.0 and zeta > 0.0 and h > 0.0):
-        raise ValueError(f"omega_n, zeta, h must be > 0, got {omega_n}, {zeta}, {h}")
+    if not (omega_nat > 0.0 and zeta > 0.0 and h > 0.0):
+        raise ValueError(f"omega_nat, zeta, h must be > 0, got {omega_nat}, {zeta}, {h}")
     f = np.zeros((4, 4))
     f[0, 1] = 1.0
-    f[1, 0] = -omega_n**2
-    f[1, 1] = -2.0 * zeta * omega_n
+    f[1, 0] = -(omega_nat**2)
+    f[1, 1] = -2.0 * zeta * omega_nat
     f[:2, :2] *= h
     f[1, 2] = h
     f[2, 3] = 1.0
@@ -94,15 +95,15 @@ def foh_filter_reference(phi, gamma0, gamma1, x0, u, w):
     return x
 
 
-def quasi_static_state(omega_n: float, zeta: float, u0: float, u_dot0: float) -> np.ndarray:
+def quasi_static_state(omega_nat: float, zeta: float, u0: float, u_dot0: float) -> np.ndarray:
     """Steady state of eq (1) for the ramp ``u = u0 + u_dot0 t`` at ``t = 0``.
 
-    ``theta = u0/omega_n^2 - 2 zeta u_dot0/omega_n^3``, ``theta' = u_dot0/omega_n^2`` (paper eq 20
+    ``theta = u0/omega_nat^2 - 2 zeta u_dot0/omega_nat^3``, ``theta' = u_dot0/omega_nat^2`` (paper eq 20
     with the units slip corrected): starting here means the instrument has been in this
     motion for a long time before the record begins, so no start-up transient rings.
     """
-    w2 = omega_n**2
-    return np.array([u0 / w2 - 2.0 * zeta * u_dot0 / (w2 * omega_n), u_dot0 / w2])
+    w2 = omega_nat**2
+    return np.array([u0 / w2 - 2.0 * zeta * u_dot0 / (w2 * omega_nat), u_dot0 / w2])
 
 
 class DampedOscillator:
@@ -113,16 +114,16 @@ class DampedOscillator:
 
     Parameters
     ----------
-    omega_n : rad/s, natural angular frequency.
+    omega_nat : rad/s, natural angular frequency.
     zeta : damping ratio ``1/(2Q)``.
     h : s, grid step.
     """
 
-    def __init__(self, omega_n: float, zeta: float, h: float):
-        self.omega_n = float(omega_n)
+    def __init__(self, omega_nat: float, zeta: float, h: float):
+        self.omega_nat = float(omega_nat)
         self.zeta = float(zeta)
         self.h = float(h)
-        self._phi, self._g0, self._g1 = foh_discretization(self.omega_n, self.zeta, self.h)
+        self._phi, self._g0, self._g1 = foh_discretization(self.omega_nat, self.zeta, self.h)
         self._x: np.ndarray | None = None
 
     @property
@@ -132,7 +133,7 @@ class DampedOscillator:
 
     def quasi_static_state(self, u0: float, u_dot0: float) -> np.ndarray:
         """:func:`quasi_static_state` of this oscillator."""
-        return quasi_static_state(self.omega_n, self.zeta, u0, u_dot0)
+        return quasi_static_state(self.omega_nat, self.zeta, u0, u_dot0)
 
     def run(self, u: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
         """Advance over one chunk. ``u`` (M+1,) FOH input at the grid points (the first point is the
@@ -170,30 +171,31 @@ def _dither_kernel(i0, n, cycles_per_step, amplitude_rad, omega, phase_rad):
     return th, thd
 
 
-def dither_angle(start_index: int, n: int, frequency_hz: float, h: float, amplitude_rad: float,
-                 phase_rad: float) -> tuple[np.ndarray, np.ndarray]:
+def dither_angle(
+    start_index: int, n: int, frequency_hz: float, h: float, amplitude_rad: float, phase_rad: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Steady-state dither angle and rate at the ``n`` global grid indices from ``start_index``.
 
-    With the drive torque per unit inertia ``2 zeta omega_n^2 A cos(omega_n t + phase)`` at the
-    natural frequency, eq (1) has the exact steady state ``theta = A sin(omega_n t + phase)``
-    (paper eq 13: the block lags the drive by 90 deg; at ``omega_d = omega_n`` the lag is exactly
+    With the drive torque per unit inertia ``2 zeta omega_nat^2 A cos(omega_nat t + phase)`` at the
+    natural frequency, eq (1) has the exact steady state ``theta = A sin(omega_nat t + phase)``
+    (paper eq 13: the block lags the drive by 90 deg; at ``omega_d = omega_nat`` the lag is exactly
     90 deg and the amplitude ``M0/(2 zeta)``). The drive is taken as running since before the
     record starts (the paper's start-up transient, eq 12/14, is over). The phase is formed from
     the fractional number of cycles ``(index f h) mod 1`` so that it is exact for long records and
     identical however the record is chunked.
     """
-    return _dither_kernel(np.int64(start_index), int(n), frequency_hz * h, amplitude_rad,
-                          2.0 * math.pi * frequency_hz, phase_rad)
+    return _dither_kernel(
+        np.int64(start_index), int(n), frequency_hz * h, amplitude_rad, 2.0 * math.pi * frequency_hz, phase_rad
+    )
 
 
-def drive_noise_sigma(noise_fraction: float, amplitude_rad: float, omega_n: float, zeta: float,
-                      h: float) -> float:
+def drive_noise_sigma(noise_fraction: float, amplitude_rad: float, omega_nat: float, zeta: float, h: float) -> float:
     """Std of the ZOH drive-noise torque per unit inertia giving a flexure noise std of
     ``noise_fraction * amplitude_rad``.
 
     For white torque noise of intensity ``q`` (``E[w(t) w(s)] = q delta(t - s)``) eq (1) has
-    ``var theta = q / (4 zeta omega_n^3)`` (e.g. Crandall & Mark, *Random Vibration*, 1963, §2.7).
+    ``var theta = q / (4 zeta omega_nat^3)`` (e.g. Crandall & Mark, *Random Vibration*, 1963, §2.7).
     A ZOH sequence of std ``sigma`` per step ``h`` approximates ``q = sigma^2 h`` for
-    ``omega_n h << 1``.
+    ``omega_nat h << 1``.
     """
-    return noise_fraction * amplitude_rad * np.sqrt(4.0 * zeta * omega_n**3 / h)
+    return noise_fraction * amplitude_rad * np.sqrt(4.0 * zeta * omega_nat**3 / h)

@@ -6,6 +6,7 @@ z`` (right-handed, cyclic). Its actual axes are the nominal ones rotated by the 
 vector ``m_j`` (body axes): the rows of ``gyro_axes_b[j] = N_j @ C_j^T``, ``C_j = exp([m_j x])``.
 Accelerometer ``j``'s sensitive axis is ``C_j e_j`` likewise.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -18,6 +19,7 @@ NOMINAL_GYRO_AXES = (
     ((0.0, 0.0, 1.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)),
 )
 """Rows i, o, s of gyro x, y, z in body axes before misalignment."""
+
 
 def gyro_axes_b(misalignment_rad: np.ndarray) -> np.ndarray:
     """``(3, 3, 3)``: for each gyro the rows i, o, s in body axes (see module docstring)."""

@@ -36,6 +36,7 @@ remainder, then one normal per interval; a randomised readout draws its ``u_k`` 
 child Generator spawned from it, so both readouts see the same noise), so a record cut into
 chunks gives bit-identical output to the one-shot run.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -43,8 +44,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ins_sim.sensors import dynamic_error as de
 from ins_sim.core.units import DEG_PER_H
+from ins_sim.sensors import dynamic_error as de
 from ins_sim.sensors.config import GYRO_READOUTS, GyroConfig
 
 
@@ -69,8 +70,9 @@ def quantize_carry_reference(x: np.ndarray, r0: float) -> tuple[np.ndarray, floa
     return pulses, float(rem[-1]) if len(rem) else float(r0)
 
 
-def randomised_readout_reference(pulses: np.ndarray, remainders: np.ndarray, u: np.ndarray,
-                                 rho0: float) -> tuple[np.ndarray, float]:
+def randomised_readout_reference(
+    pulses: np.ndarray, remainders: np.ndarray, u: np.ndarray, rho0: float
+) -> tuple[np.ndarray, float]:
     """Readout increments (pulses, float) of the counts ``pulses`` with remainders
     ``remainders`` (:func:`carry_reference`) under the subtractive-dither readout ``rho_k =
     floor(r_k + u_k) - u_k`` (module docstring): ``p_k + rho_k - rho_{k-1}`` from ``rho0``;
@@ -93,10 +95,10 @@ def dynamic_coefficients(cfg: GyroConfig) -> np.ndarray:
         return np.zeros(0)
     if kind == "rigid":
         th_o, th_s = (a * np.pi / 648000.0 for a in cfg.dither_axis_misalignment_arcsec)
-        return de.rigid_coefficients(cfg.natural_frequency_rad_s, th_o, th_s)
+        return de.rigid_coefficients(cfg.natural_frequency_rad_per_s, th_o, th_s)
     c_o, c_s = cfg.bending_compliance_s2
     return de.flexible_coefficients(
-        cfg.natural_frequency_rad_s,
+        cfg.natural_frequency_rad_per_s,
         c_o,
         c_s,
         (cfg.bending_damping_ratio_o, cfg.bending_damping_ratio_s),
@@ -105,8 +107,9 @@ def dynamic_coefficients(cfg: GyroConfig) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True)
-def gyro_kernel(axes, dtheta_b, w1_b, w2_b, w3_b, wts, order, dt, one_sfe, bias_dt, noise_std, normals, sf, r0, u,
-                rho0):
+def gyro_kernel(
+    axes, dtheta_b, w1_b, w2_b, w3_b, wts, order, dt, one_sfe, bias_dt, noise_std, normals, sf, r0, u, rho0
+):
     """One chunk of :class:`ModelGyro` in a single pass (JIT path).
 
     Projects the body-frame inputs on the gyro axes, forms the integrated dynamic error from
@@ -198,12 +201,12 @@ def gyro_kernel(axes, dtheta_b, w1_b, w2_b, w3_b, wts, order, dt, one_sfe, bias_
 
 @dataclass(frozen=True)
 class GyroOutput:
-    """One chunk of one gyro: the counter's ``pulses`` (N,) int64, the readout ``dtheta`` (N,)
+    """One chunk of one gyro: the counter's ``pulses`` (N,) int64, the readout ``dtheta_rad`` (N,)
     rad (``pulses * SF`` for the carried readout), and the true integrated dynamic error
     ``dyn_error`` (N,) rad (before scale factor)."""
 
     pulses: np.ndarray
-    dtheta: np.ndarray
+    dtheta_rad: np.ndarray
     dyn_error: np.ndarray
 
 
@@ -218,8 +221,9 @@ class ModelGyro:
     readout : one of :data:`ins_sim.sensors.config.GYRO_READOUTS` (module docstring).
     """
 
-    def __init__(self, cfg: GyroConfig, rng: np.random.Generator, axes_b: np.ndarray | None = None,
-                 readout: str = "carried"):
+    def __init__(
+        self, cfg: GyroConfig, rng: np.random.Generator, axes_b: np.ndarray | None = None, readout: str = "carried"
+    ):
         if readout not in GYRO_READOUTS:
             raise ValueError(f"readout = {readout!r} is not allowed: expected one of {list(GYRO_READOUTS)}")
         self.cfg = cfg
@@ -230,8 +234,13 @@ class ModelGyro:
         if self.kind == "none":
             self._wts, self.order = np.zeros(8), 0
         else:
-            self._wts, self.order = de.basis_weights(self.kind, self.K_full), de.needed_derivatives(self.kind, self.K_full)
-        self.bias_rad_s = (cfg.bias_deg_per_h + cfg.bias_repeatability_deg_per_h * rng.standard_normal()) * DEG_PER_H
+            self._wts, self.order = (
+                de.basis_weights(self.kind, self.K_full),
+                de.needed_derivatives(self.kind, self.K_full),
+            )
+        self.bias_rad_per_s = (
+            cfg.bias_deg_per_h + cfg.bias_repeatability_deg_per_h * rng.standard_normal()
+        ) * DEG_PER_H
         self.scale_factor_error = cfg.scale_factor_error_ppm * 1e-6
         self.sf_rad_per_pulse = cfg.scale_factor_rad_per_pulse
         self.arw_rad_per_sqrt_s = cfg.arw_rad_per_sqrt_s
@@ -254,18 +263,35 @@ class ModelGyro:
     def _readout_u(self, n: int) -> np.ndarray:
         return self._readout_rng.random(n) if self._readout_rng is not None else np.zeros(0)
 
-    def process(self, dtheta_b: np.ndarray, w1_b: np.ndarray, w2_b: np.ndarray, w3_b: np.ndarray, dt: float) -> GyroOutput:
+    def process(
+        self, dtheta_b: np.ndarray, w1_b: np.ndarray, w2_b: np.ndarray, w3_b: np.ndarray, dt: float
+    ) -> GyroOutput:
         """One chunk from body-frame inputs: ``dtheta_b`` (N, 3) exact increments, ``w1_b,
         w2_b, w3_b`` (N+1, 3) first to third derivatives of ``omega_ib_b`` (JIT path)."""
         n = len(dtheta_b)
         pulses, dtheta, dyn, self.remainder, self.readout_offset = gyro_kernel(
-            self.axes_b, dtheta_b, w1_b, w2_b, w3_b, self._wts, self.order, dt, 1.0 + self.scale_factor_error,
-            self.bias_rad_s * dt, self.arw_rad_per_sqrt_s * np.sqrt(dt), self._normals(n),
-            self.sf_rad_per_pulse, self.remainder, self._readout_u(n), self.readout_offset,
+            self.axes_b,
+            dtheta_b,
+            w1_b,
+            w2_b,
+            w3_b,
+            self._wts,
+            self.order,
+            dt,
+            1.0 + self.scale_factor_error,
+            self.bias_rad_per_s * dt,
+            self.arw_rad_per_sqrt_s * np.sqrt(dt),
+            self._normals(n),
+            self.sf_rad_per_pulse,
+            self.remainder,
+            self._readout_u(n),
+            self.readout_offset,
         )
-        return GyroOutput(pulses=pulses, dtheta=dtheta, dyn_error=dyn)
+        return GyroOutput(pulses=pulses, dtheta_rad=dtheta, dyn_error=dyn)
 
-    def process_reference(self, dtheta_b: np.ndarray, w1_b: np.ndarray, w2_b: np.ndarray, w3_b: np.ndarray, dt: float) -> GyroOutput:
+    def process_reference(
+        self, dtheta_b: np.ndarray, w1_b: np.ndarray, w2_b: np.ndarray, w3_b: np.ndarray, dt: float
+    ) -> GyroOutput:
         """Same as :meth:`process` through the numpy path (:mod:`dynamic_error`, numpy
         projections, :func:`carry_reference`, :func:`randomised_readout_reference`); bit-identical,
         for tests."""
@@ -280,7 +306,7 @@ class ModelGyro:
         else:
             dyn = de.increment_error(self.kind, self.K_full, ios(w1_b), ios(w2_b), ios(w3_b), dt)
         dtheta_in = ax[0, 0] * dtheta_b[:, 0] + ax[0, 1] * dtheta_b[:, 1] + ax[0, 2] * dtheta_b[:, 2]
-        x = (1.0 + self.scale_factor_error) * (dtheta_in + dyn) + self.bias_rad_s * dt
+        x = (1.0 + self.scale_factor_error) * (dtheta_in + dyn) + self.bias_rad_per_s * dt
         normals = self._normals(n)
         if len(normals):
             x = x + (self.arw_rad_per_sqrt_s * np.sqrt(dt)) * normals
@@ -288,6 +314,6 @@ class ModelGyro:
         self.remainder = float(rem[-1]) if n else self.remainder
         u = self._readout_u(n)
         if len(u) == 0:
-            return GyroOutput(pulses=pulses, dtheta=pulses * self.sf_rad_per_pulse, dyn_error=dyn)
+            return GyroOutput(pulses=pulses, dtheta_rad=pulses * self.sf_rad_per_pulse, dyn_error=dyn)
         inc, self.readout_offset = randomised_readout_reference(pulses, rem, u, self.readout_offset)
-        return GyroOutput(pulses=pulses, dtheta=inc * self.sf_rad_per_pulse, dyn_error=dyn)
+        return GyroOutput(pulses=pulses, dtheta_rad=inc * self.sf_rad_per_pulse, dyn_error=dyn)

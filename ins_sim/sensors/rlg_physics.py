@@ -14,7 +14,7 @@ own input/output/spin axes (i, o, s), computes:
    about O and S, so ``d = i + theta_s o - theta_o s``) and ``beta_o, beta_s`` the bending.
    Note: the paper's eq (35) prints ``K3 = +J theta_o`` although its own eq (34) carries
    ``-theta_o omega_dot_s``; we follow eq (33)/(34).
-3. The dither flexure ``theta'' + 2 zeta omega_n theta' + omega_n^2 theta = drive - omega_dot_d + n``
+3. The dither flexure ``theta'' + 2 zeta omega_nat theta' + omega_nat^2 theta = drive - omega_dot_d + n``
    (paper eq 15, block-lags sign; see :mod:`ins_sim.sensors.flexure`): closed-form dither
    sinusoid + exact FOH response to ``-omega_dot_d`` + exact ZOH response to the drive noise ``n``.
 4. The Sagnac angle of the block about its input axis, tilted by the bending (PHYSICS.md §2.7)::
@@ -39,6 +39,7 @@ The test suite checks the fused pass against an independent numpy composition of
 All state (bending, flexure, noise streams, lock-in window, remainder) is carried across calls of
 :meth:`RlgPhysics.process`, so chunked and one-shot runs are bit-identical for the same seed.
 """
+
 from __future__ import annotations
 
 import math
@@ -50,7 +51,6 @@ from numba import njit
 from ins_sim.core.units import ARCSEC, DEG_PER_H, DEG_PER_SQRT_H
 
 from .flexure import dither_at, drive_noise_sigma, foh_discretization, quasi_static_state
-
 
 #: Lock-in integration window: fully integrate the Adler equation where
 #: ``|a| < max(LOCKIN_WINDOW_ACC * sqrt(|a'|), LOCKIN_WINDOW_B * b)``; outside, a near-identity
@@ -138,8 +138,12 @@ class RlgPhysicsParams:
                     raise ValueError(f"bending_enabled must be a bool, got {v!r}")
                 continue
             lo, hi = self._RANGES[f.name]
-            if not isinstance(v, (int, float, np.integer, np.floating)) or isinstance(v, bool) \
-                    or not math.isfinite(v) or not (lo <= v <= hi):
+            if (
+                not isinstance(v, (int, float, np.integer, np.floating))
+                or isinstance(v, bool)
+                or not math.isfinite(v)
+                or not (lo <= v <= hi)
+            ):
                 raise ValueError(f"{f.name} = {v!r} is outside the allowed range [{lo}, {hi}]")
         need = max(MIN_COUNTER_RATE_HZ, MIN_COUNTER_TO_DITHER * self.natural_frequency_hz)
         if self.counter_rate_hz < need:
@@ -147,10 +151,11 @@ class RlgPhysicsParams:
                 f"counter_rate_hz = {self.counter_rate_hz} is too low for natural_frequency_hz = "
                 f"{self.natural_frequency_hz}: need >= max({MIN_COUNTER_RATE_HZ}, "
                 f"{MIN_COUNTER_TO_DITHER} x f_d) = {need} Hz (dither below Nyquist with margin, "
-                f"harmonics resolved, PHYSICS.md §3)")
+                f"harmonics resolved, PHYSICS.md §3)"
+            )
 
     @property
-    def omega_n_rad_s(self) -> float:
+    def omega_n_rad_per_s(self) -> float:
         return 2.0 * np.pi * self.natural_frequency_hz
 
     @property
@@ -164,8 +169,8 @@ class RlgPhysicsParams:
 
     @property
     def k1_s2(self) -> float:
-        """Flexure compliance ``1/omega_n^2`` (the paper's J, PHYSICS.md §2.1), s^2."""
-        return 1.0 / self.omega_n_rad_s**2
+        """Flexure compliance ``1/omega_nat^2`` (the paper's J, PHYSICS.md §2.1), s^2."""
+        return 1.0 / self.omega_n_rad_per_s**2
 
     @property
     def bending_compliance_o_s2(self) -> float:
@@ -293,8 +298,18 @@ def _inv_rate_interval(a0, a1, h):
     y = (a1 - a0) * inv
     if abs(y) < 0.25:
         y2 = y * y
-        f = 1.0 + y2 * (1.0 / 3.0 + y2 * (1.0 / 5.0 + y2 * (1.0 / 7.0 + y2 * (1.0 / 9.0 + y2 * (
-            1.0 / 11.0 + y2 * (1.0 / 13.0 + y2 * (1.0 / 15.0 + y2 * (1.0 / 17.0))))))))
+        f = 1.0 + y2 * (
+            1.0 / 3.0
+            + y2
+            * (
+                1.0 / 5.0
+                + y2
+                * (
+                    1.0 / 7.0
+                    + y2 * (1.0 / 9.0 + y2 * (1.0 / 11.0 + y2 * (1.0 / 13.0 + y2 * (1.0 / 15.0 + y2 * (1.0 / 17.0)))))
+                )
+            )
+        )
         return 2.0 * h * inv * f
     s = (a1 - a0) / h
     return math.log1p(s * h / a0) / s
@@ -403,7 +418,7 @@ def count_pulses(inc, g, b, h, state):
                         ur, ui = ur * c_j - ui * s_j, ur * s_j + ui * c_j
                         inside = True
                     amax = max(abs(a0 + s * lo), abs(a0 + s * hi), b)
-                    n = int(math.ceil((hi - lo) * amax / LOCKIN_PHASE_STEP))
+                    n = math.ceil((hi - lo) * amax / LOCKIN_PHASE_STEP)
                     if n < 1:
                         n = 1
                     e, ur, ui = _rk4_window(ur, ui, a0 + s * lo, s, b, e, (hi - lo) / n, n)
@@ -433,21 +448,29 @@ def _advance(disc, st, u_prev, u_now, w):
 
 
 @njit(cache=True, nogil=True)
-def physics_kernel(om, od, dth, i0, drive_noise, arw, st, disc, cfg, bending,
-                   pick, th_dyn, bo, bs, sagnac, tilt, rate):
+def physics_kernel(om, od, dth, i0, drive_noise, arw, st, disc, cfg, bending, pick, th_dyn, bo, bs, sagnac, tilt, rate):
     """Steps 1-4 of the module docstring over one chunk, fused in one pass.
 
     om, od (M+1, 3), dth (M, 3): case motion in (i, o, s). drive_noise, arw (M,): ZOH drive-noise
     torque and ARW angle per interval. st (4, 2): states (theta, theta') of the filters
     [flexure dynamic, flexure drive-noise, bending O, bending S] at the first grid point,
     updated in place to the last one. disc (4, 2, 4): ``[Phi | Gamma0 | Gamma1]`` per filter.
-    cfg: (cycles per step, dither amplitude, omega_n, dither phase, theta_o, theta_s, 1 + SFE,
+    cfg: (cycles per step, dither amplitude, omega_nat, dither phase, theta_o, theta_s, 1 + SFE,
     bias x h, 1/SF). Outputs (written in place): pick, th_dyn, bo, bs (M+1,), sagnac, tilt (M,)
     rad, rate (M+1,) Sagnac rate in pulses/s.
     """
     m = dth.shape[0]
     cyc, amp, wn, phase, mis_o, mis_s, one_sfe, bias_h, inv_sf = (
-        cfg[0], cfg[1], cfg[2], cfg[3], cfg[4], cfg[5], cfg[6], cfg[7], cfg[8])
+        cfg[0],
+        cfg[1],
+        cfg[2],
+        cfg[3],
+        cfg[4],
+        cfg[5],
+        cfg[6],
+        cfg[7],
+        cfg[8],
+    )
     u_prev = 0.0
     th_prev = 0.0
     # dither sinusoid: exact (dither_at) at every DITHER_ANCHOR-th global index, rotated by the
@@ -513,22 +536,35 @@ class RlgPhysics:
         self._rng_drive, self._rng_arw = rng.spawn(2)
         h = p.dt_s
         self._h = h
-        self._modes = [(p.omega_n_rad_s, p.zeta), (p.omega_n_rad_s, p.zeta),
-                       (2 * np.pi * p.bending_natural_frequency_o_hz, p.bending_damping_ratio_o),
-                       (2 * np.pi * p.bending_natural_frequency_s_hz, p.bending_damping_ratio_s)]
+        self._modes = [
+            (p.omega_n_rad_per_s, p.zeta),
+            (p.omega_n_rad_per_s, p.zeta),
+            (2 * np.pi * p.bending_natural_frequency_o_hz, p.bending_damping_ratio_o),
+            (2 * np.pi * p.bending_natural_frequency_s_hz, p.bending_damping_ratio_s),
+        ]
         self._disc = np.empty((4, 2, 4))
         for j, (wn, z) in enumerate(self._modes):
             phi, g0, g1 = foh_discretization(wn, z, h)
             self._disc[j] = np.column_stack([phi, g0, g1])
-        self._state = None   # (4, 2) filter states at the last grid point
-        self._noise_sigma = drive_noise_sigma(p.dither_noise_fraction, p.dither_amplitude_rad,
-                                              p.omega_n_rad_s, p.zeta, h)
+        self._state = None  # (4, 2) filter states at the last grid point
+        self._noise_sigma = drive_noise_sigma(
+            p.dither_noise_fraction, p.dither_amplitude_rad, p.omega_n_rad_per_s, p.zeta, h
+        )
         self._arw_sigma = p.arw_deg_per_sqrt_h * DEG_PER_SQRT_H * math.sqrt(h)
         sf = p.scale_factor_rad_per_pulse
-        self._cfg = np.array([p.natural_frequency_hz * h, p.dither_amplitude_rad, p.omega_n_rad_s,
-                              p.dither_phase_rad, p.misalignment_o_rad, p.misalignment_s_rad,
-                              1.0 + 1e-6 * p.scale_factor_error_ppm, p.bias_deg_per_h * DEG_PER_H * h,
-                              1.0 / sf])
+        self._cfg = np.array(
+            [
+                p.natural_frequency_hz * h,
+                p.dither_amplitude_rad,
+                p.omega_n_rad_per_s,
+                p.dither_phase_rad,
+                p.misalignment_o_rad,
+                p.misalignment_s_rad,
+                1.0 + 1e-6 * p.scale_factor_error_ppm,
+                p.bias_deg_per_h * DEG_PER_H * h,
+                1.0 / sf,
+            ]
+        )
         self._beat_b = 2.0 * np.pi * p.lock_in_deg_per_s * np.pi / 180.0 / sf
         # counter state: (fractional remainder, inside-window flag); unknown initial count phase
         self._count_state = np.array([rng.uniform(0.0, 1.0), 0.0])
@@ -555,8 +591,7 @@ class RlgPhysics:
         st[0] = quasi_static_state(*self._modes[0], u0, (u1 - u0) / h)
         return st
 
-    def process(self, omega_ios: np.ndarray, omega_dot_ios: np.ndarray,
-                dtheta_ios: np.ndarray) -> RlgCounts:
+    def process(self, omega_ios: np.ndarray, omega_dot_ios: np.ndarray, dtheta_ios: np.ndarray) -> RlgCounts:
         """One chunk on the counter grid: ``omega_ios`` (M+1, 3) rad/s, ``omega_dot_ios`` (M+1, 3)
         rad/s^2 at the grid points, ``dtheta_ios`` (M, 3) rad exact case rotation increments.
 
@@ -571,16 +606,17 @@ class RlgPhysics:
         if m < 1 or dtheta.shape != (m, 3) or omega.shape != (m + 1, 3) or omega_dot.shape != (m + 1, 3):
             raise ValueError(
                 f"expected omega_ios (M+1, 3), omega_dot_ios (M+1, 3), dtheta_ios (M, 3) with M >= 1, "
-                f"got {omega.shape}, {omega_dot.shape}, {dtheta.shape}")
+                f"got {omega.shape}, {omega_dot.shape}, {dtheta.shape}"
+            )
         if not (np.isfinite(omega).all() and np.isfinite(omega_dot).all() and np.isfinite(dtheta).all()):
             raise ValueError("omega_ios, omega_dot_ios, dtheta_ios must be finite")
         p = self.params
         if self._state is None:
             self._state = self._initial_state(omega_dot)
-        drive_noise = (self._noise_sigma * self._rng_drive.standard_normal(m)
-                       if p.dither_noise_fraction > 0.0 else np.zeros(m))
-        arw = (self._arw_sigma * self._rng_arw.standard_normal(m)
-               if p.arw_deg_per_sqrt_h > 0.0 else np.zeros(m))
+        drive_noise = (
+            self._noise_sigma * self._rng_drive.standard_normal(m) if p.dither_noise_fraction > 0.0 else np.zeros(m)
+        )
+        arw = self._arw_sigma * self._rng_arw.standard_normal(m) if p.arw_deg_per_sqrt_h > 0.0 else np.zeros(m)
         pick = np.empty(m + 1)
         th_dyn = np.empty(m + 1)
         bo = np.empty(m + 1)
@@ -588,13 +624,38 @@ class RlgPhysics:
         sagnac = np.empty(m)
         tilt = np.empty(m)
         rate = np.empty(m + 1)
-        physics_kernel(omega, omega_dot, dtheta, np.int64(self._index), drive_noise, arw, self._state,
-                       self._disc, self._cfg, bool(p.bending_enabled), pick, th_dyn, bo, bs, sagnac, tilt, rate)
+        physics_kernel(
+            omega,
+            omega_dot,
+            dtheta,
+            np.int64(self._index),
+            drive_noise,
+            arw,
+            self._state,
+            self._disc,
+            self._cfg,
+            bool(p.bending_enabled),
+            pick,
+            th_dyn,
+            bo,
+            bs,
+            sagnac,
+            tilt,
+            rate,
+        )
         # 5. lock-in (Adler) and pulse counting with the remainder carried
         sf = p.scale_factor_rad_per_pulse
         pulses, lock = count_pulses(sagnac * self._cfg[8], rate, self._beat_b, self._h, self._count_state)
-        counts = RlgCounts(pulses=pulses, pickoff_rad=pick, flexure_dynamic_rad=th_dyn,
-                           bending_o_rad=bo, bending_s_rad=bs, sagnac_rad=sagnac,
-                           tilt_rad=tilt, lock_in_rad=lock * sf, start_index=self._index)
+        counts = RlgCounts(
+            pulses=pulses,
+            pickoff_rad=pick,
+            flexure_dynamic_rad=th_dyn,
+            bending_o_rad=bo,
+            bending_s_rad=bs,
+            sagnac_rad=sagnac,
+            tilt_rad=tilt,
+            lock_in_rad=lock * sf,
+            start_index=self._index,
+        )
         self._index += m
         return counts

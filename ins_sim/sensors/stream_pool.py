@@ -13,11 +13,13 @@ The block boundaries depend on the chunk length, ``pieces`` and ``align`` only, 
 thread count, and each stream sees the same calls in the same order: the results are
 bit-identical for any number of threads.
 """
+
 from __future__ import annotations
 
+import itertools
 import threading
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from typing import Callable, Sequence
 
 
 def block_edges(n: int, pieces: int, align: int = 1) -> list[int]:
@@ -31,20 +33,24 @@ def block_edges(n: int, pieces: int, align: int = 1) -> list[int]:
         raise ValueError(f"n = {n!r} must be an integer >= 1")
     edges = [0]
     for k in range(1, pieces):
-        e = int(round(n * k / pieces / align)) * align
+        e = round(n * k / pieces / align) * align
         if edges[-1] < e < n:
             edges.append(e)
     edges.append(n)
     return edges
 
 
-def run_streams(executor: ThreadPoolExecutor | None, threads: int,
-                jobs: Sequence[Callable[[int, int], object]], edges: Sequence[int]) -> list[list]:
+def run_streams(
+    executor: ThreadPoolExecutor | None,
+    threads: int,
+    jobs: Sequence[Callable[[int, int], object]],
+    edges: Sequence[int],
+) -> list[list]:
     """Run ``jobs[j](i0, i1)`` for every stream ``j`` and every block ``[i0, i1)`` of ``edges``,
     each stream's blocks in time order, on ``threads`` workers of ``executor`` (sequentially when
     ``executor`` is None or ``threads == 1``). Returns ``results[j][block]``. The first exception
     raised by a job is re-raised after all workers have stopped."""
-    blocks = list(zip(edges[:-1], edges[1:]))
+    blocks = list(itertools.pairwise(edges))
     tasks = [(j, b) for b in range(len(blocks)) for j in range(len(jobs))]
     results = [[None] * len(blocks) for _ in jobs]
     if executor is None or threads <= 1:
@@ -68,7 +74,7 @@ def run_streams(executor: ThreadPoolExecutor | None, threads: int,
                     done[j][b - 1].wait()
                 if not errors:
                     results[j][b] = jobs[j](*blocks[b])
-            except BaseException as exc:  # noqa: BLE001 -- re-raised below in the caller's thread
+            except BaseException as exc:
                 errors.append(exc)
             finally:
                 done[j][b].set()

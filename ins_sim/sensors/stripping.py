@@ -22,7 +22,7 @@ Three streaming methods, selectable by name through :func:`make_stripper`:
     ``-omega_d^2 theta`` vanishes at ``theta = 0``). Pass-band error: the cubic interpolation
     error of a tone at ``f`` sampled every ``T = 1/(2 f_d)``, ``O((2 pi f T)^4)``; linear
     interpolation (as before) had ``(2 pi f)^2 T^2/12``, a gain loss that acts like an extra
-    ``K1 = 1/(48 f_d^2)``, 0.8 of the flexure's own ``1/omega_n^2`` (PHYSICS.md §2.1).
+    ``K1 = 1/(48 f_d^2)``, 0.8 of the flexure's own ``1/omega_nat^2`` (PHYSICS.md §2.1).
 ``"fir"``
     Linear-phase FIR low-pass (:func:`design_fir`) applied to the cumulative count and evaluated
     *centred* on the output epochs (zero phase; latency ``(L - 1)/2`` counter intervals, 10 ms
@@ -31,7 +31,7 @@ Three streaming methods, selectable by name through :func:`make_stripper`:
     zeros at 9 frequencies across ``f_d +- 25 Hz``, and weighted least squares elsewhere (pass
     band 0-120 Hz, notch ``f_d +- 25 Hz`` weight 1e6, ``1.8 f_d`` to Nyquist weight 1).
     A pass-band gain error ``1 - |H(f)|`` is an error ``(1 - |H|)/(2 pi f)^2`` on the gyro's
-    dynamic-error coefficient ``K1`` (the flexure's ``1/omega_n^2`` is a gain ``1 - (f/f_n)^2``),
+    dynamic-error coefficient ``K1`` (the flexure's ``1/omega_nat^2`` is a gain ``1 - (f/f_n)^2``),
     so it is stated as that ratio. Default design at 10 kHz for f_d = 380 / 440 / 520 Hz:
     ``(1 - |H|)/(2 pi f)^2 / K1`` = 4.0e-5 / 2.4e-5 / 1.0e-5 at 20 Hz, 8.5e-3 / 5.1e-3 / 2.7e-3
     at 50 Hz, 0.32 / 0.21 / 0.19 at 100 Hz and 1.2-4.2 at 150-200 Hz (the filter is not
@@ -47,7 +47,7 @@ Three streaming methods, selectable by name through :func:`make_stripper`:
 
 ``delay_s`` (0 for all three) is the delay of the output relative to the true increment over
 its interval; ``latency_s`` when it is released. None of them removes the low-frequency flexure
-deflection ``-omega_dot/omega_n^2`` (PHYSICS.md §3): that is the dynamic error.
+deflection ``-omega_dot/omega_nat^2`` (PHYSICS.md §3): that is the dynamic error.
 
 Start-up: where a method would need counts from before the first point (FIR epochs within half
 the filter span of it; whole-period epochs before the second crossing) it takes the
@@ -58,6 +58,7 @@ the dither in the first outputs: ~38" = 16 pulses on every gyro of the navigatio
 the EKF then stopped at t = 0.5-2.5 s on three of four physics-mode scenarios, its gate
 rejecting every measurement.)
 """
+
 from __future__ import annotations
 
 import functools
@@ -94,9 +95,16 @@ def _design_fir_cached(*args) -> np.ndarray:
     return h
 
 
-def design_fir(fs_hz: float, fd_hz: float, taps: int = 201, passband_hz: float = 120.0,
-               notch_half_width_hz: float = 25.0, flat_order: int = 3, notch_zeros: int = 9,
-               grid: int = 4001) -> np.ndarray:
+def design_fir(
+    fs_hz: float,
+    fd_hz: float,
+    taps: int = 201,
+    passband_hz: float = 120.0,
+    notch_half_width_hz: float = 25.0,
+    flat_order: int = 3,
+    notch_zeros: int = 9,
+    grid: int = 4001,
+) -> np.ndarray:
     """Symmetric FIR taps (length ``taps``, odd) for dither stripping: constrained least squares.
 
     With ``M = (taps - 1)/2`` and the zero-phase response ``H(f) = a_0 + 2 sum_k a_k cos(2 pi f k/fs)``
@@ -109,8 +117,16 @@ def design_fir(fs_hz: float, fd_hz: float, taps: int = 201, passband_hz: float =
     weight 1, transition bands weight 1e-3), by the null-space method.
     The designs are cached (a triad builds three, ~0.1-0.2 s each).
     """
-    return _design_fir_cached(float(fs_hz), float(fd_hz), int(taps), float(passband_hz),
-                              float(notch_half_width_hz), int(flat_order), int(notch_zeros), int(grid)).copy()
+    return _design_fir_cached(
+        float(fs_hz),
+        float(fd_hz),
+        int(taps),
+        float(passband_hz),
+        float(notch_half_width_hz),
+        int(flat_order),
+        int(notch_zeros),
+        int(grid),
+    ).copy()
 
 
 def _design_fir(fs_hz, fd_hz, taps, passband_hz, notch_half_width_hz, flat_order, notch_zeros, grid):
@@ -141,7 +157,7 @@ def _design_fir(fs_hz, fd_hz, taps, passband_hz, notch_half_width_hz, flat_order
     # (a threaded BLAS on a loaded 2-core machine made the design 30x slower)
     u, s, vt = np.linalg.svd(g_mat)
     a_p = vt[: len(s)].T @ (u.T @ g_val / s)
-    null = vt[len(s):].T
+    null = vt[len(s) :].T
     cn = np.einsum("gk,kn->gn", rows(f), null)
     r = d - rows(f) @ a_p
     wc = cn * w[:, None]
@@ -162,18 +178,19 @@ class _Stripper:
         if not (np.isfinite(ratio) and ratio >= 2 and abs(ratio - round(ratio)) < 1e-9):
             raise ValueError(
                 f"output_rate_hz = {output_rate_hz!r} must divide counter_rate_hz = "
-                f"{params.counter_rate_hz} into an integer >= 2")
+                f"{params.counter_rate_hz} into an integer >= 2"
+            )
         self.params = params
         self.output_rate_hz = float(output_rate_hz)
-        self.decimation = int(round(ratio))
+        self.decimation = round(ratio)
         self._h = params.dt_s
         self._sf = params.scale_factor_rad_per_pulse
-        self._index = 0          # global index of the last grid point seen
-        self._count = 0          # cumulative count at that point (int64 exact)
-        self._next = 0           # global index of the next epoch whose value is not yet known
-        self._prev = None        # stripped cumulative value at the last released epoch
-        self._startup_end = 0    # epochs below this global index take their start-up value
-        self._start = {}         # start-up epoch -> pickoff-referenced cumulative value
+        self._index = 0  # global index of the last grid point seen
+        self._count = 0  # cumulative count at that point (int64 exact)
+        self._next = 0  # global index of the next epoch whose value is not yet known
+        self._prev = None  # stripped cumulative value at the last released epoch
+        self._startup_end = 0  # epochs below this global index take their start-up value
+        self._start = {}  # start-up epoch -> pickoff-referenced cumulative value
 
     @property
     def delay_s(self) -> float:
@@ -261,9 +278,9 @@ class WholePeriodStripper(_Stripper):
         super().__init__(params, output_rate_hz)
         if params.dither_amplitude_arcsec <= 0.0:
             raise ValueError("whole_period stripping needs dither_amplitude_arcsec > 0 (no crossings)")
-        self._ct = np.empty(0)   # crossing times (in counter-index units), recent ones only
-        self._cc = np.empty(0)   # cumulative count at the crossings
-        self._first2 = None      # time of the second crossing (start-up ends there)
+        self._ct = np.empty(0)  # crossing times (in counter-index units), recent ones only
+        self._cc = np.empty(0)  # cumulative count at the crossings
+        self._first2 = None  # time of the second crossing (start-up ends there)
         # start-up values are recorded up to two dither periods (the second crossing comes
         # within one period unless the pickoff stops, which the drive does not allow)
         self._startup_end = int(np.ceil(2.0 / (params.natural_frequency_hz * self._h)))
@@ -320,32 +337,45 @@ class FirStripper(_Stripper):
 
     name = "fir"
 
-    def __init__(self, params: RlgPhysicsParams, output_rate_hz: float = 200.0, taps: int = 201,
-                 passband_hz: float = 120.0, notch_half_width_hz: float = 25.0, flat_order: int = 3):
+    def __init__(
+        self,
+        params: RlgPhysicsParams,
+        output_rate_hz: float = 200.0,
+        taps: int = 201,
+        passband_hz: float = 120.0,
+        notch_half_width_hz: float = 25.0,
+        flat_order: int = 3,
+    ):
         super().__init__(params, output_rate_hz)
         fs = params.counter_rate_hz
         fd = params.natural_frequency_hz
         if not (isinstance(taps, (int, np.integer)) and taps % 2 == 1 and 11 <= taps <= 4001):
             raise ValueError(f"taps = {taps!r} must be an odd integer in [11, 4001]")
         if not (0.0 < passband_hz < fd - notch_half_width_hz - 20.0 and notch_half_width_hz > 0.0):
-            raise ValueError(f"passband_hz = {passband_hz!r} must lie in (0, f_d - notch_half_width_hz"
-                             f" - 20) = (0, {fd - notch_half_width_hz - 20.0}) Hz")
+            raise ValueError(
+                f"passband_hz = {passband_hz!r} must lie in (0, f_d - notch_half_width_hz"
+                f" - 20) = (0, {fd - notch_half_width_hz - 20.0}) Hz"
+            )
         if not (isinstance(flat_order, (int, np.integer)) and 0 <= flat_order <= 4):
             raise ValueError(f"flat_order = {flat_order!r} must be an integer in [0, 4]")
         n_constraints = 1 + flat_order + FIR_NOTCH_ZEROS
         if (taps - 1) // 2 + 1 <= n_constraints:
-            raise ValueError(f"taps = {taps!r} is too short for the {n_constraints} design constraints "
-                             f"(need (taps - 1)/2 + 1 > {n_constraints}); use more taps")
+            raise ValueError(
+                f"taps = {taps!r} is too short for the {n_constraints} design constraints "
+                f"(need (taps - 1)/2 + 1 > {n_constraints}); use more taps"
+            )
         h = design_fir(fs, fd, int(taps), passband_hz, notch_half_width_hz, int(flat_order), FIR_NOTCH_ZEROS)
         self.taps = h / h.sum()
         self.passband_hz = passband_hz
         att = self.attenuation_db(np.linspace(fd - notch_half_width_hz, fd + notch_half_width_hz, 201)).min()
         if att < FIR_MIN_NOTCH_DB:
-            raise ValueError(f"FIR design for f_d = {fd} Hz with {taps} taps reaches only {att:.1f} dB over "
-                             f"f_d +- {notch_half_width_hz} Hz (need >= {FIR_MIN_NOTCH_DB} dB); use more taps")
+            raise ValueError(
+                f"FIR design for f_d = {fd} Hz with {taps} taps reaches only {att:.1f} dB over "
+                f"f_d +- {notch_half_width_hz} Hz (need >= {FIR_MIN_NOTCH_DB} dB); use more taps"
+            )
         self._half = (len(self.taps) - 1) // 2
         self._hist = None  # cumulative counts (float) of global indices index - taps + 2 .. index
-        self._startup_end = self._half   # epochs whose window reaches before the first point
+        self._startup_end = self._half  # epochs whose window reaches before the first point
 
     @property
     def latency_s(self) -> float:
@@ -375,16 +405,16 @@ class FirStripper(_Stripper):
         if self._hist is None:
             self._hist = np.full(n - 1, float(c[0]))
         x = np.concatenate([self._hist, c[1:].astype(np.float64)])
-        base = self._index + 1 - (n - 1)      # global index of x[0]
+        base = self._index + 1 - (n - 1)  # global index of x[0]
         self._advance(c)
         d = self.decimation
-        stop = self._index - self._half       # last epoch whose centred window is complete
+        stop = self._index - self._half  # last epoch whose centred window is complete
         epochs = np.arange(self._next, stop + 1, d, dtype=np.int64)
         vals = np.empty(0)
         if len(epochs):
             win = sliding_window_view(x, n)[epochs - self._half - base]
             vals = self._startup_values(epochs, win @ self.taps[::-1], epochs < self._startup_end)
-        self._hist = x[len(x) - (n - 1):].copy()
+        self._hist = x[len(x) - (n - 1) :].copy()
         return self._release(epochs, vals)
 
 

@@ -33,6 +33,7 @@ x, y, z), so each sensor consumes its own stream in interval order and chunked r
 one-shot run bit for bit. The seed (``SeedSequence`` entropy and spawn key of the Generator)
 is recorded in the metadata.
 """
+
 from __future__ import annotations
 
 import importlib.metadata
@@ -42,10 +43,9 @@ import numpy as np
 
 from ins_sim.core.imu_data import ImuData
 from ins_sim.core.motion import MotionChunk
-from ins_sim.core.rotations import rotvec_to_dcm
+from ins_sim.core.units import ARCSEC, DEG_PER_H
 from ins_sim.sensors import dynamic_error as de
 from ins_sim.sensors.accelerometer import Accelerometer
-from ins_sim.core.units import ARCSEC, DEG_PER_H
 from ins_sim.sensors.config import GyroConfig, TriadConfig
 from ins_sim.sensors.geometry import accel_axes_b, gyro_axes_b, project_ios
 from ins_sim.sensors.gyro_model import ModelGyro, dynamic_coefficients
@@ -116,7 +116,7 @@ class PhysicsGyro:
 
     def __init__(self, cfg: GyroConfig, triad: TriadConfig, rng: np.random.Generator):
         bias_deg_per_h = cfg.bias_deg_per_h + cfg.bias_repeatability_deg_per_h * rng.standard_normal()
-        self.bias_rad_s = bias_deg_per_h * DEG_PER_H
+        self.bias_rad_per_s = bias_deg_per_h * DEG_PER_H
         self.scale_factor_error = cfg.scale_factor_error_ppm * 1e-6
         self.params = physics_params(cfg, triad.counter_rate_hz, bias_deg_per_h)
         self.rlg = RlgPhysics(self.params, rng)
@@ -160,8 +160,10 @@ class SensorTriad:
         self.accels = [Accelerometer(c, s, ax) for c, s, ax in zip(config.accels, streams[3:], self.accel_axes_b)]
         self.kind = config.gyros[0].dynamic_error_model
         if config.mode == "model":
-            self.gyros = [ModelGyro(c, s, ax, config.gyro_readout)
-                          for c, s, ax in zip(config.gyros, streams[:3], self.gyro_axes_b)]
+            self.gyros = [
+                ModelGyro(c, s, ax, config.gyro_readout)
+                for c, s, ax in zip(config.gyros, streams[:3], self.gyro_axes_b)
+            ]
             self._grid_dt = 1.0 / config.nav_rate_hz
         else:
             self.gyros = [PhysicsGyro(c, config, s) for c, s in zip(config.gyros, streams[:3])]
@@ -170,7 +172,9 @@ class SensorTriad:
             self._pending_truth = None
         self.K_full = np.array([dynamic_coefficients(c) for c in config.gyros])
         self.K_true = (
-            np.zeros((3, 0)) if self.kind == "none" else np.array([de.to_identifiable(self.kind, k) for k in self.K_full])
+            np.zeros((3, 0))
+            if self.kind == "none"
+            else np.array([de.to_identifiable(self.kind, k) for k in self.K_full])
         )
         self.metadata = {
             "config": config.to_dict(),
@@ -180,11 +184,11 @@ class SensorTriad:
             "dynamic_error_model": self.kind,
             "K_names": [] if self.kind == "none" else list(de.IDENTIFIABLE_NAMES[self.kind]),
             "sensor_truth": {
-                "gyro_bias_rad_s": [g.bias_rad_s for g in self.gyros],
+                "gyro_bias_rad_per_s": [g.bias_rad_per_s for g in self.gyros],
                 "gyro_scale_factor_error": [g.scale_factor_error for g in self.gyros],
                 "K_full": self.K_full.tolist(),
                 "gyro_axes_b": self.gyro_axes_b.tolist(),
-                "accel_bias_m_s2": [a.bias_m_s2 for a in self.accels],
+                "accel_bias_m_per_s2": [a.bias_m_per_s2 for a in self.accels],
                 "accel_scale_factor_error": [a.scale_factor_error for a in self.accels],
                 "accel_axes_b": self.accel_axes_b.tolist(),
             },
@@ -210,8 +214,10 @@ class SensorTriad:
         dv = np.empty((n, 3))
 
         def gyro(j):
-            out = self.gyros[j].process(chunk.dtheta_b, chunk.omega_dot_ib_b, chunk.omega_ddot_ib_b, chunk.omega_dddot_ib_b, chunk.dt)
-            dtheta[:, j] = out.dtheta
+            out = self.gyros[j].process(
+                chunk.dtheta_b, chunk.omega_dot_ib_b, chunk.omega_ddot_ib_b, chunk.omega_dddot_ib_b, chunk.dt
+            )
+            dtheta[:, j] = out.dtheta_rad
             dyn[:, j] = out.dyn_error
 
         def accel(j):
@@ -242,7 +248,11 @@ class SensorTriad:
         k = n // d
         dyn = np.empty((k, 3))
         motion = [
-            [project_ios(axes, chunk.omega_ib_b), project_ios(axes, chunk.omega_dot_ib_b), project_ios(axes, chunk.dtheta_b)]
+            [
+                project_ios(axes, chunk.omega_ib_b),
+                project_ios(axes, chunk.omega_dot_ib_b),
+                project_ios(axes, chunk.dtheta_b),
+            ]
             for axes in self.gyro_axes_b
         ]
 
@@ -260,11 +270,16 @@ class SensorTriad:
             dyn[:, j] = np.concatenate([b[1] for b in blocks])
             self._pending_gyro[j] = np.concatenate([self._pending_gyro[j]] + [b[0] for b in blocks])
         pts = {f: getattr(chunk, f)[d::d] for f in _POINT_FIELDS}
-        sums = {"dtheta_b": chunk.dtheta_b.reshape(k, d, 3).sum(axis=1), "dv_b": chunk.dv_b.reshape(k, d, 3).sum(axis=1),
-                "dyn": dyn}
-        if self._pending_truth is None:   # first chunk: its first grid point
-            self._pending_truth = ({f: getattr(chunk, f)[:1] for f in _POINT_FIELDS},
-                                   {f: np.empty((0, 3)) for f in sums})
+        sums = {
+            "dtheta_b": chunk.dtheta_b.reshape(k, d, 3).sum(axis=1),
+            "dv_b": chunk.dv_b.reshape(k, d, 3).sum(axis=1),
+            "dyn": dyn,
+        }
+        if self._pending_truth is None:  # first chunk: its first grid point
+            self._pending_truth = (
+                {f: getattr(chunk, f)[:1] for f in _POINT_FIELDS},
+                {f: np.empty((0, 3)) for f in sums},
+            )
         p_pts, p_sums = self._pending_truth
         p_pts = {f: np.concatenate([p_pts[f], pts[f]]) for f in _POINT_FIELDS}
         p_sums = {f: np.concatenate([p_sums[f], sums[f]]) for f in sums}
@@ -298,18 +313,28 @@ class SensorTriad:
             dtheta, tr = self._physics_gyros(chunk)
             nav_dt = 1.0 / self.config.nav_rate_hz
             dv = np.stack([a.process(tr["dv_b"], nav_dt) if len(dtheta) else np.empty(0) for a in self.accels], axis=1)
-            return ImuData(t=tr["t"], dtheta=dtheta, dv=dv, pos=tr["pos"], v_n=tr["v_n"], C_nb=tr["C_nb"],
-                           dtheta_true=tr["dtheta_b"], dv_true=tr["dv_b"], dyn_error=tr["dyn"], K_true=self.K_true,
-                           metadata=self.metadata)
+            return ImuData(
+                t=tr["t"],
+                dtheta_b=dtheta,
+                dv_b=dv,
+                pos=tr["pos"],
+                v_n=tr["v_n"],
+                C_nb=tr["C_nb"],
+                dtheta_true_b=tr["dtheta_b"],
+                dv_true_b=tr["dv_b"],
+                dyn_error=tr["dyn"],
+                K_true=self.K_true,
+                metadata=self.metadata,
+            )
         return ImuData(
             t=truth.t,
-            dtheta=dtheta,
-            dv=dv,
+            dtheta_b=dtheta,
+            dv_b=dv,
             pos=truth.pos,
             v_n=truth.v_n,
             C_nb=truth.C_nb,
-            dtheta_true=truth.dtheta_b,
-            dv_true=truth.dv_b,
+            dtheta_true_b=truth.dtheta_b,
+            dv_true_b=truth.dv_b,
             dyn_error=dyn,
             K_true=self.K_true,
             metadata=self.metadata,

@@ -5,6 +5,7 @@
 tested against the reference path to round-off. Nothing here validates its inputs: the
 public API in :mod:`ins_sim.strapdown` does that.
 """
+
 from __future__ import annotations
 
 import math
@@ -12,7 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ins_sim.core.earth import A, E2, F, GAMMA_E, M_RATIO, RATE, SOMIGLIANA_K
+from ins_sim.core.earth import E2, GAMMA_E, M_RATIO, RATE, SOMIGLIANA_K, A, F
 
 #: Earth kinds understood by the kernel.
 EARTH_FLAT = 0

@@ -1,5 +1,6 @@
 """Navigate a stream of motion chunks (or of measured increments aligned with them) and
 compare with the truth they carry, chunk by chunk, in bounded memory."""
+
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
@@ -9,6 +10,7 @@ import numpy as np
 from ins_sim.core.earth import EarthModel
 from ins_sim.core.metrics import NavErrors, nav_errors
 from ins_sim.core.motion import MotionChunk
+
 from .mechanization import NavState, Strapdown
 
 Increments = Callable[[MotionChunk], tuple[np.ndarray, np.ndarray]]
@@ -36,8 +38,9 @@ def navigate_chunks(
     for ch in chunks:
         if sd is None:
             sd = Strapdown(NavState(ch.t[0], ch.pos[0], ch.v_n[0], ch.C_nb[0]), ch.dt, earth, coning, backend)
-            parts.append(nav_errors(ch.t[:1], ch.pos[:1], ch.v_n[:1], ch.C_nb[:1], ch.pos[:1], ch.v_n[:1],
-                                    ch.C_nb[:1], earth))
+            parts.append(
+                nav_errors(ch.t[:1], ch.pos[:1], ch.v_n[:1], ch.C_nb[:1], ch.pos[:1], ch.v_n[:1], ch.C_nb[:1], earth)
+            )
         dtheta, dv = increments(ch)
         sol = sd.run(dtheta, dv)
         if len(sol) == 0:

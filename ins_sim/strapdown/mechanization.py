@@ -55,6 +55,7 @@ numba path forms the attitude update as ``q + (small change)`` (quaternions minu
 so that a static or slowly turning system does not collect a systematic rounding drift
 (~1e-17 rad per update otherwise, i.e. micrometres of position over 10 minutes).
 """
+
 from __future__ import annotations
 
 import copy
@@ -64,10 +65,11 @@ from fractions import Fraction
 
 import numpy as np
 
-from . import _kernels as jit
 from ins_sim.core.earth import WGS84, EarthModel, FlatEarth, Wgs84
 from ins_sim.core.nav_state import NavSolution, NavState
 from ins_sim.core.rotations import dcm_to_quat, quat_multiply, quat_to_dcm, rotvec_to_quat
+
+from . import _kernels as jit
 
 #: Allowed coning-correction names and the number of samples per update interval.
 CONING_SAMPLES = {"none": 1, "two-sample": 2, "three-sample": 3}
@@ -135,7 +137,7 @@ def increment_coefficients(coning: str) -> IncrementCoefficients:
     return _coefficients(_check_coning(coning))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _coefficients(n: int) -> IncrementCoefficients:
     """Exact-fraction derivation of the tables, done once per group size."""
     b = [[Fraction(1, 2)] * n for _ in range(n)]
@@ -221,7 +223,7 @@ class Strapdown:
         """State at the last update epoch (pending samples are not included)."""
         return NavState(self._t0 + self._n_used * self.dt, self._pos.copy(), self._v.copy(), quat_to_dcm(self._q))
 
-    def copy(self) -> "Strapdown":
+    def copy(self) -> Strapdown:
         """An independent integrator in the same state (the Earth model and tables shared)."""
         out = copy.copy(self)
         for name in ("_q", "_v", "_pos", "_pending_dtheta", "_pending_dv"):
@@ -238,14 +240,25 @@ class Strapdown:
             raise ValueError(f"Strapdown.kernel_state: {len(self._pending_dtheta)} samples are pending")
         c = self.coefficients
         flat = isinstance(self.earth, FlatEarth)
-        return (c.n, c.B, c.P, c.w, jit.EARTH_FLAT if flat else jit.EARTH_WGS84,
-                self.earth.gravity_m_per_s2 if flat else 0.0, self._q, self._v, self._pos)
+        return (
+            c.n,
+            c.B,
+            c.P,
+            c.w,
+            jit.EARTH_FLAT if flat else jit.EARTH_WGS84,
+            self.earth.gravity_m_per_s2 if flat else 0.0,
+            self._q,
+            self._v,
+            self._pos,
+        )
 
     def advanced(self, n_samples: int) -> None:
         """Account for ``n_samples`` (whole update intervals) integrated through :meth:`kernel_state`."""
         if n_samples % self.coefficients.n:
-            raise ValueError(f"Strapdown.advanced: n_samples = {n_samples} is not a multiple of "
-                             f"{self.coefficients.n} samples per update")
+            raise ValueError(
+                f"Strapdown.advanced: n_samples = {n_samples} is not a multiple of "
+                f"{self.coefficients.n} samples per update"
+            )
         self._n_used += n_samples
 
     def correct(self, phi_n: np.ndarray, dv_n: np.ndarray, pos: np.ndarray) -> None:
@@ -257,7 +270,9 @@ class Strapdown:
         well-defined state.
         """
         if len(self._pending_dtheta):
-            raise ValueError(f"Strapdown.correct: {len(self._pending_dtheta)} samples are pending; correct only at an update epoch")
+            raise ValueError(
+                f"Strapdown.correct: {len(self._pending_dtheta)} samples are pending; correct only at an update epoch"
+            )
         q = quat_multiply(rotvec_to_quat(np.asarray(phi_n, dtype=float)), self._q)
         self._q = q / np.linalg.norm(q)
         self._v = self._v - np.asarray(dv_n, dtype=float)
@@ -281,8 +296,21 @@ class Strapdown:
             kind = jit.EARTH_FLAT if isinstance(self.earth, FlatEarth) else jit.EARTH_WGS84
             g_flat = self.earth.gravity_m_per_s2 if isinstance(self.earth, FlatEarth) else 0.0
             jit.run_groups(
-                np.ascontiguousarray(dtheta[:used]), np.ascontiguousarray(dv[:used]), n, self.dt,
-                c.B, c.P, c.w, kind, g_flat, self._q, self._v, self._pos, out_pos, out_v, out_C,
+                np.ascontiguousarray(dtheta[:used]),
+                np.ascontiguousarray(dv[:used]),
+                n,
+                self.dt,
+                c.B,
+                c.P,
+                c.w,
+                kind,
+                g_flat,
+                self._q,
+                self._v,
+                self._pos,
+                out_pos,
+                out_v,
+                out_C,
             )
         else:
             for k in range(m):
