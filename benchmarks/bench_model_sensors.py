@@ -2,13 +2,13 @@
 
 Builds closed-form vibration chunks at 200 Hz once, then times ``SensorTriad.process`` over
 them (streaming, state carried). One "sample" is one navigation interval of the whole triad
-(3 gyros + 3 accelerometers). Target (issue 3): >= 5 M samples/s.
+(3 gyros + 3 accelerometers). Target: >= 5 M samples/s.
 
 With the navigation-grade preset each sample draws 9 normals (3 ARW, 3 VRW, 3 Gauss-Markov),
 about 15 ns each with numpy's PCG64 ziggurat: that alone bounds one thread at ~7 M/s; the six
 sensors run on ``threads`` threads (noise draws and JIT kernels release the GIL).
 
-    /work/venv-dev/bin/python benchmarks/bench_model_sensors.py [--samples N] [--chunk N]
+    python benchmarks/bench_model_sensors.py [--samples N] [--chunk N] [--repeat N]
 """
 
 from __future__ import annotations
@@ -72,7 +72,8 @@ def main() -> None:
             rate = args.samples / best
             verdict = "ok" if rate >= 5e6 else "MISSED"
             print(
-                f"  navigation-grade  threads={threads}  {kind:20s} {rate / 1e6:6.2f} M samples/s  ({best:.3f} s)  target 5 M/s: {verdict}"
+                f"  navigation-grade  threads={threads}  {kind:20s} {rate / 1e6:6.2f} M samples/s  ({best:.3f} s)"
+                f"  target 5 M/s: {verdict}"
             )
 
 

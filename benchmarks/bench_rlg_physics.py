@@ -35,7 +35,7 @@ def synthetic_motion(i0: int, n: int, h: float, amps, freqs):
     od = np.zeros((n + 1, 3))
     dth = np.zeros((n, 3))
     for ax in range(3):
-        for j, (a, f) in enumerate(zip(amps[ax], freqs[ax])):
+        for j, (a, f) in enumerate(zip(amps[ax], freqs[ax], strict=True)):
             w = 2 * np.pi * f
             arg = w * t + j
             om[:, ax] += a * np.sin(arg)
@@ -73,7 +73,7 @@ def main():
         for f in (380.0, 440.0, 520.0)
     ]
     rng = np.random.default_rng(2026)
-    gyros = [RlgPhysics(p, g) for p, g in zip(params, rng.spawn(3))]
+    gyros = [RlgPhysics(p, g) for p, g in zip(params, rng.spawn(3), strict=True)]
     strippers = [make_stripper(args.stripper, p) for p in params]
     h = params[0].dt_s
     amps = [[0.05, 0.02], [0.03, 0.01], [0.04, 0.015]]

@@ -1,7 +1,7 @@
 """Strapdown throughput in samples/s: numba path (warm) over 1 h at 200 Hz, python path shorter.
 
 Run: ``python benchmarks/bench_strapdown.py [--hours H] [--python-samples N]``.
-Target (issue 2): >= 2 M samples/s for the numba path on WGS-84 with two-sample coning.
+Target: >= 2 M samples/s for the numba path on WGS-84 with two-sample coning.
 """
 
 from __future__ import annotations

@@ -1,9 +1,10 @@
-"""Trajectory + exact increment generation throughput in samples/s (issue 2 target: >= 1 M/s).
+"""Trajectory + exact increment generation throughput in samples/s (target: >= 1 M/s).
 
 Run: ``python benchmarks/bench_trajectory.py [--hours H] [--chunk-s S] [--reference-s R]
 [--motion NAME] [--rate-hz F]``.
 
-Scenarios, at ``--rate-hz`` (default 200 Hz), streamed chunk by chunk with :meth:`Trajectory.iter_motion` (bounded memory):
+Scenarios, at ``--rate-hz`` (default 200 Hz), streamed chunk by chunk with :meth:`Trajectory.iter_motion`
+(bounded memory):
 
 - ``benign-1h``: the segments of the ``benign-manoeuvres`` catalogue motion repeated to last
   ``--hours`` (accelerations, coordinated turns, climbs and descents on WGS-84);
@@ -12,8 +13,8 @@ Scenarios, at ``--rate-hz`` (default 200 Hz), streamed chunk by chunk with :meth
   ``--hours``).
 
 Each line prints the compiled path (numba, warm) with 1 and with all numba threads (the
-kernels are ``parallel=True``), the numpy-jet reference path (the pre-optimisation
-algorithm: ``Trajectory._truth_reference`` on the grid and Gauss-Legendre nodes, timed over
+kernels are ``parallel=True``), the numpy-jet reference path
+(``Trajectory._truth_reference`` on the grid and Gauss-Legendre nodes, timed over
 the first ``--reference-s`` seconds) and the ratio best-fast / reference. Other processes on
 the machine distort the multi-thread figure most; the load average is printed.
 """
@@ -51,7 +52,7 @@ def fast_rate(traj: Trajectory, t_end: float, chunk_s: float, rate_hz: float) ->
 
 
 def reference_rate(traj: Trajectory, t_end: float, chunk_s: float, rate_hz: float) -> float:
-    """The pre-optimisation chunk: numpy jets on the grid (omega to 3rd order) + GL nodes."""
+    """The reference chunk: numpy jets on the grid (omega to 3rd order) + GL nodes."""
     dt, per = 1.0 / rate_hz, round(chunk_s * rate_hz)
     n_total = math.floor(t_end * rate_hz + 1e-9)
     t0 = time.perf_counter()

@@ -5,10 +5,11 @@ import math
 
 import numpy as np
 import pytest
-from tiny_scenario import tiny_scenario
 
 from ins_sim.app.bench import QUICK
 from ins_sim.app.cli import EXIT_BAD_INPUT, EXIT_OK, main
+
+from tiny_scenario import tiny_scenario
 
 TINY = tiny_scenario("tiny-cli", 3, aiding=("gnss_velocity",))
 
@@ -18,7 +19,7 @@ def test_quick_bench_runs_end_to_end_and_prints_the_table(capsys):
     out = json.loads(capsys.readouterr().out)
     runs = {r["scenario"]: r for r in out["runs"]}
     assert set(runs) == set(QUICK)
-    for name, r in runs.items():
+    for r in runs.values():
         assert r["status"] in ("ok", "partial")  # partial: an estimator failed, recorded with its message
         fi = r["metrics"]["free_inertial"]["errors"]
         assert {"raw", "true_K", "true_dyn"} <= set(fi)

@@ -6,7 +6,6 @@ import os
 
 import numpy as np
 import pytest
-from lab_data import lab_record, table_record
 
 from compensation import aiding
 from compensation.ekf import AugmentedEkf, EkfConfig, FilterDivergence, compensate
@@ -18,6 +17,8 @@ from ins_sim.core.units import ARCSEC, DEG_PER_SQRT_H
 from ins_sim.sensors.config import load_sensor_config
 from ins_sim.sensors.triad import SensorTriad
 from trajectories import Trajectory
+
+from lab_data import lab_record, table_record
 
 FULL = os.environ.get("INS_SIM_FULL") == "1"
 RATE = 1000.0

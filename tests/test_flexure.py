@@ -101,7 +101,10 @@ def test_dither_angle_is_the_steady_state_of_the_drive():
     n = 500
     th, thd = dither_angle(0, n + 1, WN / (2 * np.pi), H, amp, phase)
     t = np.arange(n + 1) * H
-    drive = lambda s: 2 * ZETA * WN**2 * amp * np.cos(WN * s + phase)
+
+    def drive(s):
+        return 2 * ZETA * WN**2 * amp * np.cos(WN * s + phase)
+
     sol = solve_ivp(
         _ode(WN, ZETA, drive), (0, t[-1]), [th[0], thd[0]], method="DOP853", t_eval=t, rtol=1e-12, atol=1e-16
     )

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import itertools
-import os
 
 import numpy as np
 import pytest
@@ -23,7 +22,8 @@ from ins_sim.sensors.gyro_model import (
 )
 from ins_sim.sensors.triad import SensorTriad
 
-FULL = os.environ.get("INS_SIM_FULL") == "1"
+from conftest import FULL
+
 G = 9.80665
 
 
@@ -185,7 +185,7 @@ def test_jit_randomised_readout_equals_reference_and_chunks():
         ch.dtheta_b, ch.omega_dot_ib_b, ch.omega_ddot_ib_b, ch.omega_dddot_ib_b, ch.dt
     )
     np.testing.assert_array_equal(carried.pulses, full.pulses)  # the same noise, read out two ways
-    with pytest.raises(ValueError, match="readout = 'dithered'.*carried"):
+    with pytest.raises(ValueError, match=r"readout = 'dithered'.*carried"):
         ModelGyro(cfg, np.random.default_rng(0), readout="dithered")
 
 
@@ -450,8 +450,8 @@ def test_triad_refuses_wrong_grid():
 
 def test_triad_accepts_its_grid_far_from_the_start():
     """A 10 kHz physics-mode chunk 2400 s into a record: the spacing of its grid times carries
-    their rounding (4.5e-9 of an interval), which a relative test alone refused (the 40 min
-    field-isolator failed at 2400 s); a wrong grid there is still refused."""
+    their rounding (4.5e-9 of an interval), which a relative test alone would refuse (a 40 min
+    record reaches 2400 s); a wrong grid there is still refused."""
     from trajectories import Trajectory
 
     cfg = load_sensor_config("navigation-grade", overrides={"triad.mode": "physics"})
@@ -466,7 +466,7 @@ def test_triad_accepts_its_grid_far_from_the_start():
 
 
 def test_preset_coefficients_follow_physics_table():
-    """PHYSICS.md 3: K1 = 1/omega_nat^2 = 1.75e-7 / 1.31e-7 / 9.4e-8 s^2 (lag sign: negative)."""
+    """docs/physics.md §3: K1 = 1/omega_nat^2 = 1.75e-7 / 1.31e-7 / 9.4e-8 s^2 (lag sign: negative)."""
     tri = SensorTriad(load_sensor_config("navigation-grade"), np.random.default_rng(0))
     np.testing.assert_allclose(-tri.K_full[:, 0], [1.75e-7, 1.31e-7, 9.4e-8], rtol=0.01)
 
@@ -485,7 +485,7 @@ def test_physics_mode_triad_agrees_with_the_analytic_model():
     """Counter-rate chunk -> nav-rate ImuData. With pickoff subtraction (no delay) the output
     is the exact increment + flexure increment within a quantum or so, the flexure increment
     matches the rigid analytic model K . Delta(omega_dot) to the (f/f_n)^2 ~ 0.5 % of
-    PHYSICS.md 2.2, and chunked == one-shot."""
+    docs/physics.md §2.2, and chunked == one-shot."""
     over = {**QUIET, "triad.mode": "physics", "triad.stripping": "pickoff_subtraction", "gyro.lock_in_deg_per_s": 0.0}
     cfg = load_sensor_config("navigation-grade", overrides=over)
     ch = vibration_chunk(10000, 1e-4, amp=(0.5, 0.4, 0.3), freq_hz=(17.0, 23.0, 29.0))
@@ -541,8 +541,8 @@ def test_physics_mode_output_is_aligned_with_its_truth(method):
     quantization seen through the stripper (a difference of two outputs moves by at most
     ``sum |w_i|`` pulses for reading weights w_i: FIR sum |taps|, cubic crossing interpolation
     1.25, pickoff 1; stripping.py). Motion: 2.2 rad/s at 20 Hz about x (1 deg, the sculling
-    scenario) plus slower y, z tones. A stripper delay left in the output (2.5 ms before) gives
-    ~470 pulses, the former FIR's 1.15% gain loss at 20 Hz 17 pulses. Also: the emitted truth is
+    scenario) plus slower y, z tones. A stripper delay of 2.5 ms left in the output would give
+    ~470 pulses, a 1.15% FIR gain loss at 20 Hz 17 pulses. Also: the emitted truth is
     the closed form on the nav grid, the output lags the motion by at most latency_intervals
     (the first 1-interval chunk is held back entirely unless there is no latency), and chunked
     equals one-shot."""

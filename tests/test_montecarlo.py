@@ -5,10 +5,11 @@ others are kept."""
 import json
 
 import pytest
-from tiny_scenario import tiny_scenario
 
 from ins_sim.app import montecarlo as MC
 from ins_sim.app.scenario import load_scenario
+
+from tiny_scenario import tiny_scenario
 
 TINY = tiny_scenario("tiny", 5)
 

@@ -4,11 +4,12 @@ import json
 import re
 
 import numpy as np
-from tiny_scenario import tiny_scenario
 
 from ins_sim.app import bench
 from ins_sim.app.report import write_report
 from ins_sim.app.scenario import load_scenario
+
+from tiny_scenario import tiny_scenario
 
 TINY = tiny_scenario("tiny-report", 4, ("ekf", "smoother"), ("gnss_position", "gnss_velocity"))
 

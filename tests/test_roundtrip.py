@@ -2,7 +2,6 @@
 no discretisation (closed-form kinematics + quadrature vs. rotation-vector/sculling recursions),
 so agreement here checks both."""
 
-import os
 import tomllib
 
 import numpy as np
@@ -12,7 +11,7 @@ from ins_sim.core import earth as E
 from ins_sim.strapdown.free_inertial import navigate_chunks
 from trajectories import Trajectory, catalogue_path, parse_spec
 
-FULL = os.environ.get("INS_SIM_FULL") == "1"
+from conftest import FULL
 
 
 def benign(duration_s: float) -> Trajectory:

@@ -34,7 +34,9 @@ def test_every_scenario_of_the_design_ships_with_an_amplified_variant():
         assert amp.name == n + S.AMPLIFIED_SUFFIX and amp.trajectory == base.trajectory
         assert base.aiding, f"{n}: a calibration window needs aiding"
         quick = S.load_scenario(n, quick=True)
-        assert quick.end_s <= base.end_s and all(a.rate_hz <= b.rate_hz for a, b in zip(quick.aiding, base.aiding))
+        assert quick.end_s <= base.end_s and all(
+            a.rate_hz <= b.rate_hz for a, b in zip(quick.aiding, base.aiding, strict=True)
+        )
 
 
 def test_units_are_converted_at_the_edge():
@@ -208,7 +210,7 @@ def test_unit_draw_changes_only_the_per_unit_constants_and_round_trips():
     nominal, drawn = sc.sensor_config(), unit.sensor_config()
     assert drawn.nav_rate_hz == nominal.nav_rate_hz == 400.0
     assert drawn.accels[2].scale_factor_error_ppm != nominal.accels[2].scale_factor_error_ppm
-    for a, b in zip(nominal.gyros + nominal.accels, drawn.gyros + drawn.accels):
+    for a, b in zip(nominal.gyros + nominal.accels, drawn.gyros + drawn.accels, strict=True):
         assert {k: v for k, v in vars(a).items() if k not in UNIT_CONSTANTS} == {
             k: v for k, v in vars(b).items() if k not in UNIT_CONSTANTS
         }

@@ -10,7 +10,6 @@ from types import MappingProxyType
 import gtsam
 import numpy as np
 import pytest
-from lab_data import lab_record
 
 from compensation import aiding
 from compensation._smoother_factors import imu_factors, predict_batch
@@ -27,6 +26,8 @@ from ins_sim.core.units import ARCSEC, UG
 from ins_sim.sensors.config import load_sensor_config
 from ins_sim.sensors.triad import SensorTriad
 from trajectories import Trajectory
+
+from lab_data import lab_record
 
 FULL = os.environ.get("INS_SIM_FULL") == "1"
 

@@ -20,7 +20,7 @@ C0 = euler_to_dcm(np.array([0.1, -0.2, 0.7]))
 
 
 def test_coning_coefficients_are_the_published_sets():
-    """Coning terms sum_{i<j} (B_ij - B_ji)/2 d_i x d_j: 2/3 and (9/20, 27/40) (PHYSICS.md §4)."""
+    """Coning terms sum_{i<j} (B_ij - B_ji)/2 d_i x d_j: 2/3 and (9/20, 27/40) (docs/physics.md §4)."""
     assert increment_coefficients("none").B.tolist() == [[0.5]]
     b2 = increment_coefficients("two-sample").B
     assert 0.5 * (b2[0, 1] - b2[1, 0]) == pytest.approx(2 / 3, abs=1e-15)
@@ -289,7 +289,7 @@ def test_bad_increments_raise(dtheta, dv, match):
 def test_bad_states_raise():
     with pytest.raises(ValueError, match=r"NavState.pos has shape \(2,\)"):
         NavState(0.0, np.zeros(2), np.zeros(3), np.eye(3))
-    with pytest.raises(ValueError, match="NavState.v_n.*finite"):
+    with pytest.raises(ValueError, match=r"NavState\.v_n.*finite"):
         NavState(0.0, np.zeros(3), np.array([0.0, np.nan, 0.0]), np.eye(3))
     with pytest.raises(ValueError, match="not a rotation matrix"):
         NavState(0.0, np.zeros(3), np.zeros(3), np.diag([1.0, 1.0, -1.0]))

@@ -58,7 +58,7 @@ def test_static_run_dither_removed_below_one_quantum(method, fd):
 @pytest.mark.parametrize("method", METHODS)
 def test_measured_delay_matches_documented(method, fd):
     """5 Hz, 2 rad/s case rate: the output is the true increment shifted by delay_s (0: aligned;
-    the causal 51-tap FIR of before measured 2.5 ms)."""
+    a causal 51-tap FIR measures 2.5 ms)."""
     p = RlgPhysicsParams(natural_frequency_hz=fd)
     h = p.dt_s
     n = 30_000
@@ -108,9 +108,9 @@ def test_documented_delays_latencies_and_attenuation():
 @pytest.mark.parametrize("fd", [380.0, 440.0, 520.0])
 def test_fir_pass_band_is_flat_against_the_flexure_dynamic_error(fd):
     """A pass-band gain loss 1 - |H(f)| acts like a dynamic-error coefficient (1 - |H|)/(2 pi f)^2
-    on top of the flexure's K1 = 1/omega_nat^2 (PHYSICS.md §2.1-2.2). Independent evaluation of
-    H(f) = sum h_k exp(-2 pi i f k h): below 1e-3 K1 up to 20 Hz and 1e-2 K1 at 50 Hz (the
-    51-tap equiripple design of before: 4.2 K1, a 1.15% gain loss at 20 Hz); the even moments
+    on top of the flexure's K1 = 1/omega_nat^2 (docs/physics.md §2.1-2.2). Independent evaluation of
+    H(f) = sum h_k exp(-2 pi i f k h): below 1e-3 K1 up to 20 Hz and 1e-2 K1 at 50 Hz (a
+    51-tap equiripple design: 4.2 K1, a 1.15% gain loss at 20 Hz); the even moments
     of the taps about their centre vanish to order 6 (maximally flat at DC); >= 100 dB over
     f_d +- 25 Hz."""
     p = RlgPhysicsParams(natural_frequency_hz=fd)
@@ -140,9 +140,10 @@ def test_vibration_output_is_the_aligned_truth_plus_the_flexure(method, fd):
     stripper that weights readings by w_i moves a difference of two outputs by at most
     ``sum |w_i|`` pulses (FIR: sum |taps|; cubic interpolation: sum |Lagrange weights| <= 1.25;
     pickoff: 1). From the first output on: the start-up values (pickoff-referenced, error in
-    (-1, 0] pulse) lie inside the same range. Measured with the former code: 680 pulses for the
-    FIR (2.5 ms delay), 31 with the delay removed (its 1.15% gain loss at 20 Hz); whole-period
-    250-345 pulses (delay), 5-9 with it removed (linear interpolation between crossings)."""
+    (-1, 0] pulse) lie inside the same range. For scale, the rejected alternatives: the FIR
+    output left delayed by its 2.5 ms is off by 680 pulses, a 1.15% FIR gain loss at 20 Hz by
+    31; whole-period counting left delayed by 250-345, with linear interpolation between
+    crossings by 5-9."""
     p = RlgPhysicsParams(natural_frequency_hz=fd)
     h = p.dt_s
     n = 6000

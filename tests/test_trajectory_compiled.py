@@ -2,7 +2,7 @@
 
 - Compiled point-wise evaluator against the numpy-jet reference evaluator, every catalogue
   motion, including times on ramp and envelope knots and across chunk starts.
-- Specific-force derivatives (new with the compiled path; they feed the Hermite rule)
+- Specific-force derivatives (computed by the compiled path only; they feed the Hermite rule)
   against finite differences of f_b, checking the convergence order.
 - The two-point Hermite weights against monomial integrals and the classical error constant.
 - Hermite increments against Gauss-Legendre quadrature of the same rates on a slow path.
@@ -31,7 +31,9 @@ def test_compiled_truth_matches_numpy_reference(name):
     fast, ref = traj.evaluate(t, 3), traj._truth_reference(t, 3)
     assert np.abs(fast.pos[:, :2] - ref.pos[:, :2]).max() <= 1e-15
     assert np.abs(fast.pos[:, 2] - ref.pos[:, 2]).max() <= 1e-9
-    for a, b in [(fast.v_n, ref.v_n), (fast.C_nb, ref.C_nb), (fast.f_b, ref.f_b)] + list(zip(fast.omega, ref.omega)):
+    for a, b in [(fast.v_n, ref.v_n), (fast.C_nb, ref.C_nb), (fast.f_b, ref.f_b)] + list(
+        zip(fast.omega, ref.omega, strict=True)
+    ):
         # round-off: the smoothstep derivative polynomials cancel terms ~100x their value
         assert np.abs(a - b).max() <= 1e-12 * max(np.abs(b).max(), 1e-12), name
     # a chunk starting mid-trajectory (finished ramps folded into the base polynomial)
@@ -96,7 +98,7 @@ def test_compiled_gauss_nodes_match_reference_on_vibration():
     assert w_h > T.HERMITE_MAX_WH
     fast = traj.increments(t)
     ref = traj._increments_gauss(t, w_h, reference=True)
-    for a, b in zip(fast, ref):
+    for a, b in zip(fast, ref, strict=True):
         assert np.abs(a - b).max() <= 1e-13 * np.abs(b).max()
 
 
@@ -138,7 +140,10 @@ kind = "angular_vibration"
 axis = "z"
 start_s = 0.5
 duration_s = 8.0
-tones = [{{ frequency_hz = 37.0, amplitude_deg = 0.2 }}, {{ frequency_hz = 61.0, rate_amplitude_deg_per_s = 30.0, phase_deg = 40.0 }}]
+tones = [
+    {{ frequency_hz = 37.0, amplitude_deg = 0.2 }},
+    {{ frequency_hz = 61.0, rate_amplitude_deg_per_s = 30.0, phase_deg = 40.0 }},
+]
 [[overlay]]
 kind = "random_angular_vibration"
 axis = [1.0, 0.6, 0.4]
@@ -169,7 +174,10 @@ kind = "linear_vibration"
 axis = "x"
 start_s = 0.0
 duration_s = 9.0
-tones = [{{ frequency_hz = 45.0, accel_amplitude_m_per_s2 = 20.0 }}, {{ frequency_hz = 80.0, accel_amplitude_m_per_s2 = 7.0, phase_deg = -60.0 }}]
+tones = [
+    {{ frequency_hz = 45.0, accel_amplitude_m_per_s2 = 20.0 }},
+    {{ frequency_hz = 80.0, accel_amplitude_m_per_s2 = 7.0, phase_deg = -60.0 }},
+]
 '''
 
 
@@ -225,7 +233,7 @@ def test_compiled_gauss_increments_match_reference(spec):
         tested += 1
         chunk = traj.motion(t0, 40, 0.005)
         ref = traj._increments_gauss(chunk.t, w_h, reference=True)
-        for a, b in zip((chunk.dtheta_b, chunk.dv_b), ref):
+        for a, b in zip((chunk.dtheta_b, chunk.dv_b), ref, strict=True):
             assert np.abs(a - b).max() <= 1e-13 * np.abs(b).max(), (spec, t0)
     assert tested >= 2, spec
 
@@ -239,7 +247,7 @@ def test_split_tone_phase_matches_direct_evaluation():
     t = left + tau
     direct = traj._truth_reference(t, 2)
     split = traj._truth_reference(t, 2, (left, tau))
-    for a, b in zip(split.omega, direct.omega):
+    for a, b in zip(split.omega, direct.omega, strict=True):
         assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max()
     assert np.abs(split.f_b - direct.f_b).max() <= 1e-12 * np.abs(direct.f_b).max()
 
@@ -266,7 +274,10 @@ def test_tone_taylor_degree_is_the_fewest_meeting_its_bound(w_r, order):
     """The degree bounds the Lagrange remainder of derivative ``order`` relative to the tone's
     scale, (w r)^(D+1-order) / (D+1-order)!, by TONE_TAYLOR_TOL, and D - 1 would not."""
     d = T.tone_taylor_degree(w_r, order)
-    bound = lambda deg: w_r ** (deg + 1 - order) / factorial(deg + 1 - order)
+
+    def bound(deg):
+        return w_r ** (deg + 1 - order) / factorial(deg + 1 - order)
+
     assert bound(d) <= T.TONE_TAYLOR_TOL < bound(d - 1)
     # and the polynomial meets it: Taylor series of sin about 0.3 at offset r = 1 (w = w_r)
     x = np.linspace(-1.0, 1.0, 9)

@@ -1,4 +1,4 @@
-"""Vibration sweep (issue 3 acceptance): physics mode vs the analytic model against closed forms.
+"""Vibration sweep: physics mode vs the analytic model against closed forms.
 
 Runs the measurement of ``benchmarks/vibration_sweep.py`` at a few frequencies for gyro x
 (f_n = 380 Hz, Q = 150, vibration about its input axis at 100 rad/s^2) and checks

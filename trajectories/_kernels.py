@@ -12,8 +12,8 @@ of the compiled function only, so a constant read from another module would go s
 Compile time (a cold compile is paid on the first run after install): the helpers are plain
 ``njit`` functions, not inlined into the numba IR of their callers (LLVM still inlines them),
 and the largest kernel, :func:`_body_kernel`, is a thin ``prange`` loop over blocks calling
-the serial :func:`_body_block`; numba's parfor passes on big inlined loop bodies took
-minutes. The path and rates kernels keep their loop bodies inside ``prange``: the parfor
+the serial :func:`_body_block` (numba's parfor passes on big inlined loop bodies take
+minutes). The path and rates kernels keep their loop bodies inside ``prange``: the parfor
 body is compiled with ``noalias`` arrays, which makes them 2-3x faster than a serial block
 function. Everything uses ``error_model="numpy"`` (IEEE division without zero-divisor
 checks, what numba applies inside ``prange`` bodies anyway).
@@ -370,13 +370,13 @@ def _rates_kernel(c_nb, pos, v_n, m, n, wgs84, g_flat, consts, w_out, f_out):
                 o2 = 0.0
                 for j in range(k + 1):
                     d = k - j + 1  # C' coefficient k-j is d * C_{d}
-                    for l in range(3):
-                        cj0, cj1, cj2 = c_nb[j, i, l, 0], c_nb[j, i, l, 1], c_nb[j, i, l, 2]
-                        cd0, cd1, cd2 = c_nb[d, i, l, 0] * d, c_nb[d, i, l, 1] * d, c_nb[d, i, l, 2] * d
+                    for row in range(3):
+                        cj0, cj1, cj2 = c_nb[j, i, row, 0], c_nb[j, i, row, 1], c_nb[j, i, row, 2]
+                        cd0, cd1, cd2 = c_nb[d, i, row, 0] * d, c_nb[d, i, row, 1] * d, c_nb[d, i, row, 2] * d
                         o0 += 0.5 * (cj2 * cd1 - cj1 * cd2)
                         o1 += 0.5 * (cj0 * cd2 - cj2 * cd0)
                         o2 += 0.5 * (cj1 * cd0 - cj0 * cd1)
-                        wl = wi0[k - j] if l == 0 else (wi1[k - j] if l == 1 else wi2[k - j])
+                        wl = wi0[k - j] if row == 0 else (wi1[k - j] if row == 1 else wi2[k - j])
                         o0 += cj0 * wl
                         o1 += cj1 * wl
                         o2 += cj2 * wl

@@ -53,7 +53,7 @@ def offset_position(kind: str, base: Vec, d_n: Vec) -> Vec:
     velocity is then *defined* as the derivative of the resulting position).
     """
     if kind == "flat":
-        return [b + d for b, d in zip(base, d_n)]
+        return [b + d for b, d in zip(base, d_n, strict=True)]
     lat, h = base[0], base[2]
     r_m, r_n = _radii(lat)
     _, c = J.sin_cos(lat)

@@ -200,11 +200,14 @@ def matmul(a: Jet, b: Jet) -> Jet:
     p = min(a.order, b.order)
     vec = b.c.ndim == a.c.ndim - 1
     out = []
+
+    def product(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return np.einsum("...ij,...j->...i", x, y) if vec else np.matmul(x, y)
+
     for k in range(p + 1):
-        acc = None
-        for j in range(k + 1):
-            term = np.einsum("...ij,...j->...i", a.c[j], b.c[k - j]) if vec else np.matmul(a.c[j], b.c[k - j])
-            acc = term if acc is None else acc + term
+        acc = product(a.c[0], b.c[k])
+        for j in range(1, k + 1):
+            acc = acc + product(a.c[j], b.c[k - j])
         out.append(acc)
     return Jet(np.stack(out))
 

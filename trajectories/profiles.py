@@ -129,7 +129,7 @@ def tones(
     """
     t = np.asarray(t, dtype=float)
     out = np.zeros((order + 1,) + t.shape)
-    for f, a, p in zip(np.atleast_1d(freq_hz), np.atleast_1d(amp), np.atleast_1d(phase_rad)):
+    for f, a, p in zip(np.atleast_1d(freq_hz), np.atleast_1d(amp), np.atleast_1d(phase_rad), strict=True):
         w = 2.0 * np.pi * f
         if split is None:
             arg = w * t + p

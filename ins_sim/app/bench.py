@@ -1,20 +1,30 @@
 """Benchmarks: run scenarios end to end and tabulate raw vs compensated free-inertial errors;
 and the error-free-IMU navigation check of the strapdown (``run_ideal``).
 
-With :mod:`ins_sim.app.cli` and :mod:`ins_sim.app` the only place that knows
-``trajectories``, ``compensation`` and the base of ``ins_sim`` together.
+Part of the application layer (:mod:`ins_sim.app`), which alone knows ``trajectories``,
+``compensation`` and the rest of ``ins_sim`` together.
 """
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
-from .montecarlo import SPAWN
-from .scenario import Scenario, load_scenario
+from tqdm import tqdm
+
+from ins_sim.core.earth import earth_from_name
+from ins_sim.strapdown.free_inertial import navigate_chunks
+from trajectories import Trajectory
+
+from .montecarlo import SPAWN, _strip, one_run
+from .report import write_report
+from .runner import run_scenario
+from .scenario import Scenario, load_scenario, scenario_from_dict
+from .scenario import names as all_names
 
 #: Scenarios of ``ins-sim bench --quick`` (each shortened by its ``[quick]`` table).
 QUICK = ("lab-calibration", "sculling-lever-arm-amplified", "field-isolator-amplified")
@@ -30,9 +40,6 @@ def run_bench(
     ``out_dir/<scenario>/`` (summary.json, timeseries.npz, plots) and a report to
     ``out_dir/report.md``. A failed run gives ``{"scenario", "status": "failed", "message"}``
     and does not stop the others. Returns the summaries in the order given."""
-    from .montecarlo import one_run
-    from .runner import run_scenario
-
     results: dict[int, dict] = {}
 
     def done(i: int, r: dict) -> None:
@@ -54,8 +61,6 @@ def run_bench(
         else:
             for i, a in enumerate(specs):
                 done(i, _load(out / scenarios[i].name, one_run(*a), scenarios[i].name))
-        from .report import write_report
-
         write_report(out)
     else:
         if jobs > 1:
@@ -85,12 +90,6 @@ def _safe(fn, sc: Scenario) -> dict:
 
 
 def _summary_only(spec: dict, source: str) -> dict:
-    from dataclasses import replace
-
-    from .montecarlo import _strip
-    from .runner import run_scenario
-    from .scenario import scenario_from_dict
-
     try:
         sc = replace(
             scenario_from_dict(_strip(spec), source), name=spec["name"], amplification=spec.get("amplification", 1.0)
@@ -101,8 +100,6 @@ def _summary_only(spec: dict, source: str) -> dict:
 
 
 def _load(run_dir: Path, rec: dict, name: str) -> dict:
-    import json
-
     if rec["status"] == "failed":
         return {"scenario": name, "seed": rec["seed"], "status": "failed", "message": rec["message"]}
     return json.loads((run_dir / "summary.json").read_text())
@@ -111,8 +108,6 @@ def _load(run_dir: Path, rec: dict, name: str) -> dict:
 def resolve(names: list[str] | None, quick: bool) -> list[Scenario]:
     """Scenario objects for ``names`` (default: QUICK when ``quick``, else the whole catalogue
     with the amplified variants)."""
-    from .scenario import names as all_names
-
     chosen = names or (list(QUICK) if quick else all_names())
     return [load_scenario(n, quick=quick) for n in chosen]
 
@@ -133,12 +128,6 @@ def run_ideal(
     name: str, rate_hz: float, t_end: float | None, coning: str = "two-sample", progress: bool = False
 ) -> NavRun:
     """Error-free IMU on a catalogue trajectory -> strapdown -> errors against truth."""
-    from tqdm import tqdm
-
-    from ins_sim.core.earth import earth_from_name
-    from ins_sim.strapdown.free_inertial import navigate_chunks
-    from trajectories import Trajectory
-
     traj = Trajectory.from_catalogue(name)
     earth = earth_from_name(traj.spec.earth, traj.spec.gravity_m_per_s2)
     t_end = traj.duration_s if t_end is None else min(t_end, traj.duration_s)

@@ -238,10 +238,10 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         for name, e in out.items():
             print(f"{name}: {e['status']} {e.get('message', '')}")
             if e["status"] == "ok":
-                for j, (kh, ks, kt) in enumerate(zip(e["K_hat"], e["K_sigma"], e["K_true"])):
+                for j, (kh, ks, kt) in enumerate(zip(e["K_hat"], e["K_sigma"], e["K_true"], strict=True)):
                     print(
                         f"  gyro {'xyz'[j]}: "
-                        + "  ".join(f"{a:+.4e} ± {b:.1e} (true {c:+.4e})" for a, b, c in zip(kh, ks, kt))
+                        + "  ".join(f"{a:+.4e} ± {b:.1e} (true {c:+.4e})" for a, b, c in zip(kh, ks, kt, strict=True))
                     )
                 print(f"  regime: {e['regime']['regime']} (sigma/|K1| = {e['regime']['sigma_over_K']:.3g})")
     return EXIT_FAILURE if failed else EXIT_OK

@@ -22,18 +22,19 @@ import multiprocessing
 import os
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from .runner import atomic_write_text, dumps, run_scenario, write_run
+from .scenario import AMPLIFIED_SUFFIX, Scenario, scenario_from_dict
 
 #: Worker processes are spawned, not forked: forking a process whose OpenMP/TBB runtime
 #: (numba, gtsam) is already running is unsafe and aborts ("fork() called from a process
 #: already using GNU OpenMP").
 SPAWN = multiprocessing.get_context("spawn")
-from .scenario import AMPLIFIED_SUFFIX, Scenario, scenario_from_dict
 
 
 def run_dir(batch_dir: Path, seed: int) -> Path:
@@ -47,8 +48,6 @@ def one_run(scenario: dict, seed: int, out_dir: str, plots: bool = True) -> dict
     try:
         sc = scenario_from_dict(_strip(scenario), scenario.get("_source", "<batch>"))
         sc = sc.with_seed(seed)
-        from dataclasses import replace
-
         sc = replace(sc, amplification=scenario.get("amplification", 1.0), name=scenario["name"])
         res = run_scenario(sc)
         write_run(res, out, plots=plots)
@@ -103,11 +102,13 @@ def run_batch(
         raise ValueError(f"{batch} holds a batch of scenario {old['scenario']['name']!r}, not {sc.name!r}")
     skipped = [s for s in seeds if (run_dir(batch, s) / "summary.json").is_file()]
     todo = [s for s in seeds if s not in skipped]
-    state = {"scenario": spec, "seeds": sorted(set(seeds) | set(old.get("seeds", []) if old else [])), "runs": {}}
+    seeds_all = sorted(set(seeds) | set(old.get("seeds", []) if old else []))
+    state: dict[str, Any] = {"scenario": spec, "seeds": seeds_all, "runs": {}}
     for s in state["seeds"]:
         state["runs"][str(s)] = _status(batch, s)
     _write_batch(batch, state)
-    done, failed = [], {}
+    done: list[int] = []
+    failed: dict[int, str] = {}
 
     def record(r: dict) -> None:
         state["runs"][str(r["seed"])] = {"status": r["status"], **({"message": r["message"]} if "message" in r else {})}

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import allantools
 import matplotlib
 
 matplotlib.use("Agg")
@@ -39,7 +40,7 @@ def free_inertial_plot(a: dict, title: str, path: Path) -> Path:
         c, ls = _STYLE.get(n, (None, "-"))
         for axis, key, scale in ((ax[0], "dpos_n", 1.0), (ax[1], "dv_n", 1.0), (ax[2], "phi_n", 206264.806)):
             axis.plot(t - t[0], np.linalg.norm(a[f"free/{n}/{key}"], axis=1) * scale, color=c, ls=ls, label=n)
-    for axis, lab in zip(ax, ("position error m", "velocity error m/s", "attitude error arcsec")):
+    for axis, lab in zip(ax, ("position error m", "velocity error m/s", "attitude error arcsec"), strict=True):
         axis.set_ylabel(lab)
         axis.grid(alpha=0.3)
     ax[0].legend(fontsize=7, ncol=3)
@@ -101,7 +102,6 @@ def dynamic_error_plot(a: dict, title: str, path: Path) -> Path | None:
 
 def allan_plot(a: dict, title: str, path: Path) -> Path | None:
     """Overlapping Allan deviation (allantools) of each gyro's rate error."""
-    import allantools
 
     err = a["allan/rate_error"]
     rate = float(a["allan/rate_hz"])

@@ -175,7 +175,7 @@ def write_report(root: str | Path, out: str | Path | None = None, title: str = "
     parts = [f"# {title}", "", format_table(table_rows(summaries), markdown=True), ""]
     parts += [
         _section(s, p.parent, out.parent.resolve() if out.parent.exists() else out.parent)
-        for s, p in zip(summaries, [r.resolve() for r in runs])
+        for s, p in zip(summaries, [r.resolve() for r in runs], strict=True)
     ]
     atomic_write_text(out, "\n".join(parts))
     return out

@@ -41,6 +41,7 @@ import tempfile
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -114,7 +115,9 @@ class ImuData:
                 raise ValueError(
                     f"chunks are not consecutive: one ends at t={a.t[-1]!r}, the next starts at t={b.t[0]!r}"
                 )
-        kw = {k: np.concatenate([getattr(chunks[0], k)] + [getattr(c, k)[1:] for c in chunks[1:]]) for k in _POINT_KEYS}
+        kw: dict[str, Any] = {
+            k: np.concatenate([getattr(chunks[0], k)] + [getattr(c, k)[1:] for c in chunks[1:]]) for k in _POINT_KEYS
+        }
         kw.update({k: np.concatenate([getattr(c, k) for c in chunks]) for k in _INTERVAL_KEYS})
         return replace(chunks[0], **kw)
 
@@ -122,7 +125,9 @@ class ImuData:
         """Write the documented ``.npz`` atomically (temp file + ``os.replace``)."""
         path = Path(path)
         meta = {"format": FORMAT, "format_version": FORMAT_VERSION, **self.metadata}
-        arrays = {f.name: np.asarray(getattr(self, f.name)) for f in fields(self) if f.name != "metadata"}
+        arrays: dict[str, Any] = {
+            f.name: np.asarray(getattr(self, f.name)) for f in fields(self) if f.name != "metadata"
+        }
         arrays["metadata_json"] = np.array(json.dumps(meta, sort_keys=True))
         fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", prefix=f".{path.name}.", suffix=".tmp")
         try:

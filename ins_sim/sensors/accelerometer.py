@@ -85,7 +85,7 @@ class Accelerometer:
         self.scale_factor_error = cfg.scale_factor_error_ppm * 1e-6
         self.vrw_m_per_s_per_sqrt_s = cfg.vrw_m_per_s_per_sqrt_h * M_PER_S_PER_SQRT_H
         self.quantum = cfg.quantum_m_per_s
-        self._gm_dt = None
+        self._gm_dt: float | None = None
         self._phi = self._q = 0.0
 
     def _gm_coeffs(self, dt: float) -> tuple[float, float]:

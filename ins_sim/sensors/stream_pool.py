@@ -52,13 +52,13 @@ def run_streams(
     raised by a job is re-raised after all workers have stopped."""
     blocks = list(itertools.pairwise(edges))
     tasks = [(j, b) for b in range(len(blocks)) for j in range(len(jobs))]
-    results = [[None] * len(blocks) for _ in jobs]
+    results: list[list[object]] = [[None] * len(blocks) for _ in jobs]
     if executor is None or threads <= 1:
         for j, b in tasks:
             results[j][b] = jobs[j](*blocks[b])
         return results
     done = [[threading.Event() for _ in blocks] for _ in jobs]
-    errors = []
+    errors: list[BaseException] = []
     lock = threading.Lock()
     order = iter(tasks)
 

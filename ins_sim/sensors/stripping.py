@@ -5,10 +5,10 @@ intervals per output, ``h`` the counter step) *aligned with that interval*: no d
 in the output. A linear-phase filter or an interpolation between later dither crossings needs
 samples after ``t_n``; the output for ``t_n`` is then released once they have been counted, a
 *latency* (``latency_s``, at most that long after ``t_n``): a real IMU time-tags each output at
-its validity time ``t_n`` (here: the epoch index of each output). Earlier versions released the
-causal filter output at ``t_n`` as the increment over ``[t_{n-1}, t_n]``; it was the increment
-over ``[t_{n-1} - tau, t_n - tau]`` (tau = 2.5 ms for the 51-tap FIR), and navigating it against
-the truth of ``[t_{n-1}, t_n]`` left an attitude error ``tau omega`` (1100" on 1 deg at 20 Hz).
+its validity time ``t_n`` (here: the epoch index of each output). A delay ``tau`` left in the
+output would navigate the increment over ``[t_{n-1} - tau, t_n - tau]`` against the truth of
+``[t_{n-1}, t_n]`` and leave an attitude error ``tau omega`` (1100" on 1 deg at 20 Hz for the
+2.5 ms of a causal 51-tap FIR).
 
 Three streaming methods, selectable by name through :func:`make_stripper`:
 
@@ -21,8 +21,8 @@ Three streaming methods, selectable by name through :func:`make_stripper`:
     points, where the dither angle is linear to second order (its curvature
     ``-omega_d^2 theta`` vanishes at ``theta = 0``). Pass-band error: the cubic interpolation
     error of a tone at ``f`` sampled every ``T = 1/(2 f_d)``, ``O((2 pi f T)^4)``; linear
-    interpolation (as before) had ``(2 pi f)^2 T^2/12``, a gain loss that acts like an extra
-    ``K1 = 1/(48 f_d^2)``, 0.8 of the flexure's own ``1/omega_nat^2`` (PHYSICS.md §2.1).
+    interpolation between the crossings would have ``(2 pi f)^2 T^2/12``, a gain loss that acts
+    like an extra ``K1 = 1/(48 f_d^2)``, 0.8 of the flexure's own ``1/omega_nat^2`` (docs/physics.md §2.1).
 ``"fir"``
     Linear-phase FIR low-pass (:func:`design_fir`) applied to the cumulative count and evaluated
     *centred* on the output epochs (zero phase; latency ``(L - 1)/2`` counter intervals, 10 ms
@@ -36,8 +36,8 @@ Three streaming methods, selectable by name through :func:`make_stripper`:
     ``(1 - |H|)/(2 pi f)^2 / K1`` = 4.0e-5 / 2.4e-5 / 1.0e-5 at 20 Hz, 8.5e-3 / 5.1e-3 / 2.7e-3
     at 50 Hz, 0.32 / 0.21 / 0.19 at 100 Hz and 1.2-4.2 at 150-200 Hz (the filter is not
     transparent there: 13-23% gain loss at 150 Hz); >= 180 dB over
-    f_d +- 25 Hz, >= 52 dB from 1.8 f_d. (The former 51-tap equiripple design had 4.2 at every
-    frequency up to 50 Hz, i.e. it added four times the flexure's K1: 1.15% at 20 Hz.)
+    f_d +- 25 Hz, >= 52 dB from 1.8 f_d. (A 51-tap equiripple design has 4.2 at every frequency
+    up to 50 Hz, i.e. it adds four times the flexure's K1: 1.15% at 20 Hz.)
     Content between ~120 Hz and the stop band aliases on decimation.
 ``"pickoff_subtraction"``
     Subtract the pickoff angle, scaled from rad to pulses by the nominal scale factor, from the
@@ -47,16 +47,15 @@ Three streaming methods, selectable by name through :func:`make_stripper`:
 
 ``delay_s`` (0 for all three) is the delay of the output relative to the true increment over
 its interval; ``latency_s`` when it is released. None of them removes the low-frequency flexure
-deflection ``-omega_dot/omega_nat^2`` (PHYSICS.md §3): that is the dynamic error.
+deflection ``-omega_dot/omega_nat^2`` (docs/physics.md §3): that is the dynamic error.
 
 Start-up: where a method would need counts from before the first point (FIR epochs within half
 the filter span of it; whole-period epochs before the second crossing) it takes the
 pickoff-referenced reading ``c - pickoff/SF`` at the epoch instead (the pickoff-subtraction
 value, exact up to its ``SFE x amplitude`` and the count's remainder): the first increments
-are then good to about a pulse. (Padding the history with the first count, as before, left
-the dither in the first outputs: ~38" = 16 pulses on every gyro of the navigation-grade triad;
-the EKF then stopped at t = 0.5-2.5 s on three of four physics-mode scenarios, its gate
-rejecting every measurement.)
+are then good to about a pulse. (Padding the history with the first count instead leaves the
+dither in the first outputs: ~38" = 16 pulses on every gyro of the navigation-grade triad,
+enough for the EKF's gate to reject every measurement.)
 """
 
 from __future__ import annotations
@@ -154,7 +153,7 @@ def _design_fir(fs_hz, fd_hz, taps, passband_hz, notch_half_width_hz, flat_order
     # particular solution and null space of the constraints from the SVD of the small (13, M+1)
     # matrix; the least squares in the null space by its normal equations (condition ~1e3: the
     # constraints remove the ill-conditioned directions), formed with einsum rather than BLAS
-    # (a threaded BLAS on a loaded 2-core machine made the design 30x slower)
+    # (a threaded BLAS on a loaded 2-core machine makes the design 30x slower)
     u, s, vt = np.linalg.svd(g_mat)
     a_p = vt[: len(s)].T @ (u.T @ g_val / s)
     null = vt[len(s) :].T
@@ -188,9 +187,9 @@ class _Stripper:
         self._index = 0  # global index of the last grid point seen
         self._count = 0  # cumulative count at that point (int64 exact)
         self._next = 0  # global index of the next epoch whose value is not yet known
-        self._prev = None  # stripped cumulative value at the last released epoch
+        self._prev: float | None = None  # stripped cumulative value at the last released epoch
         self._startup_end = 0  # epochs below this global index take their start-up value
-        self._start = {}  # start-up epoch -> pickoff-referenced cumulative value
+        self._start: dict[int, float] = {}  # start-up epoch -> pickoff-referenced cumulative value
 
     @property
     def delay_s(self) -> float:
@@ -280,7 +279,7 @@ class WholePeriodStripper(_Stripper):
             raise ValueError("whole_period stripping needs dither_amplitude_arcsec > 0 (no crossings)")
         self._ct = np.empty(0)  # crossing times (in counter-index units), recent ones only
         self._cc = np.empty(0)  # cumulative count at the crossings
-        self._first2 = None  # time of the second crossing (start-up ends there)
+        self._first2: float | None = None  # time of the second crossing (start-up ends there)
         # start-up values are recorded up to two dither periods (the second crossing comes
         # within one period unless the pickoff stops, which the drive does not allow)
         self._startup_end = int(np.ceil(2.0 / (params.natural_frequency_hz * self._h)))
@@ -374,7 +373,7 @@ class FirStripper(_Stripper):
                 f"f_d +- {notch_half_width_hz} Hz (need >= {FIR_MIN_NOTCH_DB} dB); use more taps"
             )
         self._half = (len(self.taps) - 1) // 2
-        self._hist = None  # cumulative counts (float) of global indices index - taps + 2 .. index
+        self._hist: np.ndarray | None = None  # cumulative counts (float) of global indices index - taps + 2 .. index
         self._startup_end = self._half  # epochs whose window reaches before the first point
 
     @property

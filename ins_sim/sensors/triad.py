@@ -9,8 +9,8 @@ motion in its own axes, ``omega_ios = gyro_axes_b[j] @ omega_ib_b`` (and the sam
 derivatives and the exact increments; the axes are fixed in the body).
 
 Modes. ``"model"``: the chunk must be on the navigation grid (``nav_rate_hz``); each gyro is a
-:class:`~ins_sim.sensors.gyro_model.ModelGyro` read out as ``gyro_readout`` says. ``"physics"``: the chunk must be on the
-counter grid (``counter_rate_hz``, whole navigation intervals); each gyro is a
+:class:`~ins_sim.sensors.gyro_model.ModelGyro` read out as ``gyro_readout`` says. ``"physics"``: the chunk
+must be on the counter grid (``counter_rate_hz``, whole navigation intervals); each gyro is a
 :class:`PhysicsGyro` (``RlgPhysics`` + the configured dither stripper of
 ``ins_sim.sensors.stripping``, decimating to the navigation rate); the accelerometers run on
 the navigation-rate sums of the exact increments. ``K_true`` is the analytic model's
@@ -25,8 +25,7 @@ have released it: every :class:`ImuData` chunk is consistent (increments, accele
 truth over the same intervals, the time tags of a real IMU that delays its accelerometer
 channel to match the gyros), the first chunk is shorter by the latency (``latency_intervals``), and the
 intervals of the last ``latency_intervals`` of the motion are never emitted (they need counts
-after its end). Previously the stripper's delay (2.5 ms) was left in the output against the
-undelayed truth.
+after its end).
 
 Randomness: six child Generators are spawned from the one passed in (gyro x, y, z, accel
 x, y, z), so each sensor consumes its own stream in interval order and chunked runs equal the
@@ -157,19 +156,22 @@ class SensorTriad:
         streams = rng.spawn(6)
         self.gyro_axes_b = gyro_axes_b(np.array([g.axis_misalignment_arcsec for g in config.gyros]) * ARCSEC)
         self.accel_axes_b = accel_axes_b(np.array([a.axis_misalignment_arcsec for a in config.accels]) * ARCSEC)
-        self.accels = [Accelerometer(c, s, ax) for c, s, ax in zip(config.accels, streams[3:], self.accel_axes_b)]
+        self.accels = [
+            Accelerometer(c, s, ax) for c, s, ax in zip(config.accels, streams[3:], self.accel_axes_b, strict=True)
+        ]
         self.kind = config.gyros[0].dynamic_error_model
+        self.gyros: list[ModelGyro] | list[PhysicsGyro]
         if config.mode == "model":
             self.gyros = [
                 ModelGyro(c, s, ax, config.gyro_readout)
-                for c, s, ax in zip(config.gyros, streams[:3], self.gyro_axes_b)
+                for c, s, ax in zip(config.gyros, streams[:3], self.gyro_axes_b, strict=True)
             ]
             self._grid_dt = 1.0 / config.nav_rate_hz
         else:
-            self.gyros = [PhysicsGyro(c, config, s) for c, s in zip(config.gyros, streams[:3])]
+            self.gyros = [PhysicsGyro(c, config, s) for c, s in zip(config.gyros, streams[:3], strict=True)]
             self._grid_dt = 1.0 / config.counter_rate_hz
             self._pending_gyro = [np.empty(0) for _ in range(3)]
-            self._pending_truth = None
+            self._pending_truth: tuple[dict[str, np.ndarray], dict[str, np.ndarray]] | None = None
         self.K_full = np.array([dynamic_coefficients(c) for c in config.gyros])
         self.K_true = (
             np.zeros((3, 0))
@@ -299,7 +301,7 @@ class SensorTriad:
         if self.config.mode == "model":
             return 0
         dt = 1.0 / self.config.nav_rate_hz
-        return max(int(np.ceil(g.stripper.latency_s / dt - 1e-9)) for g in self.gyros)
+        return max(int(np.ceil(g.stripper.latency_s / dt - 1e-9)) for g in self.gyros if isinstance(g, PhysicsGyro))
 
     def process(self, chunk: MotionChunk) -> ImuData:
         """Sensor output for one chunk (state carried to the next one). In physics mode the

@@ -13,7 +13,7 @@ and "Strapdown inertial navigation integration algorithm design", JGCD 21(1-2), 
 
 - rotation vector ``phi = alpha + sum_{i<j} k_ij d_i x d_j``: two-sample
   ``(2/3) d1 x d2``; three-sample ``(9/20) d1 x d3 + (27/40) d2 x (d3 - d1)`` (Ignagni 1990,
-  the coning-optimal set; see PHYSICS.md §4 for why not 33/80, 57/80);
+  the coning-optimal set; see docs/physics.md §4 for why not 33/80, 57/80);
 - velocity ``dv_b = nu + (1/2) alpha x nu + sum_ij s_ij (d_i x u_j + u_i x d_j)`` with
   ``s_ij = k_ij`` (sculling dual to the coning algorithm, Ignagni 1998; two-sample
   ``(2/3)(d1 x u2 + u1 x d2)``), plus the higher-order rotation terms of Savage's exact
@@ -94,12 +94,14 @@ def _poly_moments(n: int) -> tuple[list[list[Fraction]], list[Fraction]]:
     """
     m = [[Fraction((j + 1) ** (k + 1) - j ** (k + 1), k + 1) for k in range(n)] for j in range(n)]
     mi = _fraction_inverse(m)
-    kp = [[Fraction(n ** (k + l + 3), (k + 1) * (k + l + 2) * (k + l + 3)) for l in range(n)] for k in range(n)]
+    kp = [[Fraction(n ** (k + q + 3), (k + 1) * (k + q + 2) * (k + q + 3)) for q in range(n)] for k in range(n)]
     p = [
-        [sum(mi[k][i] * kp[k][l] * mi[l][j] for k in range(n) for l in range(n)) / n for j in range(n)]
+        [sum((mi[k][i] * kp[k][q] * mi[q][j] for k in range(n) for q in range(n)), Fraction(0)) / n for j in range(n)]
         for i in range(n)
     ]
-    w = [sum(mi[l][j] * Fraction(n ** (l + 2), (l + 1) * (l + 2)) for l in range(n)) / n for j in range(n)]
+    w = [
+        sum((mi[q][j] * Fraction(n ** (q + 2), (q + 1) * (q + 2)) for q in range(n)), Fraction(0)) / n for j in range(n)
+    ]
     return p, w
 
 
@@ -113,7 +115,7 @@ def _fraction_inverse(m: list[list[Fraction]]) -> list[list[Fraction]]:
         a[c] = [x / a[c][c] for x in a[c]]
         for r in range(n):
             if r != c and a[r][c] != 0:
-                a[r] = [x - a[r][c] * y for x, y in zip(a[r], a[c])]
+                a[r] = [x - a[r][c] * y for x, y in zip(a[r], a[c], strict=True)]
     return [row[n:] for row in a]
 
 
@@ -239,14 +241,13 @@ class Strapdown:
         if len(self._pending_dtheta):
             raise ValueError(f"Strapdown.kernel_state: {len(self._pending_dtheta)} samples are pending")
         c = self.coefficients
-        flat = isinstance(self.earth, FlatEarth)
         return (
             c.n,
             c.B,
             c.P,
             c.w,
-            jit.EARTH_FLAT if flat else jit.EARTH_WGS84,
-            self.earth.gravity_m_per_s2 if flat else 0.0,
+            jit.EARTH_FLAT if isinstance(self.earth, FlatEarth) else jit.EARTH_WGS84,
+            self.earth.gravity_m_per_s2 if isinstance(self.earth, FlatEarth) else 0.0,
             self._q,
             self._v,
             self._pos,
