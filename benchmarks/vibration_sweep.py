@@ -19,7 +19,7 @@ complex amplitude (phasor) of
 
 The gain error is the phasor ratio ``G = Z_error / Z_phi``.
 
-Closed forms (docs/physics.md §2.1-2.2, ``r = f/f_n``): the flexure ``theta'' + 2 xi w_n theta' + w_n^2
+Closed forms (docs/physics.md §2.3–2.5, ``r = f/f_n``): the flexure ``theta'' + 2 xi w_n theta' + w_n^2
 theta = -omega_dot`` driven by ``phi = Re(Phi e^{jWt})`` has ``theta = G_exact phi`` with
 
     G_exact = r^2 / (1 - r^2 + 2 j xi r)                 (transmissibility form of the (f/f_n)^2 law)
@@ -450,7 +450,7 @@ def markdown(cfg: TriadConfig, s: dict, command: str) -> str:
         "## Where they part and why",
         "",
         "The analytic model is the quasi-static expansion `theta ~ -omega_dot/w_n^2 + 2 xi omega_ddot/w_n^3` of the "
-        "flexure (docs/physics.md §2.1): the first term of `r^2 (1 + r^2 + r^4 + ...)`. It follows the physics to "
+        "flexure (docs/physics.md §2.3): the first term of `r^2 (1 + r^2 + r^4 + ...)`. It follows the physics to "
         "`r^2/(1 - r^2) ~ r^2` relative, so they agree within 5% up to about 0.22 f_n and part above, the physics "
         "gain growing towards the flexure resonance (|R| = 1/|1 - r^2 + 2j xi r|); the phase difference "
         "`-2 xi r/(1 - r^2)` stays below a few mrad (Q = 150). The measured departure frequencies match the "

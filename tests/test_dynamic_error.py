@@ -1,4 +1,4 @@
-"""The analytic dynamic-error models (paper eq 35, 45; docs/physics.md §2.3-2.5).
+"""The analytic dynamic-error models (paper eq 35, 45; docs/physics.md §3.3–3.5).
 
 Motion is closed form: each gyro axis a sum of sinusoids, so every derivative, every
 increment and every long-run average is known exactly.
@@ -257,7 +257,7 @@ def test_rigid_coefficients_match_tilted_axis_projection():
 
     num = a * (p(t - 2 * h) - 8 * p(t - h) + 8 * p(t + h) - p(t + 2 * h)) / (12 * h)
     np.testing.assert_allclose(de.rate_error("rigid", K, *ws(m, t)), num, rtol=0, atol=1e-8 * np.abs(num).max())
-    assert K[0] < 0  # the block lags the case: the output under-reads a jerk (docs/physics.md §2.1)
+    assert K[0] < 0  # the block lags the case: the output under-reads a jerk (docs/physics.md §2.4)
     with pytest.raises(ValueError, match="natural_frequency_rad_per_s"):
         de.rigid_coefficients(0.0, 0, 0)
 

@@ -466,7 +466,7 @@ def test_triad_accepts_its_grid_far_from_the_start():
 
 
 def test_preset_coefficients_follow_physics_table():
-    """docs/physics.md §3: K1 = 1/omega_nat^2 = 1.75e-7 / 1.31e-7 / 9.4e-8 s^2 (lag sign: negative)."""
+    """docs/physics.md §7.1: K1 = 1/omega_nat^2 = 1.75e-7 / 1.31e-7 / 9.4e-8 s^2 (lag sign: negative)."""
     tri = SensorTriad(load_sensor_config("navigation-grade"), np.random.default_rng(0))
     np.testing.assert_allclose(-tri.K_full[:, 0], [1.75e-7, 1.31e-7, 9.4e-8], rtol=0.01)
 
@@ -485,7 +485,7 @@ def test_physics_mode_triad_agrees_with_the_analytic_model():
     """Counter-rate chunk -> nav-rate ImuData. With pickoff subtraction (no delay) the output
     is the exact increment + flexure increment within a quantum or so, the flexure increment
     matches the rigid analytic model K . Delta(omega_dot) to the (f/f_n)^2 ~ 0.5 % of
-    docs/physics.md §2.2, and chunked == one-shot."""
+    docs/physics.md §2.5, and chunked == one-shot."""
     over = {**QUIET, "triad.mode": "physics", "triad.stripping": "pickoff_subtraction", "gyro.lock_in_deg_per_s": 0.0}
     cfg = load_sensor_config("navigation-grade", overrides=over)
     ch = vibration_chunk(10000, 1e-4, amp=(0.5, 0.4, 0.3), freq_hz=(17.0, 23.0, 29.0))

@@ -20,7 +20,7 @@ C0 = euler_to_dcm(np.array([0.1, -0.2, 0.7]))
 
 
 def test_coning_coefficients_are_the_published_sets():
-    """Coning terms sum_{i<j} (B_ij - B_ji)/2 d_i x d_j: 2/3 and (9/20, 27/40) (docs/physics.md §4)."""
+    """Coning terms sum_{i<j} (B_ij - B_ji)/2 d_i x d_j: 2/3 and (9/20, 27/40) (docs/physics.md §8.1)."""
     assert increment_coefficients("none").B.tolist() == [[0.5]]
     b2 = increment_coefficients("two-sample").B
     assert 0.5 * (b2[0, 1] - b2[1, 0]) == pytest.approx(2 / 3, abs=1e-15)

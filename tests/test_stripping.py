@@ -108,7 +108,7 @@ def test_documented_delays_latencies_and_attenuation():
 @pytest.mark.parametrize("fd", [380.0, 440.0, 520.0])
 def test_fir_pass_band_is_flat_against_the_flexure_dynamic_error(fd):
     """A pass-band gain loss 1 - |H(f)| acts like a dynamic-error coefficient (1 - |H|)/(2 pi f)^2
-    on top of the flexure's K1 = 1/omega_nat^2 (docs/physics.md §2.1-2.2). Independent evaluation of
+    on top of the flexure's K1 = 1/omega_nat^2 (docs/physics.md §2.4–2.5). Independent evaluation of
     H(f) = sum h_k exp(-2 pi i f k h): below 1e-3 K1 up to 20 Hz and 1e-2 K1 at 50 Hz (a
     51-tap equiripple design: 4.2 K1, a 1.15% gain loss at 20 Hz); the even moments
     of the taps about their centre vanish to order 6 (maximally flat at DC); >= 100 dB over

@@ -1,7 +1,7 @@
 """The paper's analytic dynamic-error models of a dithered RLG: regressors x coefficients.
 
 Source: Deng, Wang, Zeng (2017), eq (31)-(45), as restated and checked in
-``docs/physics.md`` §2. All quantities are per gyro, in its own
+docs/physics.md §2.4 and §3. All quantities are per gyro, in its own
 input/output/spin axes ``(i, o, s)``: inputs are ``(N, 3)`` arrays of the case angular
 acceleration ``w1 = omega_dot``, jerk ``w2 = omega_ddot`` and snap ``w3 = omega_dddot``
 (columns i, o, s).  Three models (``kind``):
@@ -16,11 +16,11 @@ regressor)::
     dw = K1 w2_i + K2 w1_s w2_o + K3 w1_o w2_s + K4 w2_o w2_s + K5 w1_o w2_s + K6 w1_s w2_o
 
 ``"flexible_corrected"`` -- the exact time derivative of the tilted-axis acceleration
-(docs/physics.md §2.3): the K5, K6 terms carry the third derivative::
+(docs/physics.md §3.3): the K5, K6 terms carry the third derivative::
 
     dw = K1 w2_i + K2 w1_s w2_o + K3 w1_o w2_s + K4 w2_o w2_s + K5 w1_o w3_s + K6 w1_s w3_o
 
-Units slip and sign convention (docs/physics.md §2.1)
+Units slip and sign convention (docs/physics.md §2.4)
 -----------------------------------------------------
 The paper's ``J`` is the flexure compliance ``1/omega_nat^2`` (s^2), not an inertia. The sign
 is physical: the case acceleration puts the inertial torque ``-J omega_dot`` on the block
@@ -35,7 +35,7 @@ angles as right-handed rotations of the dither axis about o and s as in eq (36).
 A second slip: eq (34) projects ``w1_i + theta_s w1_o - theta_o w1_s`` but eq (35) gives
 ``K3 = +J theta_o``. The consistent value, used here, is ``K3 = -K1 theta_o``.
 
-Identifiable parameter sets (docs/physics.md §2.4)
+Identifiable parameter sets (docs/physics.md §3.4)
 --------------------------------------------------
 - rigid: ``(K1, K2, K3)`` itself (three independent regressors).
 - flexible_printed: ``(K1, K2+K6, K3+K5, K4)`` on the regressors
@@ -175,7 +175,7 @@ def flexible_coefficients(
     block's own inertia ``c = 1/omega_bend^2``). The paper has one ``xi1, omega_bend``; a pair
     ``(o, s)`` may be given for each instead. With ``a = DITHER_SIGN/omega_nat^2`` and the
     signed compliances ``k = DITHER_SIGN c``, the exact derivative of
-    ``w1_i + theta_s w1_o - theta_o w1_s`` (docs/physics.md §2.3) gives::
+    ``w1_i + theta_s w1_o - theta_o w1_s`` (docs/physics.md §3.3) gives::
 
         K1 = a, K2 = K3 = a (k_s - k_o), K5 = -a k_s tau_s, K6 = a k_o tau_o, K4 = K5 + K6
 

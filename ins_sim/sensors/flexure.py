@@ -1,6 +1,6 @@
 """Damped torsional oscillators (dither flexure, dither-axis bending), solved exactly.
 
-Model (paper eq 8, 10, 15 and 37, with the units slip of docs/physics.md §2.1 corrected)::
+Model (paper eq 8, 10, 15 and 37, with the units slip of docs/physics.md §2.4 corrected)::
 
     theta'' + 2 zeta omega_nat theta' + omega_nat^2 theta = u(t)                      (1)
 
@@ -13,7 +13,7 @@ accelerating case), so the quasi-static deflection is ``theta ~= -omega_dot / om
 2 zeta omega_ddot / omega_nat^3`` and its rate ``theta' ~= -omega_ddot / omega_nat^2``. The paper
 writes ``+J omega_dot`` on the right of eq (15) and eq (37), i.e. its angle is the case relative
 to the block; its ``J`` in the steady-state solutions (eq 16, 20, 24, 40) is the compliance
-``J/K = 1/omega_nat^2`` (docs/physics.md §2.1).
+``J/K = 1/omega_nat^2`` (docs/physics.md §2.4).
 
 Discretisation: (1) is the LTI system ``x' = A x + B u`` with ``x = (theta, theta')``,
 ``A = [[0, 1], [-omega_nat^2, -2 zeta omega_nat]]``, ``B = (0, 1)``. With ``u`` linear between grid

@@ -22,7 +22,7 @@ Three streaming methods, selectable by name through :func:`make_stripper`:
     ``-omega_d^2 theta`` vanishes at ``theta = 0``). Pass-band error: the cubic interpolation
     error of a tone at ``f`` sampled every ``T = 1/(2 f_d)``, ``O((2 pi f T)^4)``; linear
     interpolation between the crossings would have ``(2 pi f)^2 T^2/12``, a gain loss that acts
-    like an extra ``K1 = 1/(48 f_d^2)``, 0.8 of the flexure's own ``1/omega_nat^2`` (docs/physics.md §2.1).
+    like an extra ``K1 = 1/(48 f_d^2)``, 0.8 of the flexure's own ``1/omega_nat^2`` (docs/physics.md §2.4).
 ``"fir"``
     Linear-phase FIR low-pass (:func:`design_fir`) applied to the cumulative count and evaluated
     *centred* on the output epochs (zero phase; latency ``(L - 1)/2`` counter intervals, 10 ms
@@ -47,7 +47,7 @@ Three streaming methods, selectable by name through :func:`make_stripper`:
 
 ``delay_s`` (0 for all three) is the delay of the output relative to the true increment over
 its interval; ``latency_s`` when it is released. None of them removes the low-frequency flexure
-deflection ``-omega_dot/omega_nat^2`` (docs/physics.md §3): that is the dynamic error.
+deflection ``-omega_dot/omega_nat^2`` (docs/physics.md §5.4): that is the dynamic error.
 
 Start-up: where a method would need counts from before the first point (FIR epochs within half
 the filter span of it; whole-period epochs before the second crossing) it takes the

@@ -13,7 +13,7 @@ and "Strapdown inertial navigation integration algorithm design", JGCD 21(1-2), 
 
 - rotation vector ``phi = alpha + sum_{i<j} k_ij d_i x d_j``: two-sample
   ``(2/3) d1 x d2``; three-sample ``(9/20) d1 x d3 + (27/40) d2 x (d3 - d1)`` (Ignagni 1990,
-  the coning-optimal set; see docs/physics.md §4 for why not 33/80, 57/80);
+  the coning-optimal set; see docs/physics.md §8.1 for why not 33/80, 57/80);
 - velocity ``dv_b = nu + (1/2) alpha x nu + sum_ij s_ij (d_i x u_j + u_i x d_j)`` with
   ``s_ij = k_ij`` (sculling dual to the coning algorithm, Ignagni 1998; two-sample
   ``(2/3)(d1 x u2 + u1 x d2)``), plus the higher-order rotation terms of Savage's exact
