@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from ins_sim.sensors.rlg_physics import RlgCounts, RlgPhysics, RlgPhysicsParams
-from ins_sim.sensors.stripping import STRIPPERS, FirStripper, make_stripper
+from ins_sim.sensors.stripping import STRIPPERS, FirDesign, FirStripper, make_stripper
 
 EARTH = 7.292115e-5
 METHODS = sorted(STRIPPERS)
@@ -194,11 +194,11 @@ def test_bad_configuration_errors():
     with pytest.raises(ValueError, match="dither_amplitude_arcsec > 0"):
         make_stripper("whole_period", RlgPhysicsParams(dither_amplitude_arcsec=0.0))
     with pytest.raises(ValueError, match="too short for the 13 design constraints"):
-        FirStripper(p, taps=11)
+        FirStripper(p, design=FirDesign(taps=11))
     with pytest.raises(ValueError, match="reaches only"):
-        FirStripper(p, taps=27)
+        FirStripper(p, design=FirDesign(taps=27))
     with pytest.raises(ValueError, match="odd integer"):
-        FirStripper(p, taps=50)
+        FirStripper(p, design=FirDesign(taps=50))
     s = make_stripper("fir", p)
     c = _static(p, 100)
     s.process(c)

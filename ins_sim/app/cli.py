@@ -9,6 +9,7 @@ failed runs: the others are kept and reported).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -352,31 +353,26 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 # ------------------------------------------------------------------ parser
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (v > 0.0 and v < float("inf")):
-        raise argparse.ArgumentTypeError(f"{text!r}: must be a finite number > 0")
-    return v
+def _number(kind: type[int] | type[float], low: float, low_open: bool = False):
+    """An argparse type: ``kind`` (int or float) parsed from the text, finite, ``> low`` or ``>= low``."""
+    noun = "an integer" if kind is int else "a number"
+    rule = f"must be a finite number > {low:g}" if low_open else f"must be >= {low:g}"
+
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {noun}") from None
+        if not (math.isfinite(v) and (v > low if low_open else v >= low)):
+            raise argparse.ArgumentTypeError(f"{text!r}: {rule}")
+        return v
+
+    return parse
 
 
-def _nonneg_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: must be >= 0")
-    return v
-
-
-def _positive_int(text: str) -> int:
-    v = _nonneg_int(text)
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: must be >= 1")
-    return v
+_positive_float = _number(float, 0.0, low_open=True)
+_nonneg_int = _number(int, 0)
+_positive_int = _number(int, 1)
 
 
 def _common(p: argparse.ArgumentParser) -> None:

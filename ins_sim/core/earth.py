@@ -156,6 +156,13 @@ def ned_to_lla(p_n: np.ndarray, lla_origin: np.ndarray) -> np.ndarray:
     return ecef_to_lla(r_e)
 
 
+def _curvature(pos: np.ndarray, v_n: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(lat, R_M + h, R_N + h, v_n)`` of positions ``lla`` and velocities, as float arrays."""
+    pos = np.asarray(pos, dtype=float)
+    r_m, r_n = principal_radii(pos[..., 0])
+    return pos[..., 0], r_m + pos[..., 2], r_n + pos[..., 2], np.asarray(v_n, dtype=float)
+
+
 @dataclass(frozen=True)
 class Wgs84:
     """Rotating WGS-84 ellipsoid; positions are ``lla`` (rad, rad, m)."""
@@ -171,21 +178,15 @@ class Wgs84:
     @staticmethod
     def omega_en_n(pos: np.ndarray, v_n: np.ndarray) -> np.ndarray:
         """Transport rate ``[v_E/(R_N+h), -v_N/(R_M+h), -v_E tan(lat)/(R_N+h)]`` (T&W eq 3.87)."""
-        pos = np.asarray(pos, dtype=float)
-        v_n = np.asarray(v_n, dtype=float)
-        lat, h = pos[..., 0], pos[..., 2]
-        r_m, r_n = principal_radii(lat)
+        lat, rm_h, rn_h, v_n = _curvature(pos, v_n)
         ve = v_n[..., 1]
-        return np.stack([ve / (r_n + h), -v_n[..., 0] / (r_m + h), -ve * np.tan(lat) / (r_n + h)], axis=-1)
+        return np.stack([ve / rn_h, -v_n[..., 0] / rm_h, -ve * np.tan(lat) / rn_h], axis=-1)
 
     @staticmethod
     def position_rate(pos: np.ndarray, v_n: np.ndarray) -> np.ndarray:
         """``d(lat, lon, h)/dt = [v_N/(R_M+h), v_E/((R_N+h) cos lat), -v_D]``."""
-        pos = np.asarray(pos, dtype=float)
-        v_n = np.asarray(v_n, dtype=float)
-        lat, h = pos[..., 0], pos[..., 2]
-        r_m, r_n = principal_radii(lat)
-        return np.stack([v_n[..., 0] / (r_m + h), v_n[..., 1] / ((r_n + h) * np.cos(lat)), -v_n[..., 2]], axis=-1)
+        lat, rm_h, rn_h, v_n = _curvature(pos, v_n)
+        return np.stack([v_n[..., 0] / rm_h, v_n[..., 1] / (rn_h * np.cos(lat)), -v_n[..., 2]], axis=-1)
 
     @staticmethod
     def gravity_n(pos: np.ndarray) -> np.ndarray:

@@ -36,14 +36,15 @@ from __future__ import annotations
 
 import itertools
 import json
-import os
-import tempfile
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from .atomic import atomic_open
+from .grid import UniformGrid
 
 FORMAT = "ins-sim-imu"
 FORMAT_VERSION = 2
@@ -52,7 +53,7 @@ _INTERVAL_KEYS = ("dtheta_b", "dv_b", "dtheta_true_b", "dv_true_b", "dyn_error")
 
 
 @dataclass(frozen=True)
-class ImuData:
+class ImuData(UniformGrid):
     """Measured increments plus truth; see the module docstring for shapes and units."""
 
     t: np.ndarray
@@ -79,14 +80,6 @@ class ImuData:
                 raise ValueError(f"ImuData.{k} has shape {getattr(self, k).shape}, expected ({n}, 3)")
         if np.asarray(self.K_true).ndim != 2 or len(self.K_true) != 3:
             raise ValueError(f"ImuData.K_true has shape {np.shape(self.K_true)}, expected (3, p)")
-
-    @property
-    def n_intervals(self) -> int:
-        return len(self.t) - 1
-
-    @property
-    def dt(self) -> float:
-        return float(self.t[1] - self.t[0])
 
     def slice(self, start: int, stop: int) -> ImuData:
         """Intervals ``start .. stop-1`` (grid points ``start .. stop``), as views."""
@@ -122,22 +115,15 @@ class ImuData:
         return replace(chunks[0], **kw)
 
     def save(self, path: str | Path) -> Path:
-        """Write the documented ``.npz`` atomically (temp file + ``os.replace``)."""
+        """Write the documented ``.npz`` atomically (:func:`~ins_sim.core.atomic.atomic_open`)."""
         path = Path(path)
         meta = {"format": FORMAT, "format_version": FORMAT_VERSION, **self.metadata}
         arrays: dict[str, Any] = {
             f.name: np.asarray(getattr(self, f.name)) for f in fields(self) if f.name != "metadata"
         }
         arrays["metadata_json"] = np.array(json.dumps(meta, sort_keys=True))
-        fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, **arrays)
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        with atomic_open(path, "wb") as fh:
+            np.savez(fh, **arrays)
         return path
 
     @classmethod

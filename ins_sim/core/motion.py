@@ -14,9 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .grid import UniformGrid
+
 
 @dataclass(frozen=True)
-class MotionChunk:
+class MotionChunk(UniformGrid):
     """Truth on a grid of ``N + 1`` points, SI units, body frame ``b`` = forward-right-down.
 
     Attributes
@@ -47,13 +49,3 @@ class MotionChunk:
     f_b: np.ndarray
     dtheta_b: np.ndarray
     dv_b: np.ndarray
-
-    @property
-    def n_intervals(self) -> int:
-        """Number of sample intervals ``N``."""
-        return len(self.t) - 1
-
-    @property
-    def dt(self) -> float:
-        """Grid spacing in s."""
-        return float(self.t[1] - self.t[0])

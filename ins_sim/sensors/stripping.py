@@ -87,6 +87,18 @@ FIR_NOTCH_ZEROS = 9
 FIR_MIN_NOTCH_DB = 100.0
 
 
+@dataclass(frozen=True)
+class FirDesign:
+    """The FIR stripping filter's design choices (:func:`design_fir`): odd length ``taps``, the
+    pass band edge ``passband_hz``, the notch ``f_d +- notch_half_width_hz`` and the order of
+    flatness at DC ``flat_order``."""
+
+    taps: int = 201
+    passband_hz: float = 120.0
+    notch_half_width_hz: float = 25.0
+    flat_order: int = 3
+
+
 @functools.lru_cache(maxsize=64)
 def _design_fir_cached(*args) -> np.ndarray:
     h = _design_fir(*args)
@@ -95,16 +107,10 @@ def _design_fir_cached(*args) -> np.ndarray:
 
 
 def design_fir(
-    fs_hz: float,
-    fd_hz: float,
-    taps: int = 201,
-    passband_hz: float = 120.0,
-    notch_half_width_hz: float = 25.0,
-    flat_order: int = 3,
-    notch_zeros: int = 9,
-    grid: int = 4001,
+    fs_hz: float, fd_hz: float, design: FirDesign = FirDesign(), notch_zeros: int = 9, grid: int = 4001
 ) -> np.ndarray:
-    """Symmetric FIR taps (length ``taps``, odd) for dither stripping: constrained least squares.
+    """Symmetric FIR taps (length ``taps`` of ``design``, odd) for dither stripping: constrained
+    least squares.
 
     With ``M = (taps - 1)/2`` and the zero-phase response ``H(f) = a_0 + 2 sum_k a_k cos(2 pi f k/fs)``
     (``h_{M +- k} = a_k``), the linear equality constraints are ``H(0) = 1``, the vanishing even
@@ -119,10 +125,10 @@ def design_fir(
     return _design_fir_cached(
         float(fs_hz),
         float(fd_hz),
-        int(taps),
-        float(passband_hz),
-        float(notch_half_width_hz),
-        int(flat_order),
+        int(design.taps),
+        float(design.passband_hz),
+        float(design.notch_half_width_hz),
+        int(design.flat_order),
         int(notch_zeros),
         int(grid),
     ).copy()
@@ -336,16 +342,10 @@ class FirStripper(_Stripper):
 
     name = "fir"
 
-    def __init__(
-        self,
-        params: RlgPhysicsParams,
-        output_rate_hz: float = 200.0,
-        taps: int = 201,
-        passband_hz: float = 120.0,
-        notch_half_width_hz: float = 25.0,
-        flat_order: int = 3,
-    ):
+    def __init__(self, params: RlgPhysicsParams, output_rate_hz: float = 200.0, design: FirDesign = FirDesign()):
         super().__init__(params, output_rate_hz)
+        taps, passband_hz = design.taps, design.passband_hz
+        notch_half_width_hz, flat_order = design.notch_half_width_hz, design.flat_order
         fs = params.counter_rate_hz
         fd = params.natural_frequency_hz
         if not (isinstance(taps, (int, np.integer)) and taps % 2 == 1 and 11 <= taps <= 4001):
@@ -363,7 +363,7 @@ class FirStripper(_Stripper):
                 f"taps = {taps!r} is too short for the {n_constraints} design constraints "
                 f"(need (taps - 1)/2 + 1 > {n_constraints}); use more taps"
             )
-        h = design_fir(fs, fd, int(taps), passband_hz, notch_half_width_hz, int(flat_order), FIR_NOTCH_ZEROS)
+        h = design_fir(fs, fd, design, FIR_NOTCH_ZEROS)
         self.taps = h / h.sum()
         self.passband_hz = passband_hz
         att = self.attenuation_db(np.linspace(fd - notch_half_width_hz, fd + notch_half_width_hz, 201)).min()

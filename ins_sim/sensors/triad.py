@@ -209,7 +209,8 @@ class SensorTriad:
             )
 
     def _model_sensors(self, chunk: MotionChunk):
-        """Model mode: ``(dtheta, dyn_error, dv, truth)``, each ``(N, 3)``; the truth is the chunk."""
+        """Model mode: ``(dtheta (N, 3), dv (N, 3), truth)``; the truth is the chunk's, with the
+        analytic dynamic error as ``dyn`` (keys as :meth:`_physics_gyros`)."""
         n = chunk.n_intervals
         dtheta = np.empty((n, 3))
         dyn = np.empty((n, 3))
@@ -232,7 +233,9 @@ class SensorTriad:
         else:
             for fut in [self._pool.submit(f, j) for f, j in jobs]:
                 fut.result()
-        return dtheta, dyn, dv, chunk
+        truth = {f: getattr(chunk, f) for f in _POINT_FIELDS}
+        truth.update({"dtheta_b": chunk.dtheta_b, "dv_b": chunk.dv_b, "dyn": dyn})
+        return dtheta, dv, truth
 
     def _physics_gyros(self, chunk: MotionChunk):
         """Physics mode: ``(dtheta (m, 3), truth)`` on the nav grid for the ``m`` intervals now
@@ -310,34 +313,23 @@ class SensorTriad:
         true case-driven flexure increment, in model mode the analytic one."""
         self._check_grid(chunk)
         if self.config.mode == "model":
-            dtheta, dyn, dv, truth = self._model_sensors(chunk)
+            dtheta, dv, truth = self._model_sensors(chunk)
         else:  # physics
-            dtheta, tr = self._physics_gyros(chunk)
+            dtheta, truth = self._physics_gyros(chunk)
             nav_dt = 1.0 / self.config.nav_rate_hz
-            dv = np.stack([a.process(tr["dv_b"], nav_dt) if len(dtheta) else np.empty(0) for a in self.accels], axis=1)
-            return ImuData(
-                t=tr["t"],
-                dtheta_b=dtheta,
-                dv_b=dv,
-                pos=tr["pos"],
-                v_n=tr["v_n"],
-                C_nb=tr["C_nb"],
-                dtheta_true_b=tr["dtheta_b"],
-                dv_true_b=tr["dv_b"],
-                dyn_error=tr["dyn"],
-                K_true=self.K_true,
-                metadata=self.metadata,
+            dv = np.stack(
+                [a.process(truth["dv_b"], nav_dt) if len(dtheta) else np.empty(0) for a in self.accels], axis=1
             )
         return ImuData(
-            t=truth.t,
+            t=truth["t"],
             dtheta_b=dtheta,
             dv_b=dv,
-            pos=truth.pos,
-            v_n=truth.v_n,
-            C_nb=truth.C_nb,
-            dtheta_true_b=truth.dtheta_b,
-            dv_true_b=truth.dv_b,
-            dyn_error=dyn,
+            pos=truth["pos"],
+            v_n=truth["v_n"],
+            C_nb=truth["C_nb"],
+            dtheta_true_b=truth["dtheta_b"],
+            dv_true_b=truth["dv_b"],
+            dyn_error=truth["dyn"],
             K_true=self.K_true,
             metadata=self.metadata,
         )
