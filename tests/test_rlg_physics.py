@@ -51,7 +51,7 @@ def run_chunks(gyro, om, od, dth, sizes):
 
 
 # --------------------------------------------------------------------------------------------
-# flexure acceptance: ramp and transmissibility
+# flexure: ramp and transmissibility
 
 
 def test_flexure_ramp_steady_error_and_transient_time_constant():
@@ -163,7 +163,7 @@ def test_misaligned_dither_axis_couples_cross_axis_jerk():
 
 def test_bending_quasi_static_and_input_axis_tilt_rectification():
     """Bending (eq 37): beta_o -> -omega_dot_o/w_bo^2. Under the cross-axis motion
-    omega_o = a cos wt, omega_s = a sin wt the tilted input axis (PHYSICS.md §2.7) rectifies:
+    omega_o = a cos wt, omega_s = a sin wt the tilted input axis (docs/physics.md §4.4) rectifies:
     mean(beta_s omega_o - beta_o omega_s) = -(w a^2/2) Re(G_o + G_s), G = 1/(w_b^2 - w^2 + 2j z w_b w)."""
     fo, fs_, zo, zs = 1500.0, 2300.0, 0.05, 0.08
     p = quiet(
@@ -465,12 +465,12 @@ def test_chunked_equals_one_shot_with_every_feature_on():
 @pytest.mark.parametrize(
     "field, value, match",
     [
-        ("q_factor", -3.0, r"q_factor = -3.0 is outside the allowed range \[5.0, 10000.0\]"),
+        ("q_factor", -3.0, r"q_factor = -3.0 is not allowed: allowed range is \[5, 10000\]"),
         ("natural_frequency_hz", float("nan"), "natural_frequency_hz"),
         ("scale_factor_arcsec_per_pulse", 0.0, "scale_factor_arcsec_per_pulse"),
         ("lock_in_deg_per_s", -0.1, "lock_in_deg_per_s"),
         ("counter_rate_hz", 4000.0, "counter_rate_hz = 4000.0"),
-        ("bending_enabled", 1, "bending_enabled must be a bool"),
+        ("bending_enabled", 1, "bending_enabled = 1 is not allowed: expected a bool"),
         ("misalignment_o_rad", 0.1, "misalignment_o_rad"),
     ],
 )

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 import pytest
+from pydantic import ValidationError
 
 from ins_sim.sensors.config import (
+    GYRO_RANGES,
     UNIT_CONSTANTS,
     GyroConfig,
     TriadConfig,
@@ -16,6 +18,7 @@ from ins_sim.sensors.config import (
     load_sensor_config,
     unit_draw,
 )
+from ins_sim.sensors.rlg_physics import RlgPhysicsParams
 
 
 def test_presets_load_and_round_trip():
@@ -54,8 +57,8 @@ def test_unit_draw_samples_the_population_of_the_preset():
     a = unit_draw(nav, np.random.default_rng(4))
     assert a == unit_draw(nav, np.random.default_rng(4)) and a != unit_draw(nav, np.random.default_rng(5))
     unit = load_sensor_config("navigation-grade", a)
-    for nominal, drawn in zip(nav.gyros + nav.accels, unit.gyros + unit.accels):
-        assert dataclasses.replace(drawn, **{k: getattr(nominal, k) for k in UNIT_CONSTANTS}) == nominal
+    for nominal, drawn in zip(nav.gyros + nav.accels, unit.gyros + unit.accels, strict=True):
+        assert drawn.replace(**{k: getattr(nominal, k) for k in UNIT_CONSTANTS}) == nominal
     assert unit.accels[2].scale_factor_error_ppm == a["accel.z.scale_factor_error_ppm"] != 50.0
     n = 4000
     rng = np.random.default_rng(6)
@@ -72,13 +75,16 @@ def test_unit_draw_samples_the_population_of_the_preset():
         assert np.all(np.abs(x.std(axis=0) - sigma) <= 5.0 * sigma / np.sqrt(2.0 * n)), (key, x.std(axis=0))
 
 
-def test_frozen():
+def test_frozen_and_replace_validates():
     cfg = load_sensor_config("navigation-grade")
-    with pytest.raises(dataclasses.FrozenInstanceError):
-        cfg.nav_rate_hz = 100.0  # type: ignore[misc]
+    with pytest.raises(ValidationError, match="frozen"):
+        cfg.nav_rate_hz = 100.0
+    assert cfg.replace(nav_rate_hz=100.0).decimation == 100
+    with pytest.raises(ValueError, match=r"triad\.nav_rate_hz = 0\.5 is not allowed: allowed range is \[1, 10000\]"):
+        cfg.replace(nav_rate_hz=0.5)
 
 
-BAD = [
+BAD: list[tuple[dict[str, Any], list[str]]] = [
     # (overrides, substrings the message must contain)
     ({"gyro.q_factor": -1.0}, ["gyro.x.q_factor", "-1.0", "[5, 10000]"]),
     ({"gyro.y.natural_frequency_hz": 20.0}, ["gyro.y.natural_frequency_hz", "20.0", "[50, 5000]"]),
@@ -134,7 +140,7 @@ def test_invalid_values_are_refused_with_clear_message(overrides, parts):
 def test_counter_rate_rule_scales_with_dither_frequency():
     # 4600 Hz is enough for a 520 Hz dither (needs 4500), not for 600 Hz (needs 8 x 600).
     load_sensor_config("navigation-grade", overrides={"triad.counter_rate_hz": 4600.0})
-    with pytest.raises(ValueError, match=">= 4800 Hz.*600 Hz dither"):
+    with pytest.raises(ValueError, match=r">= 4800 Hz.*600 Hz dither"):
         load_sensor_config(
             "navigation-grade", overrides={"triad.counter_rate_hz": 4600.0, "gyro.z.natural_frequency_hz": 600.0}
         )
@@ -150,3 +156,23 @@ def test_direct_construction_validates():
         GyroConfig(q_factor=0)
     with pytest.raises(ValueError, match="expected three GyroConfig"):
         TriadConfig(gyros=(GyroConfig(),))
+
+
+@pytest.mark.parametrize(
+    "field, value, allowed",
+    [
+        ("natural_frequency_hz", 20.0, "[50, 5000]"),
+        ("natural_frequency_hz", 6000.0, "[50, 5000]"),
+        ("bias_deg_per_h", 5000.0, "[-3600, 3600]"),
+        ("q_factor", 4.0, "[5, 10000]"),
+    ],
+)
+def test_each_range_is_defined_once(field, value, allowed):
+    """The configuration and the physics gyro refuse the same out-of-range value with the same
+    allowed range: both read it from the one definition on GyroConfig."""
+    assert str(GYRO_RANGES[field]) == allowed
+    assert RlgPhysicsParams.model_fields[field].metadata == [GYRO_RANGES[field]]
+    for build in (GyroConfig, RlgPhysicsParams):
+        with pytest.raises(ValueError) as exc:
+            build(**{field: value})
+        assert f"{field} = {value!r} is not allowed: allowed range is {allowed}" in str(exc.value)

@@ -1,4 +1,4 @@
-"""The benchmark catalogue: the motion of every scenario of SCENARIOS.md, shipped as TOML."""
+"""The benchmark catalogue: the motion of every scenario of docs/scenarios.md, shipped as TOML."""
 
 from __future__ import annotations
 

@@ -27,7 +27,23 @@ from ins_sim.core.rotations import euler_to_dcm, skew
 from . import jet as J
 from .jet import Jet
 from .profiles import _AFTER, _INSIDE, RAMP_TABLE, envelope, smoothstep, tones
-from .spec import MotionSpec, Segment
+from .spec import (
+    Accelerate,
+    AngularAcceleration,
+    AngularVibration,
+    Climb,
+    Coning,
+    Decelerate,
+    Descend,
+    Hold,
+    LinearVibration,
+    MotionSpec,
+    RandomAngularVibration,
+    Rate,
+    Sculling,
+    Turn,
+    Vibration,
+)
 
 #: Nominal gravity used only to set the bank angle of coordinated turns, m/s^2.
 G0_BANK = 9.80665
@@ -289,14 +305,13 @@ def _cone_frame(axis: np.ndarray) -> np.ndarray:
     return np.column_stack([a, e2, np.cross(a, e2)])
 
 
-def _vib_ramp(seg: Segment, f_low: float) -> float:
-    ramp = seg.values.get("ramp_s")
-    if ramp is not None:
-        return float(ramp)
+def _vib_ramp(seg: Vibration, f_low: float) -> float:
+    if seg.ramp_s is not None:
+        return seg.ramp_s
     return min(seg.duration_s / 4.0, max(0.05, 3.0 / f_low))
 
 
-def _tone_arrays(seg: Segment) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _tone_arrays(seg: AngularVibration | LinearVibration) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return (
         np.array([t.frequency_hz for t in seg.tones]),
         np.array([t.amplitude for t in seg.tones]),
@@ -304,75 +319,76 @@ def _tone_arrays(seg: Segment) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     )
 
 
-def _vibration_terms(seg: Segment) -> tuple[list[Rotation], list[LinearOffset]]:
-    v, t0, t1 = seg.values, seg.start_s, seg.end_s
-    if seg.kind == "angular_vibration":
+def _vibration_terms(seg: Vibration) -> tuple[list[Rotation], list[LinearOffset]]:
+    t0, t1 = seg.start_s, seg.end_s
+    if isinstance(seg, AngularVibration):
         f, a, p = _tone_arrays(seg)
         ramp = _vib_ramp(seg, f.min())
         return [
-            AxisRotation(np.array(v["axis"]), Window(t0, t1, f.max()), tone_f=f, tone_a=a, tone_p=p, ramp_s=ramp)
+            AxisRotation(np.array(seg.axis), Window(t0, t1, f.max()), tone_f=f, tone_a=a, tone_p=p, ramp_s=ramp)
         ], []
-    if seg.kind == "linear_vibration":
+    if isinstance(seg, LinearVibration):
         f, a, p = _tone_arrays(seg)
         ramp = _vib_ramp(seg, f.min())
-        return [], [LinearOffset(np.array(v["axis"]), Window(t0, t1, f.max()), f, a, p, ramp)]
-    if seg.kind == "coning":
-        f = v["frequency_hz"]
-        ramp = _vib_ramp(seg, f)
+        return [], [LinearOffset(np.array(seg.axis), Window(t0, t1, f.max()), f, a, p, ramp)]
+    if isinstance(seg, Coning):
+        f_hz = seg.frequency_hz
+        ramp = _vib_ramp(seg, f_hz)
         return [
             ConingRotation(
-                _cone_frame(np.array(v["axis"])), math.radians(v["half_angle_deg"]), f, Window(t0, t1, f), ramp
+                _cone_frame(np.array(seg.axis)), math.radians(seg.half_angle_deg), f_hz, Window(t0, t1, f_hz), ramp
             )
         ], []
-    if seg.kind == "sculling":
-        f = v["frequency_hz"]
-        ramp = _vib_ramp(seg, f)
-        win = Window(t0, t1, f)
+    if isinstance(seg, Sculling):
+        f_hz = seg.frequency_hz
+        ramp = _vib_ramp(seg, f_hz)
+        win = Window(t0, t1, f_hz)
         rot = AxisRotation(
-            np.array(v["angular_axis"]),
+            np.array(seg.angular_axis),
             win,
-            tone_f=np.array([f]),
-            tone_a=np.array([math.radians(v["angular_amplitude_deg"])]),
+            tone_f=np.array([f_hz]),
+            tone_a=np.array([math.radians(seg.angular_amplitude_deg)]),
             tone_p=np.zeros(1),
             ramp_s=ramp,
         )
         off = LinearOffset(
-            np.array(v["linear_axis"]),
+            np.array(seg.linear_axis),
             win,
-            np.array([f]),
-            np.array([v["linear_accel_amplitude_m_per_s2"]]),
-            np.array([math.radians(v["phase_deg"])]),
+            np.array([f_hz]),
+            np.array([seg.linear_accel_amplitude_m_per_s2]),
+            np.array([math.radians(seg.phase_deg)]),
             ramp,
         )
         return [rot], [off]
-    if seg.kind == "random_angular_vibration":
-        rng = np.random.default_rng(v["seed"])
-        n = v["n_tones"]
-        f_lo, f_hi = v["f_min_hz"], v["f_max_hz"]
+    if isinstance(seg, RandomAngularVibration):
+        rng = np.random.default_rng(seg.seed)
+        n = seg.n_tones
+        f_lo, f_hi = seg.f_min_hz, seg.f_max_hz
         df = (f_hi - f_lo) / n
         f = f_lo + (np.arange(n) + rng.uniform(0.0, 1.0, n)) * df
-        accel_amp = np.sqrt(2.0 * v["accel_psd_rad2_per_s4_per_hz"] * df)
+        accel_amp = np.sqrt(2.0 * seg.accel_psd_rad2_per_s4_per_hz * df)
         a = accel_amp / (2.0 * math.pi * f) ** 2
         p = rng.uniform(0.0, 2.0 * math.pi, n)
         ramp = _vib_ramp(seg, f_lo)
-        return [AxisRotation(np.array(v["axis"]), Window(t0, t1, f_hi), tone_f=f, tone_a=a, tone_p=p, ramp_s=ramp)], []
+        return [AxisRotation(np.array(seg.axis), Window(t0, t1, f_hi), tone_f=f, tone_a=a, tone_p=p, ramp_s=ramp)], []
     raise AssertionError(seg.kind)
 
 
-def _spin(seg: Segment, previous: Rotation | None) -> AxisRotation:
+def _spin(seg: Rate | AngularAcceleration, previous: Rotation | None) -> AxisRotation:
     """Rate-table motion about a body axis: a ``rate`` segment (spin up, hold, spin down) or an
     ``angular_acceleration`` segment (smoothstep-ramped acceleration plateau). Consecutive
     spins about the same axis merge into one rotation whose angle sums their ramps."""
-    v, t0, t1, dur = seg.values, seg.start_s, seg.end_s, seg.duration_s
-    axis = np.array(v["axis"])
-    if seg.kind == "rate":
-        ramp = v["ramp_s"] if v["ramp_s"] is not None else min(1.0, dur / 4.0)
-        rate = math.radians(v["rate_deg_per_s"])
+    t0, t1, dur = seg.start_s, seg.end_s, seg.duration_s
+    axis = np.array(seg.axis)
+    ramps: tuple[Ramp, ...]
+    if isinstance(seg, Rate):
+        ramp = seg.ramp_s if seg.ramp_s is not None else min(1.0, dur / 4.0)
+        rate = math.radians(seg.rate_deg_per_s)
         ramps = (Ramp(t0, ramp, rate, n_int=1), Ramp(t1 - ramp, ramp, -rate, n_int=1))
         peak, net = abs(rate), 0.0
     else:
-        ramp = v["jerk_time_s"] if v["jerk_time_s"] is not None else min(0.1, dur / 4.0)
-        acc = v["accel_rad_per_s2"]
+        ramp = seg.jerk_time_s if seg.jerk_time_s is not None else min(0.1, dur / 4.0)
+        acc = seg.accel_rad_per_s2
         ramps = (Ramp(t0, ramp, acc, n_int=2), Ramp(t1 - ramp, ramp, -acc, n_int=2))
         net = acc * (dur - ramp)
         peak = abs(net)
@@ -391,36 +407,42 @@ def compile_spec(spec: MotionSpec) -> Program:
     """Turn a validated spec into closed-form terms (see the module docstring)."""
     ini = spec.initial
     if spec.earth == "wgs84":
-        pos0 = np.array([math.radians(ini["lat_deg"]), math.radians(ini["lon_deg"]), ini["height_m"]])
+        pos0 = np.array([math.radians(ini.lat_deg), math.radians(ini.lon_deg), ini.height_m])
     else:
-        pos0 = np.array([ini["north_m"], ini["east_m"], -ini["height_m"]])
-    speed_r, head_r, fpa_r, rots, offs, windows = [], [], [], [], [], []
+        pos0 = np.array([ini.north_m, ini.east_m, -ini.height_m])
+    speed_r: list[Ramp] = []
+    head_r: list[Ramp] = []
+    fpa_r: list[Ramp] = []
+    rots: list[Rotation] = []
+    offs: list[LinearOffset] = []
+    windows: list[Window] = []
     knots = {0.0, spec.duration_s}
-    fpa = math.radians(ini["flight_path_deg"])
+    fpa = math.radians(ini.flight_path_deg)
     for seg in spec.segments:
-        v, t0, t1, dur = seg.values, seg.start_s, seg.end_s, seg.duration_s
-        if seg.kind in ("accelerate", "decelerate"):
-            sign = 1.0 if seg.kind == "accelerate" else -1.0
-            speed_r.append(Ramp(t0, dur, sign * v["delta_speed_m_per_s"]))
+        t0, t1, dur = seg.start_s, seg.end_s, seg.duration_s
+        if isinstance(seg, Accelerate | Decelerate):
+            sign = 1.0 if isinstance(seg, Accelerate) else -1.0
+            speed_r.append(Ramp(t0, dur, sign * seg.delta_speed_m_per_s))
             windows.append(Window(t0, t1, 1.0 / dur))
             knots |= {t0, t1}
-        elif seg.kind == "turn":
-            ramp = v["ramp_s"] if v["ramp_s"] is not None else min(2.0, dur / 4.0)
-            rate = math.radians(v["heading_change_deg"]) / (dur - ramp)
+        elif isinstance(seg, Turn):
+            ramp = seg.ramp_s if seg.ramp_s is not None else min(2.0, dur / 4.0)
+            rate = math.radians(seg.heading_change_deg) / (dur - ramp)
             head_r += [Ramp(t0, ramp, rate, n_int=1), Ramp(t1 - ramp, ramp, -rate, n_int=1)]
             windows.append(Window(t0, t1, 1.0 / ramp))
             knots |= {t0, t0 + ramp, t1 - ramp, t1}
-        elif seg.kind in ("climb", "descend"):
-            target = math.radians(v["flight_path_deg"])
+        elif isinstance(seg, Climb | Descend):
+            target = math.radians(seg.flight_path_deg)
             fpa_r.append(Ramp(t0, dur, target - fpa))
             fpa = target
             windows.append(Window(t0, t1, 1.0 / dur))
             knots |= {t0, t1}
-        elif seg.kind in ("rate", "angular_acceleration"):
-            rots.append(_spin(seg, rots[-1] if rots else None))
-            if len(rots) > 1 and rots[-1].merged_from is rots[-2]:
-                del rots[-2]
-        elif seg.kind != "hold":
+        elif isinstance(seg, Rate | AngularAcceleration):
+            spin = _spin(seg, rots[-1] if rots else None)
+            if spin.merged_from is not None:
+                del rots[-1]
+            rots.append(spin)
+        elif not isinstance(seg, Hold):
             r, o = _vibration_terms(seg)
             rots += r
             offs += o
@@ -433,13 +455,13 @@ def compile_spec(spec: MotionSpec) -> Program:
         gravity_m_per_s2=spec.gravity_m_per_s2,
         duration_s=spec.duration_s,
         pos0=pos0,
-        speed0=ini["speed_m_per_s"],
-        heading0=math.radians(ini["heading_deg"]),
-        fpa0=math.radians(ini["flight_path_deg"]),
+        speed0=ini.speed_m_per_s,
+        heading0=math.radians(ini.heading_deg),
+        fpa0=math.radians(ini.flight_path_deg),
         speed_ramps=tuple(speed_r),
         heading_ramps=tuple(head_r),
         fpa_ramps=tuple(fpa_r),
-        C_mount=euler_to_dcm(np.radians(ini["mount_rpy_deg"])),
+        C_mount=euler_to_dcm(np.radians(ini.mount_rpy_deg)),
         rotations=tuple(rots),
         offsets=tuple(offs),
         lever_arm_b=np.array(spec.lever_arm_m),

@@ -53,6 +53,7 @@ import itertools
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass
+from fractions import Fraction
 from functools import lru_cache
 from pathlib import Path
 
@@ -66,6 +67,7 @@ from ins_sim.core.rotations import skew
 from . import earth_jets as EJ
 from . import jet as J
 from ._kernels import _body_kernel, _hermite_increments, _path_kernel, _rates_kernel, _tone_phases, _tone_taylor
+from .catalogue import catalogue_path
 from .jet import Jet
 from .profiles import RAMP_MAX_ORDER, RAMP_TABLE
 from .program import G0_BANK, AxisRotation, LinearOffset, Program, compile_spec
@@ -193,8 +195,6 @@ def _hermite_weights(m: int = 4) -> tuple[np.ndarray, np.ndarray]:
     Solved at import from the monomial exactness conditions in exact rational arithmetic
     (``alpha = [1/2, 3/28, 1/84, 1/1680]``, ``beta_k = (-1)^k alpha_k`` for ``m = 4``).
     """
-    from fractions import Fraction
-
     n = 2 * m
     rows = []
     for d in range(n):  # p = x^d
@@ -211,7 +211,7 @@ def _hermite_weights(m: int = 4) -> tuple[np.ndarray, np.ndarray]:
         for r in range(n):
             if r != col and rows[r][col] != 0:
                 f = rows[r][col]
-                rows[r] = [a - f * b for a, b in zip(rows[r], rows[col])]
+                rows[r] = [a - f * b for a, b in zip(rows[r], rows[col], strict=True)]
     sol = [rows[r][n] for r in range(n)]
     return np.array([float(x) for x in sol[:m]]), np.array([float(x) for x in sol[m:]])
 
@@ -283,8 +283,6 @@ class Trajectory:
 
     @classmethod
     def from_catalogue(cls, name: str) -> Trajectory:
-        from .catalogue import catalogue_path
-
         return cls.from_toml(catalogue_path(name))
 
     @property
@@ -678,7 +676,7 @@ class Trajectory:
         c_bn = J.transpose(c.truncate(pa - 1))
         w_nb = _vee(J.matmul(c_bn, c.differentiate()))
         ie, en = EJ.frame_rates(kind, [p.truncate(omega_order) for p in pos], [v.truncate(omega_order) for v in v_n])
-        w_in = J.stack([a + b for a, b in zip(ie, en)], axis=-1)
+        w_in = J.stack([a + b for a, b in zip(ie, en, strict=True)], axis=-1)
         w_ib = w_nb + J.matmul(c_bn, w_in)
 
         # specific force (values)

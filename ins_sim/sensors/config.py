@@ -1,4 +1,4 @@
-"""Sensor configuration: frozen dataclasses, TOML presets, validation at the edge.
+"""Sensor configuration: frozen pydantic models, TOML presets, validation at the edge.
 
 TOML layout (units in the key names; see ``ins_sim/presets/navigation-grade.toml``)::
 
@@ -9,31 +9,45 @@ TOML layout (units in the key names; see ``ins_sim/presets/navigation-grade.toml
     [accel]    keys shared by the three accelerometers
     [accel.x]  per-accelerometer overrides
 
-Every numeric field has an allowed closed range (``GYRO_RANGES``, ``ACCEL_RANGES``,
-``TRIAD_RANGES``); a value outside it, an unknown key or a wrong type raises ValueError that
-names the field, the value and the allowed range. Cross-field rules (``TriadConfig``):
-the three gyros share one ``dynamic_error_model``; the three dither frequencies must be distinct and free of the intermodulation
-``2 f_a - f_b = f_c`` (PHYSICS.md 3) by at least ``MIN_DITHER_SEPARATION_HZ``; the counter
-rate must put the first ``DITHER_HARMONICS_BELOW_NYQUIST`` dither harmonics below its Nyquist
-frequency (``counter_rate_hz >= 2 * 4 * max f_d``), be at least the physics gyro's
-``MIN_COUNTER_RATE_HZ`` (4.5 kHz, PHYSICS.md 3) and be an integer multiple of the
+Every numeric field has an allowed closed range, written once on the field and collected in
+``GYRO_RANGES``, ``ACCEL_RANGES``, ``TRIAD_RANGES``; the physics gyro's parameters
+(:class:`~ins_sim.sensors.rlg_physics.RlgPhysicsParams`) use the same ranges. A value outside
+its range, an unknown key or a wrong type raises :class:`~ins_sim.core.schema.SchemaError` (a
+ValueError) that names the field, the value and the allowed range. Cross-field rules
+(``TriadConfig``): the three gyros share one ``dynamic_error_model``; the three dither
+frequencies must be distinct and free of the intermodulation ``2 f_a - f_b = f_c``
+(docs/physics.md §7.2) by at least ``MIN_DITHER_SEPARATION_HZ``; the counter rate must put the
+first ``DITHER_HARMONICS_BELOW_NYQUIST`` dither harmonics below its Nyquist frequency
+(``counter_rate_hz >= 2 * 4 * max f_d``), be at least ``MIN_COUNTER_RATE_HZ`` (4.5 kHz,
+docs/physics.md §7.2; the physics gyro's own floor) and be an integer multiple of the
 navigation rate.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, ClassVar, Self
 
+from pydantic import ValidationInfo, field_validator, model_validator
+
+from ins_sim.core.schema import (
+    Choice,
+    Loc,
+    Range,
+    Schema,
+    SchemaError,
+    Text,
+    Vector,
+    dotted,
+    field_error,
+    ranges,
+)
 from ins_sim.core.units import ARCSEC, DEG_PER_SQRT_H
 from ins_sim.sensors.dynamic_error import KINDS as _DYN_KINDS
-from ins_sim.sensors.rlg_physics import MIN_COUNTER_RATE_HZ
 
 AXES = ("x", "y", "z")
 DYNAMIC_ERROR_MODELS = ("none",) + _DYN_KINDS
@@ -42,72 +56,21 @@ STRIPPING_METHODS = ("whole_period", "fir", "pickoff_subtraction")  # ins_sim.se
 GYRO_READOUTS = ("carried", "randomised")  # model mode: ins_sim.sensors.gyro_model
 MIN_DITHER_SEPARATION_HZ = 10.0
 DITHER_HARMONICS_BELOW_NYQUIST = 4
+#: Minimum counter rate, Hz (docs/physics.md §7.2: keeps dither harmonics to ~4x 520 Hz below Nyquist).
+MIN_COUNTER_RATE_HZ = 4500.0
 
 
-# field: (low, high), inclusive.
-GYRO_RANGES: dict[str, tuple[float, float]] = {
-    "natural_frequency_hz": (50.0, 5000.0),
-    "q_factor": (5.0, 10000.0),
-    "dither_amplitude_arcsec": (0.0, 3600.0),
-    "scale_factor_arcsec_per_pulse": (0.01, 100.0),
-    "scale_factor_error_ppm": (-1e5, 1e5),
-    "bias_deg_per_h": (-3600.0, 3600.0),
-    "bias_repeatability_deg_per_h": (0.0, 3600.0),
-    "arw_deg_per_sqrt_h": (0.0, 100.0),
-    "lock_in_deg_per_s": (0.0, 10.0),
-    "axis_misalignment_arcsec": (-3600.0, 3600.0),
-    "dither_axis_misalignment_arcsec": (-2000.0, 2000.0),
-    "dither_noise_fraction": (0.0, 0.5),
-    "bending_natural_frequency_o_hz": (20.0, 1e5),
-    "bending_natural_frequency_s_hz": (20.0, 1e5),
-    "bending_damping_ratio_o": (1e-4, 0.99),
-    "bending_damping_ratio_s": (1e-4, 0.99),
-}
-ACCEL_RANGES: dict[str, tuple[float, float]] = {
-    "bias_ug": (-1e5, 1e5),
-    "bias_repeatability_ug": (0.0, 1e5),
-    "scale_factor_error_ppm": (-1e5, 1e5),
-    "vrw_m_per_s_per_sqrt_h": (0.0, 10.0),
-    "bias_instability_ug": (0.0, 1e5),
-    "bias_correlation_time_s": (1e-3, 1e7),
-    "quantum_m_per_s": (0.0, 1.0),
-    "axis_misalignment_arcsec": (-3600.0, 3600.0),
-}
-TRIAD_RANGES: dict[str, tuple[float, float]] = {
-    "nav_rate_hz": (1.0, 10000.0),
-    "counter_rate_hz": (100.0, 1e6),
-}
+class _Sensor(Schema):
+    """One sensor's table; error paths start with its TOML section."""
+
+    section: ClassVar[str]
+
+    @classmethod
+    def _locate(cls, loc: Loc, context: Mapping[str, Any]) -> tuple[str, str]:
+        return "", dotted((cls.section, *loc))
 
 
-def _fail(field: str, value: Any, allowed: str) -> None:
-    raise ValueError(f"{field} = {value!r} is not allowed: {allowed}")
-
-
-def _check_number(prefix: str, name: str, value: Any, rng: tuple[float, float]) -> float:
-    field = f"{prefix}.{name}"
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        _fail(field, value, f"expected a number in [{rng[0]:g}, {rng[1]:g}]")
-    v = float(value)
-    if not (math.isfinite(v) and rng[0] <= v <= rng[1]):
-        _fail(field, value, f"allowed range is [{rng[0]:g}, {rng[1]:g}]")
-    return v
-
-
-def _check_vector(prefix: str, name: str, value: Any, n: int, rng: tuple[float, float]) -> tuple[float, ...]:
-    field = f"{prefix}.{name}"
-    if not isinstance(value, (list, tuple)) or len(value) != n:
-        _fail(field, value, f"expected a list of {n} numbers, each in [{rng[0]:g}, {rng[1]:g}]")
-    return tuple(_check_number(prefix, f"{name}[{k}]", v, rng) for k, v in enumerate(value))
-
-
-def _check_choice(field: str, value: Any, choices: tuple[str, ...]) -> str:
-    if value not in choices:
-        _fail(field, value, f"must be one of {choices}")
-    return value
-
-
-@dataclass(frozen=True)
-class GyroConfig:
+class GyroConfig(_Sensor):
     """One dithered RLG (engineering units as in the key names).
 
     ``axis_misalignment_arcsec`` is the small rotation vector (about body x, y, z) that turns
@@ -123,37 +86,25 @@ class GyroConfig:
     (physics mode only) is the random-dither drive noise of ``RlgPhysicsParams``.
     """
 
-    natural_frequency_hz: float = 440.0
-    q_factor: float = 150.0
-    dither_amplitude_arcsec: float = 250.0
-    scale_factor_arcsec_per_pulse: float = 2.42
-    scale_factor_error_ppm: float = 0.0
-    bias_deg_per_h: float = 0.0
-    bias_repeatability_deg_per_h: float = 0.0
-    arw_deg_per_sqrt_h: float = 0.0
-    lock_in_deg_per_s: float = 0.0
-    axis_misalignment_arcsec: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    dither_axis_misalignment_arcsec: tuple[float, float] = (0.0, 0.0)
-    dynamic_error_model: str = "rigid"
-    dither_noise_fraction: float = 0.0
-    bending_natural_frequency_o_hz: float = 2000.0
-    bending_natural_frequency_s_hz: float = 2000.0
-    bending_damping_ratio_o: float = 0.05
-    bending_damping_ratio_s: float = 0.05
+    section = "gyro"
 
-    def __post_init__(self) -> None:
-        self.validate("gyro")
-
-    def validate(self, prefix: str) -> None:
-        for name, rng in GYRO_RANGES.items():
-            value = getattr(self, name)
-            if name == "axis_misalignment_arcsec":
-                object.__setattr__(self, name, _check_vector(prefix, name, value, 3, rng))
-            elif name == "dither_axis_misalignment_arcsec":
-                object.__setattr__(self, name, _check_vector(prefix, name, value, 2, rng))
-            else:
-                object.__setattr__(self, name, _check_number(prefix, name, value, rng))
-        _check_choice(f"{prefix}.dynamic_error_model", self.dynamic_error_model, DYNAMIC_ERROR_MODELS)
+    natural_frequency_hz: Annotated[float, Range(50.0, 5000.0)] = 440.0
+    q_factor: Annotated[float, Range(5.0, 10000.0)] = 150.0
+    dither_amplitude_arcsec: Annotated[float, Range(0.0, 3600.0)] = 250.0
+    scale_factor_arcsec_per_pulse: Annotated[float, Range(0.01, 100.0)] = 2.42
+    scale_factor_error_ppm: Annotated[float, Range(-1e5, 1e5)] = 0.0
+    bias_deg_per_h: Annotated[float, Range(-3600.0, 3600.0)] = 0.0
+    bias_repeatability_deg_per_h: Annotated[float, Range(0.0, 3600.0)] = 0.0
+    arw_deg_per_sqrt_h: Annotated[float, Range(0.0, 100.0)] = 0.0
+    lock_in_deg_per_s: Annotated[float, Range(0.0, 10.0)] = 0.0
+    axis_misalignment_arcsec: Annotated[tuple[float, float, float], Vector(3, Range(-3600.0, 3600.0))] = (0.0, 0.0, 0.0)
+    dither_axis_misalignment_arcsec: Annotated[tuple[float, float], Vector(2, Range(-2000.0, 2000.0))] = (0.0, 0.0)
+    dynamic_error_model: Annotated[str, Choice(DYNAMIC_ERROR_MODELS)] = "rigid"
+    dither_noise_fraction: Annotated[float, Range(0.0, 0.5)] = 0.0
+    bending_natural_frequency_o_hz: Annotated[float, Range(20.0, 1e5)] = 2000.0
+    bending_natural_frequency_s_hz: Annotated[float, Range(20.0, 1e5)] = 2000.0
+    bending_damping_ratio_o: Annotated[float, Range(1e-4, 0.99)] = 0.05
+    bending_damping_ratio_s: Annotated[float, Range(1e-4, 0.99)] = 0.05
 
     # SI views
     @property
@@ -177,118 +128,119 @@ class GyroConfig:
         return self.arw_deg_per_sqrt_h * DEG_PER_SQRT_H
 
 
-@dataclass(frozen=True)
-class AccelConfig:
+class AccelConfig(_Sensor):
     """One accelerometer. Bias instability is a first-order Gauss-Markov process with
     steady-state 1-sigma ``bias_instability_ug`` and correlation time
     ``bias_correlation_time_s``; ``quantum_m_per_s = 0`` disables quantization."""
 
-    bias_ug: float = 0.0
-    bias_repeatability_ug: float = 0.0
-    scale_factor_error_ppm: float = 0.0
-    vrw_m_per_s_per_sqrt_h: float = 0.0
-    bias_instability_ug: float = 0.0
-    bias_correlation_time_s: float = 300.0
-    quantum_m_per_s: float = 0.0
-    axis_misalignment_arcsec: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    section = "accel"
 
-    def __post_init__(self) -> None:
-        self.validate("accel")
-
-    def validate(self, prefix: str) -> None:
-        for name, rng in ACCEL_RANGES.items():
-            value = getattr(self, name)
-            if name == "axis_misalignment_arcsec":
-                object.__setattr__(self, name, _check_vector(prefix, name, value, 3, rng))
-            else:
-                object.__setattr__(self, name, _check_number(prefix, name, value, rng))
+    bias_ug: Annotated[float, Range(-1e5, 1e5)] = 0.0
+    bias_repeatability_ug: Annotated[float, Range(0.0, 1e5)] = 0.0
+    scale_factor_error_ppm: Annotated[float, Range(-1e5, 1e5)] = 0.0
+    vrw_m_per_s_per_sqrt_h: Annotated[float, Range(0.0, 10.0)] = 0.0
+    bias_instability_ug: Annotated[float, Range(0.0, 1e5)] = 0.0
+    bias_correlation_time_s: Annotated[float, Range(1e-3, 1e7)] = 300.0
+    quantum_m_per_s: Annotated[float, Range(0.0, 1.0)] = 0.0
+    axis_misalignment_arcsec: Annotated[tuple[float, float, float], Vector(3, Range(-3600.0, 3600.0))] = (0.0, 0.0, 0.0)
 
 
-@dataclass(frozen=True)
-class TriadConfig:
+_SECTIONS = {"gyros": "gyro", "accels": "accel"}
+
+
+class TriadConfig(Schema):
     """Three gyros on body x, y, z (nominal (i,o,s) = (x,y,z), (y,z,x), (z,x,y)) and three
     accelerometers on x, y, z; output at ``nav_rate_hz``; physics mode counts at
     ``counter_rate_hz`` and strips the dither with ``stripping``; model mode reads the
     gyros out with ``gyro_readout`` (:mod:`ins_sim.sensors.gyro_model`: ``"carried"``, the
     remainder of whole dither periods; ``"randomised"``, the dither-subtracted readout whose
     remainder is white). Physics mode takes the readout from its stripping, so
-    ``gyro_readout`` must keep its default there."""
+    ``gyro_readout`` must keep its default there. Cross-field rules: module docstring."""
 
-    name: str = "custom"
+    name: Text = "custom"
     gyros: tuple[GyroConfig, GyroConfig, GyroConfig] = (
         GyroConfig(natural_frequency_hz=380.0),
         GyroConfig(natural_frequency_hz=440.0),
         GyroConfig(natural_frequency_hz=520.0),
     )
     accels: tuple[AccelConfig, AccelConfig, AccelConfig] = (AccelConfig(), AccelConfig(), AccelConfig())
-    mode: str = "model"
-    nav_rate_hz: float = 200.0
-    counter_rate_hz: float = 10000.0
-    stripping: str = "fir"
-    gyro_readout: str = "carried"
+    mode: Annotated[str, Choice(MODES)] = "model"
+    nav_rate_hz: Annotated[float, Range(1.0, 10000.0)] = 200.0
+    counter_rate_hz: Annotated[float, Range(100.0, 1e6)] = 10000.0
+    stripping: Annotated[str, Choice(STRIPPING_METHODS)] = "fir"
+    gyro_readout: Annotated[str, Choice(GYRO_READOUTS)] = "carried"
 
-    def __post_init__(self) -> None:
-        if len(self.gyros) != 3 or not all(isinstance(g, GyroConfig) for g in self.gyros):
-            _fail("gyro", self.gyros, "expected three GyroConfig (x, y, z)")
-        if len(self.accels) != 3 or not all(isinstance(a, AccelConfig) for a in self.accels):
-            _fail("accel", self.accels, "expected three AccelConfig (x, y, z)")
-        object.__setattr__(self, "gyros", tuple(self.gyros))
-        object.__setattr__(self, "accels", tuple(self.accels))
-        for name, rng in TRIAD_RANGES.items():
-            object.__setattr__(self, name, _check_number("triad", name, getattr(self, name), rng))
-        _check_choice("triad.mode", self.mode, MODES)
-        _check_choice("triad.stripping", self.stripping, STRIPPING_METHODS)
-        _check_choice("triad.gyro_readout", self.gyro_readout, GYRO_READOUTS)
+    @classmethod
+    def _locate(cls, loc: Loc, context: Mapping[str, Any]) -> tuple[str, str]:
+        """``("gyros", 1, "q_factor")`` -> ``gyro.y.q_factor``; triad fields -> ``triad.<field>``."""
+        if loc and loc[0] in _SECTIONS:
+            section, rest = _SECTIONS[str(loc[0])], loc[1:]
+            if rest and isinstance(rest[0], int):
+                return "", dotted((section, AXES[rest[0]], *rest[1:]))
+            return "", section
+        return "", dotted(loc if loc[:1] == ("name",) else ("triad", *loc))
+
+    @field_validator("gyros", "accels", mode="before")
+    @classmethod
+    def _three(cls, value: Any, info: ValidationInfo) -> Any:
+        if not isinstance(value, list | tuple) or len(value) != 3:
+            kind = "GyroConfig" if info.field_name == "gyros" else "AccelConfig"
+            raise field_error(f"expected three {kind} (x, y, z)")
+        return value
+
+    @model_validator(mode="after")
+    def _cross_field_rules(self) -> Self:
         if self.mode == "physics" and self.gyro_readout != GYRO_READOUTS[0]:
-            _fail(
-                "triad.gyro_readout",
-                self.gyro_readout,
+            raise field_error(
                 f"model mode only; physics mode reads out through triad.stripping (keep {GYRO_READOUTS[0]!r})",
+                loc=("gyro_readout",),
+                value=self.gyro_readout,
             )
         models = [g.dynamic_error_model for g in self.gyros]
-        for ax, m in zip(AXES[1:], models[1:]):
-            if m != models[0]:
-                _fail(
-                    f"gyro.{ax}.dynamic_error_model",
-                    m,
+        for b in (1, 2):
+            if models[b] != models[0]:
+                raise field_error(
                     f"the three gyros must share one dynamic error model (gyro.x has {models[0]!r})",
+                    loc=("gyros", b, "dynamic_error_model"),
+                    value=models[b],
                 )
         f = [g.natural_frequency_hz for g in self.gyros]
         for a in range(3):
             for b in range(a + 1, 3):
                 if abs(f[a] - f[b]) < MIN_DITHER_SEPARATION_HZ:
-                    _fail(
-                        f"gyro.{AXES[b]}.natural_frequency_hz",
-                        f[b],
+                    raise field_error(
                         f"dither frequencies must differ by >= {MIN_DITHER_SEPARATION_HZ} Hz "
                         f"(gyro.{AXES[a]} has {f[a]} Hz)",
+                        loc=("gyros", b, "natural_frequency_hz"),
+                        value=f[b],
                     )
         for a in range(3):
             for b in range(3):
                 c = 3 - a - b
                 if a != b and abs(2 * f[a] - f[b] - f[c]) < MIN_DITHER_SEPARATION_HZ:
-                    _fail(
-                        f"gyro.{AXES[c]}.natural_frequency_hz",
-                        f[c],
+                    raise field_error(
                         f"intermodulation 2 f_{AXES[a]} - f_{AXES[b]} = {2 * f[a] - f[b]} Hz lies within "
-                        f"{MIN_DITHER_SEPARATION_HZ} Hz of f_{AXES[c]} (PHYSICS.md 3)",
+                        f"{MIN_DITHER_SEPARATION_HZ} Hz of f_{AXES[c]} (docs/physics.md §7.2)",
+                        loc=("gyros", c, "natural_frequency_hz"),
+                        value=f[c],
                     )
         need = max(MIN_COUNTER_RATE_HZ, 2.0 * DITHER_HARMONICS_BELOW_NYQUIST * max(f))
         if self.counter_rate_hz < need:
-            _fail(
-                "triad.counter_rate_hz",
-                self.counter_rate_hz,
+            raise field_error(
                 f"must be >= {need:g} Hz: the first {DITHER_HARMONICS_BELOW_NYQUIST} harmonics of the "
                 f"{max(f):g} Hz dither must lie below the Nyquist frequency (counts alias otherwise), "
-                f"and the physics gyro needs >= {MIN_COUNTER_RATE_HZ:g} Hz (PHYSICS.md 3)",
+                f"and the physics gyro needs >= {MIN_COUNTER_RATE_HZ:g} Hz (docs/physics.md §7.2)",
+                loc=("counter_rate_hz",),
+                value=self.counter_rate_hz,
             )
         ratio = self.counter_rate_hz / self.nav_rate_hz
         if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
-            _fail(
-                "triad.counter_rate_hz",
-                self.counter_rate_hz,
+            raise field_error(
                 f"must be an integer multiple of triad.nav_rate_hz = {self.nav_rate_hz:g} Hz",
+                loc=("counter_rate_hz",),
+                value=self.counter_rate_hz,
             )
+        return self
 
     @property
     def decimation(self) -> int:
@@ -296,18 +248,12 @@ class TriadConfig:
         return round(self.counter_rate_hz / self.nav_rate_hz)
 
     def to_dict(self) -> dict:
-        """Plain nested dict (JSON/TOML friendly), the exact values of every field."""
+        """Plain nested dict (JSON/TOML friendly) in the TOML layout, the exact values of every field."""
         return {
             "name": self.name,
-            "triad": {
-                "mode": self.mode,
-                "nav_rate_hz": self.nav_rate_hz,
-                "counter_rate_hz": self.counter_rate_hz,
-                "stripping": self.stripping,
-                "gyro_readout": self.gyro_readout,
-            },
-            "gyro": {ax: _plain(dataclasses.asdict(g)) for ax, g in zip(AXES, self.gyros)},
-            "accel": {ax: _plain(dataclasses.asdict(a)) for ax, a in zip(AXES, self.accels)},
+            "triad": self.model_dump(mode="json", include=_TRIAD_KEYS),
+            "gyro": {ax: g.model_dump(mode="json") for ax, g in zip(AXES, self.gyros, strict=True)},
+            "accel": {ax: a.model_dump(mode="json") for ax, a in zip(AXES, self.accels, strict=True)},
         }
 
     @classmethod
@@ -316,63 +262,56 @@ class TriadConfig:
         return _build(d)
 
 
-def _plain(d: dict) -> dict:
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+GYRO_RANGES = ranges(GyroConfig)
+ACCEL_RANGES = ranges(AccelConfig)
+TRIAD_RANGES = ranges(TriadConfig)
+
+_TRIAD_KEYS = set(TriadConfig.model_fields) - {"name", "gyros", "accels"}
 
 
-_GYRO_KEYS = {f.name for f in fields(GyroConfig)}
-_ACCEL_KEYS = {f.name for f in fields(AccelConfig)}
-_TRIAD_KEYS = {"mode", "nav_rate_hz", "counter_rate_hz", "stripping", "gyro_readout"}
+def _fail(field: str, value: Any, rule: str) -> SchemaError:
+    return SchemaError.at(rule, field=field, value=value)
 
 
-def _per_axis(section: str, table: Mapping[str, Any], keys: set[str]) -> list[dict]:
+def _per_axis(section: str, table: Any, keys: set[str]) -> list[dict]:
+    """``[section]`` shared keys merged under each ``[section.<axis>]`` table, for x, y, z."""
     if not isinstance(table, Mapping):
-        _fail(section, table, "expected a table")
+        raise _fail(section, table, "expected a table")
     shared = {}
-    per = {ax: {} for ax in AXES}
+    per: dict[str, dict] = {ax: {} for ax in AXES}
     for k, v in table.items():
         if k in AXES:
             if not isinstance(v, Mapping):
-                _fail(f"{section}.{k}", v, "expected a table of per-axis keys")
+                raise _fail(f"{section}.{k}", v, "expected a table of per-axis keys")
             for kk, vv in v.items():
                 if kk not in keys:
-                    _fail(f"{section}.{k}.{kk}", vv, f"unknown key; allowed keys are {sorted(keys)}")
+                    raise _fail(f"{section}.{k}.{kk}", vv, f"unknown key; allowed keys are {sorted(keys)}")
                 per[k][kk] = vv
         elif k in keys:
             shared[k] = v
         else:
-            _fail(f"{section}.{k}", v, f"unknown key; allowed keys are {sorted(keys)} and tables {AXES}")
+            raise _fail(f"{section}.{k}", v, f"unknown key; allowed keys are {sorted(keys)} and tables {AXES}")
     return [{**shared, **per[ax]} for ax in AXES]
-
-
-def _make(cls, prefix: str, kw: dict):
-    obj = object.__new__(cls)
-    defaults = {f.name: f.default for f in fields(cls)}
-    for k, v in {**defaults, **kw}.items():
-        object.__setattr__(obj, k, v)
-    obj.validate(prefix)
-    return obj
 
 
 def _build(d: Mapping[str, Any]) -> TriadConfig:
     for k in d:
         if k not in ("name", "triad", "gyro", "accel"):
-            _fail(k, d[k], "unknown top-level key; allowed: name, [triad], [gyro], [accel]")
+            raise _fail(k, d[k], "unknown top-level key; allowed: name, [triad], [gyro], [accel]")
     triad = d.get("triad", {})
+    if not isinstance(triad, Mapping):
+        raise _fail("triad", triad, "expected a table")
     for k, v in triad.items():
         if k not in _TRIAD_KEYS:
-            _fail(f"triad.{k}", v, f"unknown key; allowed keys are {sorted(_TRIAD_KEYS)}")
-    gyros = tuple(
-        _make(GyroConfig, f"gyro.{ax}", kw) for ax, kw in zip(AXES, _per_axis("gyro", d.get("gyro", {}), _GYRO_KEYS))
+            raise _fail(f"triad.{k}", v, f"unknown key; allowed keys are {sorted(_TRIAD_KEYS)}")
+    return TriadConfig.parse(
+        {
+            **{k: d[k] for k in ("name",) if k in d},
+            **triad,
+            "gyros": _per_axis("gyro", d.get("gyro", {}), set(GyroConfig.model_fields)),
+            "accels": _per_axis("accel", d.get("accel", {}), set(AccelConfig.model_fields)),
+        }
     )
-    accels = tuple(
-        _make(AccelConfig, f"accel.{ax}", kw)
-        for ax, kw in zip(AXES, _per_axis("accel", d.get("accel", {}), _ACCEL_KEYS))
-    )
-    name = d.get("name", "custom")
-    if not isinstance(name, str):
-        _fail("name", name, "expected a string")
-    return TriadConfig(name=name, gyros=gyros, accels=accels, **triad)
 
 
 def _merge(base: dict, override: Mapping[str, Any]) -> dict:
@@ -422,7 +361,7 @@ def unit_draw(cfg: TriadConfig, rng) -> dict[str, Any]:
     ``rng``: a ``numpy.random.Generator``; draws in the order gyro x, y, z, accel x, y, z."""
     out: dict[str, Any] = {}
     for kind, sensors in (("gyro", cfg.gyros), ("accel", cfg.accels)):
-        for ax, c in zip(AXES, sensors):
+        for ax, c in zip(AXES, sensors, strict=True):
             for name in UNIT_CONSTANTS:
                 v = getattr(c, name)
                 draw = [float(rng.normal(0.0, abs(x))) for x in (v if isinstance(v, tuple) else (v,))]

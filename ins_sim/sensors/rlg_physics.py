@@ -17,7 +17,7 @@ own input/output/spin axes (i, o, s), computes:
 3. The dither flexure ``theta'' + 2 zeta omega_nat theta' + omega_nat^2 theta = drive - omega_dot_d + n``
    (paper eq 15, block-lags sign; see :mod:`ins_sim.sensors.flexure`): closed-form dither
    sinusoid + exact FOH response to ``-omega_dot_d`` + exact ZOH response to the drive noise ``n``.
-4. The Sagnac angle of the block about its input axis, tilted by the bending (PHYSICS.md §2.7)::
+4. The Sagnac angle of the block about its input axis, tilted by the bending (docs/physics.md §4.4)::
 
        dpsi_k = (1 + SFE) [dtheta_i + mean(beta_s) dtheta_o - mean(beta_o) dtheta_s
                            + theta_{k+1} - theta_k] + bias h + N sqrt(h) w_k
@@ -43,13 +43,17 @@ All state (bending, flexure, noise streams, lock-in window, remainder) is carrie
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
+from typing import Annotated, Self
 
 import numpy as np
 from numba import njit
+from pydantic import StrictBool, model_validator
 
+from ins_sim.core.schema import Range, Schema, field_error
 from ins_sim.core.units import ARCSEC, DEG_PER_H, DEG_PER_SQRT_H
 
+from .config import GYRO_RANGES, MIN_COUNTER_RATE_HZ, TRIAD_RANGES
 from .flexure import dither_at, drive_noise_sigma, foh_discretization, quasi_static_state
 
 #: Lock-in integration window: fully integrate the Adler equation where
@@ -72,15 +76,16 @@ LOCKIN_ANCHOR_RAD = 0.05
 #: The dither sinusoid is evaluated exactly every this many counter intervals (global index).
 DITHER_ANCHOR = 64
 
-#: Minimum counter rate, Hz (PHYSICS.md §3: keeps dither harmonics to ~4x 520 Hz below Nyquist).
-MIN_COUNTER_RATE_HZ = 4500.0
 #: The counter rate must also exceed this multiple of the dither frequency (Nyquist with margin,
 #: so that a stripping filter can null the dither fundamental and its crossings are resolved).
 MIN_COUNTER_TO_DITHER = 2.2
 
 
-@dataclass(frozen=True)
-class RlgPhysicsParams:
+#: The configuration's range of the rigid dither-axis misalignment, in rad.
+_MISALIGNMENT_RAD = GYRO_RANGES["dither_axis_misalignment_arcsec"].scaled(ARCSEC)
+
+
+class RlgPhysicsParams(Schema):
     """Physical parameters of one dithered RLG (SI inside; units in the field names).
 
     The dither is driven at the flexure natural frequency; ``dither_amplitude_arcsec`` is the
@@ -89,70 +94,44 @@ class RlgPhysicsParams:
     it randomises the beat phase at the dither turn-arounds, without which lock-in produces
     dynamic lock-in bands instead of a random walk). Bending about O and S (eq 37) has compliance
     ``1/omega_b^2`` (eq 37 normalised by the inertia: ``J_o/B``).
+
+    Each quantity shared with :class:`~ins_sim.sensors.config.GyroConfig` has its range
+    (``GYRO_RANGES``, ``TRIAD_RANGES`` for the counter rate); ``bias_deg_per_h`` is the run's
+    bias (fixed + turn-on). The counter rate must be at least ``max(MIN_COUNTER_RATE_HZ,
+    MIN_COUNTER_TO_DITHER * natural_frequency_hz)``.
     """
 
-    natural_frequency_hz: float = 420.0
-    q_factor: float = 150.0
-    dither_amplitude_arcsec: float = 250.0
-    dither_phase_rad: float = 0.0
-    dither_noise_fraction: float = 0.0
-    misalignment_o_rad: float = 0.0
-    misalignment_s_rad: float = 0.0
-    bending_enabled: bool = False
-    bending_natural_frequency_o_hz: float = 2000.0
-    bending_natural_frequency_s_hz: float = 2000.0
-    bending_damping_ratio_o: float = 0.05
-    bending_damping_ratio_s: float = 0.05
-    scale_factor_arcsec_per_pulse: float = 2.42
-    scale_factor_error_ppm: float = 0.0
-    bias_deg_per_h: float = 0.0
-    arw_deg_per_sqrt_h: float = 0.0
-    lock_in_deg_per_s: float = 0.0
-    counter_rate_hz: float = 10000.0
+    natural_frequency_hz: Annotated[float, GYRO_RANGES["natural_frequency_hz"]] = 420.0
+    q_factor: Annotated[float, GYRO_RANGES["q_factor"]] = 150.0
+    dither_amplitude_arcsec: Annotated[float, GYRO_RANGES["dither_amplitude_arcsec"]] = 250.0
+    dither_phase_rad: Annotated[float, Range(-2.0 * math.pi, 2.0 * math.pi)] = 0.0
+    dither_noise_fraction: Annotated[float, GYRO_RANGES["dither_noise_fraction"]] = 0.0
+    misalignment_o_rad: Annotated[float, _MISALIGNMENT_RAD] = 0.0
+    misalignment_s_rad: Annotated[float, _MISALIGNMENT_RAD] = 0.0
+    bending_enabled: StrictBool = False
+    bending_natural_frequency_o_hz: Annotated[float, GYRO_RANGES["bending_natural_frequency_o_hz"]] = 2000.0
+    bending_natural_frequency_s_hz: Annotated[float, GYRO_RANGES["bending_natural_frequency_s_hz"]] = 2000.0
+    bending_damping_ratio_o: Annotated[float, GYRO_RANGES["bending_damping_ratio_o"]] = 0.05
+    bending_damping_ratio_s: Annotated[float, GYRO_RANGES["bending_damping_ratio_s"]] = 0.05
+    scale_factor_arcsec_per_pulse: Annotated[float, GYRO_RANGES["scale_factor_arcsec_per_pulse"]] = 2.42
+    scale_factor_error_ppm: Annotated[float, GYRO_RANGES["scale_factor_error_ppm"]] = 0.0
+    bias_deg_per_h: Annotated[float, GYRO_RANGES["bias_deg_per_h"]] = 0.0
+    arw_deg_per_sqrt_h: Annotated[float, GYRO_RANGES["arw_deg_per_sqrt_h"]] = 0.0
+    lock_in_deg_per_s: Annotated[float, GYRO_RANGES["lock_in_deg_per_s"]] = 0.0
+    counter_rate_hz: Annotated[float, TRIAD_RANGES["counter_rate_hz"]] = 10000.0
 
-    _RANGES = {
-        "natural_frequency_hz": (20.0, 5000.0),
-        "q_factor": (5.0, 10000.0),
-        "dither_amplitude_arcsec": (0.0, 3600.0),
-        "dither_phase_rad": (-2.0 * np.pi, 2.0 * np.pi),
-        "dither_noise_fraction": (0.0, 0.5),
-        "misalignment_o_rad": (-0.01, 0.01),
-        "misalignment_s_rad": (-0.01, 0.01),
-        "bending_natural_frequency_o_hz": (20.0, 1.0e5),
-        "bending_natural_frequency_s_hz": (20.0, 1.0e5),
-        "bending_damping_ratio_o": (1.0e-4, 0.99),
-        "bending_damping_ratio_s": (1.0e-4, 0.99),
-        "scale_factor_arcsec_per_pulse": (0.01, 100.0),
-        "scale_factor_error_ppm": (-1.0e5, 1.0e5),
-        "bias_deg_per_h": (-1.0e4, 1.0e4),
-        "arw_deg_per_sqrt_h": (0.0, 100.0),
-        "lock_in_deg_per_s": (0.0, 10.0),
-        "counter_rate_hz": (MIN_COUNTER_RATE_HZ, 1.0e6),
-    }
-
-    def __post_init__(self):
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if f.name == "bending_enabled":
-                if not isinstance(v, (bool, np.bool_)):
-                    raise ValueError(f"bending_enabled must be a bool, got {v!r}")
-                continue
-            lo, hi = self._RANGES[f.name]
-            if (
-                not isinstance(v, (int, float, np.integer, np.floating))
-                or isinstance(v, bool)
-                or not math.isfinite(v)
-                or not (lo <= v <= hi)
-            ):
-                raise ValueError(f"{f.name} = {v!r} is outside the allowed range [{lo}, {hi}]")
+    @model_validator(mode="after")
+    def _counter_rate_resolves_the_dither(self) -> Self:
         need = max(MIN_COUNTER_RATE_HZ, MIN_COUNTER_TO_DITHER * self.natural_frequency_hz)
         if self.counter_rate_hz < need:
-            raise ValueError(
-                f"counter_rate_hz = {self.counter_rate_hz} is too low for natural_frequency_hz = "
-                f"{self.natural_frequency_hz}: need >= max({MIN_COUNTER_RATE_HZ}, "
-                f"{MIN_COUNTER_TO_DITHER} x f_d) = {need} Hz (dither below Nyquist with margin, "
-                f"harmonics resolved, PHYSICS.md §3)"
+            raise field_error(
+                f"too low for natural_frequency_hz = {self.natural_frequency_hz}: need >= "
+                f"max({MIN_COUNTER_RATE_HZ}, {MIN_COUNTER_TO_DITHER} x f_d) = {need} Hz (dither below "
+                "Nyquist with margin, harmonics resolved, docs/physics.md §7.2)",
+                loc=("counter_rate_hz",),
+                value=self.counter_rate_hz,
             )
+        return self
 
     @property
     def omega_n_rad_per_s(self) -> float:
@@ -169,7 +148,7 @@ class RlgPhysicsParams:
 
     @property
     def k1_s2(self) -> float:
-        """Flexure compliance ``1/omega_nat^2`` (the paper's J, PHYSICS.md §2.1), s^2."""
+        """Flexure compliance ``1/omega_nat^2`` (the paper's J, docs/physics.md §2.4), s^2."""
         return 1.0 / self.omega_n_rad_per_s**2
 
     @property
