@@ -133,6 +133,7 @@ _NUMERIC = sorted(
 _BASELINE = {
     "axis": "x",
     "tones": [{"frequency_hz": 5.0, "accel_amplitude_rad_per_s2": 1.0}],
+    "quantity": "angular",
 }
 
 
@@ -155,6 +156,8 @@ def test_any_required_number_rejects_garbage(kind_field, bad):
         seg["flight_path_deg"] = -1.0
     if kind == "random_angular_vibration":
         seg["f_max_hz"] = 2.0
+    if kind == "random_vibration":
+        seg["psd_rad2_per_s4_per_hz"] = [[1.0, 1.0], [2.0, 1.0]]
     data = {"initial": {"speed_m_per_s": 50.0}, "segment": [seg]}
     parse_spec(data, "ok.toml")  # the baseline is valid
     seg[fld] = bad

@@ -10,6 +10,9 @@ The motion is the composition of
 - **linear offsets** of the sensor point: linear vibration in the path-body frame and the
   lever arm (rotated by the full attitude).
 
+Vibrations are sums of tones; a random vibration's tones realise its acceleration PSD
+(:func:`psd_tones`), so random motion is as exact as tonal motion.
+
 Continuity: every term is C3 in time (smoothstep ramps, smoothstep envelopes), so the body
 rate is C2, angular acceleration C1, angular jerk continuous and its derivative bounded.
 """
@@ -19,10 +22,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Literal
 
 import numpy as np
 
 from ins_sim.core.rotations import euler_to_dcm, skew
+from ins_sim.core.units import STANDARD_GRAVITY
 
 from . import jet as J
 from .jet import Jet
@@ -38,7 +43,9 @@ from .spec import (
     Hold,
     LinearVibration,
     MotionSpec,
+    PsdTable,
     RandomAngularVibration,
+    RandomVibration,
     Rate,
     Sculling,
     Turn,
@@ -46,7 +53,7 @@ from .spec import (
 )
 
 #: Nominal gravity used only to set the bank angle of coordinated turns, m/s^2.
-G0_BANK = 9.80665
+G0_BANK = STANDARD_GRAVITY
 
 
 @dataclass(frozen=True)
@@ -319,6 +326,43 @@ def _tone_arrays(seg: AngularVibration | LinearVibration) -> tuple[np.ndarray, n
     )
 
 
+def psd_level(psd: PsdTable, f: np.ndarray) -> np.ndarray:
+    """The level at ``f`` of the PSD breakpoints ``psd`` interpolated log-log
+    (:class:`~.spec.RandomVibration`): ``S_i (f / f_i)^m_i`` on ``[f_i, f_(i+1)]``,
+    ``m_i = log(S_(i+1) / S_i) / log(f_(i+1) / f_i)``; the end segments extend beyond the band."""
+    fb, sb = np.array(psd, dtype=float).T
+    i = np.clip(np.searchsorted(fb, f, side="right") - 1, 0, len(fb) - 2)
+    slope = np.log(sb[i + 1] / sb[i]) / np.log(fb[i + 1] / fb[i])
+    return sb[i] * (f / fb[i]) ** slope
+
+
+def psd_tones(
+    psd: PsdTable, n: int, seed: int, spacing: Literal["log", "linear"]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Frequencies (Hz), acceleration amplitudes and phases (rad) of ``n`` tones
+    ``a_k sin(2 pi f_k t + p_k)`` realising the one-sided acceleration PSD ``psd`` over its
+    band, first to last breakpoint.
+
+    The band is cut into ``n`` bins of equal ratio (``spacing = "log"``) or equal width
+    (``"linear"``); tone ``k`` sits at a random point of bin ``k`` (uniform in ``log f`` or in
+    ``f``), so the tones share no common period. Its power ``a_k^2 / 2`` is the PSD's over the bin,
+    ``a_k = sqrt(2 S(f_k) df_k)`` with ``df_k`` the bin width, and its phase is uniform in
+    ``[0, 2 pi)``: the positions, then the phases, are drawn from
+    ``numpy.random.default_rng(seed)``."""
+    rng = np.random.default_rng(seed)
+    f_lo, f_hi = psd[0][0], psd[-1][0]
+    x = np.arange(n) + rng.uniform(0.0, 1.0, n)
+    if spacing == "log":
+        ratio = f_hi / f_lo
+        f = f_lo * ratio ** (x / n)
+        width = np.diff(f_lo * ratio ** (np.arange(n + 1) / n))
+    else:
+        df = (f_hi - f_lo) / n
+        f, width = f_lo + x * df, np.full(n, df)
+    amp = np.sqrt(2.0 * psd_level(psd, f) * width)
+    return f, amp, rng.uniform(0.0, 2.0 * math.pi, n)
+
+
 def _vibration_terms(seg: Vibration) -> tuple[list[Rotation], list[LinearOffset]]:
     t0, t1 = seg.start_s, seg.end_s
     if isinstance(seg, AngularVibration):
@@ -360,17 +404,13 @@ def _vibration_terms(seg: Vibration) -> tuple[list[Rotation], list[LinearOffset]
             ramp,
         )
         return [rot], [off]
-    if isinstance(seg, RandomAngularVibration):
-        rng = np.random.default_rng(seg.seed)
-        n = seg.n_tones
-        f_lo, f_hi = seg.f_min_hz, seg.f_max_hz
-        df = (f_hi - f_lo) / n
-        f = f_lo + (np.arange(n) + rng.uniform(0.0, 1.0, n)) * df
-        accel_amp = np.sqrt(2.0 * seg.accel_psd_rad2_per_s4_per_hz * df)
-        a = accel_amp / (2.0 * math.pi * f) ** 2
-        p = rng.uniform(0.0, 2.0 * math.pi, n)
-        ramp = _vib_ramp(seg, f_lo)
-        return [AxisRotation(np.array(seg.axis), Window(t0, t1, f_hi), tone_f=f, tone_a=a, tone_p=p, ramp_s=ramp)], []
+    if isinstance(seg, RandomVibration | RandomAngularVibration):
+        f, a, p = psd_tones(seg.accel_psd, seg.tone_count, seg.seed, seg.spacing)
+        win, ramp = Window(t0, t1, seg.accel_psd[-1][0]), _vib_ramp(seg, seg.accel_psd[0][0])
+        if seg.quantity == "linear":
+            return [], [LinearOffset(np.array(seg.axis), win, f, a, p, ramp)]
+        a_angle = a / (2.0 * math.pi * f) ** 2
+        return [AxisRotation(np.array(seg.axis), win, tone_f=f, tone_a=a_angle, tone_p=p, ramp_s=ramp)], []
     raise AssertionError(seg.kind)
 
 

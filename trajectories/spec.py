@@ -8,7 +8,9 @@ from ``start_s``. Every key carries its unit. Each segment kind is one model
 
 Rules between fields: ``ramp_s`` and ``jerk_time_s`` at most half the segment's
 ``duration_s``; ``f_max_hz > f_min_hz``; an angular tone gives exactly one amplitude (angle,
-rate or acceleration), converted to SI (rad, or m/s^2 for a linear tone); ``start_s`` only in
+rate or acceleration), converted to SI (rad, or m/s^2 for a linear tone); a random vibration's
+PSD table is the one of its ``quantity``, at least 2 breakpoints with strictly increasing
+frequencies and positive levels (:class:`RandomVibration`); ``start_s`` only in
 overlays, which must end by the last segment's end; ``[initial]`` takes ``lat_deg``/``lon_deg``
 on ``earth = "wgs84"`` and ``north_m``/``east_m`` on ``"flat"``; the speed never goes negative
 and turns, climbs and descents need forward speed.
@@ -26,9 +28,10 @@ import math
 import tomllib
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Annotated, Any, Literal, Self, get_args
+from typing import Annotated, Any, ClassVar, Literal, Self, get_args
 
 from pydantic import (
+    AfterValidator,
     BeforeValidator,
     Field,
     PrivateAttr,
@@ -53,6 +56,7 @@ from ins_sim.core.schema import (
     field_error,
     table_error,
 )
+from ins_sim.core.units import STANDARD_GRAVITY
 
 
 class SpecError(SchemaError):
@@ -297,14 +301,132 @@ class LinearVibration(_Ramped):
     tones: Annotated[tuple[LinearTone, ...], BeforeValidator(_non_empty)]
 
 
-class RandomAngularVibration(_Ramped):
-    kind: Literal["random_angular_vibration"]
+# --- random vibration --------------------------------------------------------------------
+
+#: Tones per octave of a ``random_vibration`` band when ``n_tones`` is not given.
+TONES_PER_OCTAVE = 50
+
+ToneCount = Annotated[int, Range(1, 5000)]
+Seed = Annotated[int, Range(0, 2**63 - 1)]
+AngularPsdLevel = Annotated[float, Range(0.0, 1e8, lo_open=True)]  # (rad/s^2)^2/Hz
+LinearPsdLevel = Annotated[float, Range(0.0, 1e4, lo_open=True)]  # g^2/Hz
+#: PSD breakpoints ``((f_hz, level), ...)``, frequencies strictly increasing.
+PsdTable = tuple[tuple[float, float], ...]
+
+
+def _breakpoint(value: Any) -> Any:
+    if not isinstance(value, list | tuple) or len(value) != 2:
+        raise field_error("expected a breakpoint [f_hz, level]")
+    return value
+
+
+def _at_least_two(value: Any) -> Any:
+    if not isinstance(value, list | tuple) or len(value) < 2:
+        raise field_error("expected a list of at least 2 breakpoints [[f_hz, level], ...]")
+    return value
+
+
+def _increasing(table: PsdTable) -> PsdTable:
+    for i in range(1, len(table)):
+        if table[i][0] <= table[i - 1][0]:
+            raise field_error(
+                f"breakpoint frequencies must increase strictly (the previous breakpoint is at {table[i - 1][0]:g} Hz)",
+                loc=(i, 0),
+                value=table[i][0],
+            )
+    return table
+
+
+_BREAKPOINT = BeforeValidator(_breakpoint)
+_AT_LEAST_TWO, _INCREASING = BeforeValidator(_at_least_two), AfterValidator(_increasing)
+AngularPsdTable = Annotated[
+    tuple[Annotated[tuple[FrequencyHz, AngularPsdLevel], _BREAKPOINT], ...], _AT_LEAST_TWO, _INCREASING
+]
+LinearPsdTable = Annotated[
+    tuple[Annotated[tuple[FrequencyHz, LinearPsdLevel], _BREAKPOINT], ...], _AT_LEAST_TWO, _INCREASING
+]
+
+#: ``quantity`` of a ``random_vibration`` -> its PSD key, the key's unit and the factor to SI.
+_PSD_KEYS = {
+    "angular": ("psd_rad2_per_s4_per_hz", "(rad/s^2)^2/Hz", 1.0),
+    "linear": ("psd_g2_per_hz", "g^2/Hz", STANDARD_GRAVITY**2),
+}
+
+
+class _RandomVibration(_Ramped):
+    """Random vibration about or along ``axis``: tones with random phases from ``seed`` whose
+    amplitudes realise the acceleration PSD ``accel_psd`` on ``tone_count`` frequency bins,
+    equal in ``log f`` or in ``f`` (``spacing``; :func:`.program.psd_tones`)."""
+
     axis: Axis
+    seed: Seed = 0
+    spacing: ClassVar[Literal["log", "linear"]] = "log"
+
+
+class RandomVibration(_RandomVibration):
+    """Random vibration as vibration specifications give it (MIL-STD-810H Method 514.8,
+    IEC 60068-2-64): a table of breakpoints ``[f_hz, level]`` of the one-sided acceleration
+    PSD, interpolated log-log between breakpoints (a straight line on log-log axes:
+    ``S = S_i (f / f_i)^m`` with ``m = log(S_(i+1) / S_i) / log(f_(i+1) / f_i)``, so +3 dB/oct
+    is ``m = 1`` and -6 dB/oct ``m = -2``); the band runs from the first breakpoint to the last.
+
+    ``quantity = "angular"``: angular acceleration about ``axis``, levels in
+    ``psd_rad2_per_s4_per_hz``; ``"linear"``: acceleration along ``axis`` (path-body axes),
+    levels in ``psd_g2_per_hz`` (``g = STANDARD_GRAVITY``). ``n_tones`` log-spaced tones, by
+    default ``TONES_PER_OCTAVE`` per octave of the band and at least ``TONES_PER_OCTAVE``."""
+
+    kind: Literal["random_vibration"]
+    quantity: Annotated[str, Choice(tuple(_PSD_KEYS))]
+    psd_rad2_per_s4_per_hz: AngularPsdTable | None = None
+    psd_g2_per_hz: LinearPsdTable | None = None
+    n_tones: ToneCount | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _table_of_the_quantity(cls, data: Any) -> Any:
+        quantity = data.get("quantity") if isinstance(data, Mapping) else None
+        if not isinstance(quantity, str) or quantity not in _PSD_KEYS:
+            return data  # the field's own validation reports it
+        key, unit, _ = _PSD_KEYS[quantity]
+        for other, (other_key, _, _) in _PSD_KEYS.items():
+            if other != quantity and other_key in data:
+                raise field_error(
+                    f"applies to quantity = '{other}'; quantity = '{quantity}' takes {key}",
+                    loc=(other_key,),
+                    value=data[other_key],
+                )
+        if key not in data:
+            rule = f"quantity = '{quantity}': PSD breakpoints [[f_hz, level in {unit}], ...]"
+            raise table_error(f"missing required field '{key}' ({rule})")
+        return data
+
+    @property
+    def accel_psd(self) -> PsdTable:
+        """The breakpoints with levels in SI: (rad/s^2)^2/Hz, or (m/s^2)^2/Hz if linear."""
+        key, _, to_si = _PSD_KEYS[self.quantity]
+        return tuple((f, level * to_si) for f, level in getattr(self, key))
+
+    @property
+    def tone_count(self) -> int:
+        """``n_tones``, by default ``TONES_PER_OCTAVE`` per octave (at least ``TONES_PER_OCTAVE``)."""
+        if self.n_tones is not None:
+            return self.n_tones
+        (f_lo, _), *_, (f_hi, _) = self.accel_psd
+        return math.ceil(TONES_PER_OCTAVE * max(1.0, math.log2(f_hi / f_lo)))
+
+
+class RandomAngularVibration(_RandomVibration):
+    """A flat angular-acceleration PSD ``accel_psd_rad2_per_s4_per_hz`` from ``f_min_hz`` to
+    ``f_max_hz``: the two-breakpoint table of an angular ``random_vibration``, on ``n_tones``
+    bins of equal width."""
+
+    kind: Literal["random_angular_vibration"]
     f_min_hz: FrequencyHz
     f_max_hz: FrequencyHz
-    accel_psd_rad2_per_s4_per_hz: Annotated[float, Range(0.0, 1e8, lo_open=True)]
-    n_tones: Annotated[int, Range(1, 5000)] = 200
-    seed: Annotated[int, Range(0, 2**63 - 1)] = 0
+    accel_psd_rad2_per_s4_per_hz: AngularPsdLevel
+    n_tones: ToneCount = 200
+    quantity: ClassVar[str] = "angular"
+    spacing: ClassVar[Literal["log", "linear"]] = "linear"
 
     @model_validator(mode="after")
     def _band(self) -> Self:
@@ -312,9 +434,18 @@ class RandomAngularVibration(_Ramped):
             raise field_error(f"must be > f_min_hz = {self.f_min_hz}", loc=("f_max_hz",), value=self.f_max_hz)
         return self
 
+    @property
+    def accel_psd(self) -> PsdTable:
+        level = self.accel_psd_rad2_per_s4_per_hz
+        return ((self.f_min_hz, level), (self.f_max_hz, level))
+
+    @property
+    def tone_count(self) -> int:
+        return self.n_tones
+
 
 #: The kinds allowed in ``[[overlay]]`` (they change no path variable).
-Vibration = AngularVibration | Coning | Sculling | LinearVibration | RandomAngularVibration
+Vibration = AngularVibration | Coning | Sculling | LinearVibration | RandomVibration | RandomAngularVibration
 Segment = Annotated[
     Hold | Accelerate | Decelerate | Turn | Climb | Descend | Rate | AngularAcceleration | Vibration,
     Field(discriminator="kind"),
