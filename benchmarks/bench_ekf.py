@@ -17,8 +17,10 @@ import time
 
 import numpy as np
 
-from compensation import aiding
-from compensation.ekf import AugmentedEkf, EkfConfig
+from compensation.config import EkfConfig
+from compensation.ekf import AugmentedEkf
+from compensation.measurements import AidingSource, simulate
+from compensation.priors import EstimatorPriors
 from ins_sim.core import earth as E
 from ins_sim.core.imu_data import ImuData
 from ins_sim.core.nav_state import NavState
@@ -58,11 +60,18 @@ def main() -> None:
 
     arm = tuple(args.lever_arm_m)
     sources = [
-        aiding.AidingSource("gnss_position", args.gnss_hz, 0.5, offset_s=0.37 / args.gnss_hz, lever_arm_b=arm),
-        aiding.AidingSource("gnss_velocity", args.gnss_hz, 0.02, offset_s=0.37 / args.gnss_hz, lever_arm_b=arm),
+        AidingSource("gnss_position", args.gnss_hz, 0.5, offset_s=0.37 / args.gnss_hz, lever_arm_b=arm),
+        AidingSource("gnss_velocity", args.gnss_hz, 0.02, offset_s=0.37 / args.gnss_hz, lever_arm_b=arm),
     ]
-    ms = aiding.simulate(sources, truth, args.seconds, E.WGS84, np.random.default_rng(1))
+    ms = simulate(sources, truth, args.seconds, E.WGS84, np.random.default_rng(1))
     g = cfg.gyros[0]
+    priors = EstimatorPriors(
+        sigma_attitude0_rad=1e-3,
+        sigma_velocity0_m_per_s=0.1,
+        sigma_position0_m=1.0,
+        arw_rad_per_sqrt_s=g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H,
+        gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC,
+    )
     init = NavState(0.0, imu.pos[0], imu.v_n[0], imu.C_nb[0])
     print(
         f"record: {imu.n_intervals} IMU samples at {args.rate_hz:g} Hz, {len(ms)} GNSS measurements, lever arm {arm} m"
@@ -70,16 +79,7 @@ def main() -> None:
     for gyro_errors in ("scale_factor", "full"):
         for steps in args.steps:
             ekf = AugmentedEkf(
-                EkfConfig(
-                    dynamic_error="rigid",
-                    gyro_errors=gyro_errors,
-                    propagation_samples=steps,
-                    sigma_attitude0_rad=1e-3,
-                    sigma_velocity0_m_per_s=0.1,
-                    sigma_position0_m=1.0,
-                    arw_rad_per_sqrt_s=g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H,
-                    gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC,
-                ),
+                EkfConfig(priors=priors, dynamic_error="rigid", gyro_errors=gyro_errors, propagation_samples=steps),
                 E.WGS84,
             )
             t0 = time.perf_counter()

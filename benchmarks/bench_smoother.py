@@ -14,8 +14,10 @@ import time
 
 import numpy as np
 
-from compensation import aiding
-from compensation.smoother import BatchSmoother, SmootherConfig
+from compensation.config import SmootherConfig
+from compensation.measurements import AidingSource, simulate
+from compensation.priors import EstimatorPriors
+from compensation.smoother import BatchSmoother
 from ins_sim.core import earth as E
 from ins_sim.core.imu_data import ImuData
 from ins_sim.core.nav_state import NavState
@@ -34,18 +36,17 @@ def record(traj: Trajectory, minutes: float, gyro_errors: str, seed: int = 0):
         tr = traj.evaluate(np.asarray(t), 0)
         return tr.pos, tr.v_n, tr.C_nb, tr.omega[0]
 
-    srcs = [aiding.AidingSource("gnss_position", 1.0, 0.5), aiding.AidingSource("gnss_velocity", 1.0, 0.02)]
-    meas = aiding.simulate(srcs, truth, imu.t[-1], E.WGS84, np.random.default_rng(100 + seed))
+    srcs = [AidingSource("gnss_position", 1.0, 0.5), AidingSource("gnss_velocity", 1.0, 0.02)]
+    meas = simulate(srcs, truth, imu.t[-1], E.WGS84, np.random.default_rng(100 + seed))
     g, a = cfg.gyros[0], cfg.accels[0]
-    sc = SmootherConfig(
+    priors = EstimatorPriors(
         arw_rad_per_sqrt_s=g.arw_rad_per_sqrt_s,
         vrw_m_per_s_per_sqrt_s=a.vrw_m_per_s_per_sqrt_h / 60.0,
         gyro_quantum_rad=g.scale_factor_rad_per_pulse,
         accel_quantum_m_per_s=a.quantum_m_per_s,
         accel_bias_rw_m_per_s2_per_sqrt_s=a.bias_instability_ug * UG * np.sqrt(2.0 / a.bias_correlation_time_s),
-        keyframe_interval_s=1.0,
-        gyro_errors=gyro_errors,
     )
+    sc = SmootherConfig(priors=priors, keyframe_interval_s=1.0, gyro_errors=gyro_errors)
     return imu, meas, sc
 
 
@@ -61,7 +62,8 @@ def main() -> None:
     traj = Trajectory.from_toml(text)
     rows = []
     print(
-        f"{'minutes':>8} {'wall s':>8} {'IMU samples/s':>14} {'s per min':>10} {'vs shortest':>11} {'GN iters':>8} {'chi2/dof':>8}"
+        f"{'minutes':>8} {'wall s':>8} {'IMU samples/s':>14} {'s per min':>10} {'vs shortest':>11} "
+        f"{'GN iters':>8} {'chi2/dof':>8}"
     )
     for minutes in args.minutes:
         imu, meas, sc = record(traj, minutes, args.gyro_errors)
@@ -72,7 +74,8 @@ def main() -> None:
         wall = time.perf_counter() - t0
         rows.append(wall / minutes)
         print(
-            f"{minutes:8.0f} {wall:8.2f} {imu.n_intervals / wall:14.0f} {wall / minutes:10.3f} {wall / minutes / rows[0]:11.2f} "
+            f"{minutes:8.0f} {wall:8.2f} {imu.n_intervals / wall:14.0f} {wall / minutes:10.3f} "
+            f"{wall / minutes / rows[0]:11.2f} "
             f"{len(sm.cost_history) - 1:8d} {res.chi2 / res.dof:8.3f}",
             flush=True,
         )

@@ -1,5 +1,5 @@
-"""EKF consistency over Monte Carlo seeds on a shipped scenario (issue 4 acceptance); the
-statistics are :mod:`ins_sim.app.consistency`.
+"""EKF consistency over Monte Carlo seeds on a shipped scenario; the statistics are
+:mod:`ins_sim.app.consistency`.
 
     python benchmarks/ekf_consistency.py lab-calibration --seeds 30 [--jobs 2] [--quick]
     python benchmarks/ekf_consistency.py sculling-lever-arm-amplified --seeds 30 [--unit-population]

@@ -18,8 +18,9 @@ response ``u_i = -C delta_i``) moves the group's velocity by ``sum_(i,j) B_ij [d
 on top of ``[dv_j x] phi_s`` from the attitude error ``phi_s`` at the group's start. A plain
 per-sample trapezoid (``B_ij = 1`` for ``i < j``, ``1/2`` on the diagonal) misses the sculling
 part, ``(1/6)(u_1 x dv_2 - u_2 x dv_1)`` for two samples, which rectifies when the gyro error is
-in quadrature with the specific force (the K1 error under in-phase sculling: K1 came out 1.1%
-biased at 20 Hz / 400 Hz, 20 samples a period). Position: trapezoidal in the velocity response.
+in quadrature with the specific force (with the trapezoid, K1 comes out 1.1% biased under
+in-phase sculling at 20 Hz / 400 Hz, 20 samples a period). Position: trapezoidal in the velocity
+response.
 
 Column layout: ``[b_g (3), b_a (3), M entries (len(m_pairs)), K (3p if use_k)]``.
 """

@@ -3,8 +3,8 @@
 Tangent space of a keyframe (15): ``[phi_n, dv_n, dr_n, db_g, db_a]`` with the conventions of
 :mod:`compensation.ins_error_model` (``C_nb = exp(-[phi x]) C_nb_ref``, NED velocity, NED
 metres of position, additive biases); of the constant sensor variable: ``[dM_ij (the
-estimated entries of the gyro error matrix), dK (3p)]``. Every function returns whitened Jacobian blocks ``A`` and the whitened residual
-``r`` (so that the linearised cost is ``|A delta + r|^2``).
+estimated entries of the gyro error matrix), dK (3p)]``. Every function returns whitened Jacobian blocks ``A``
+and the whitened residual ``r`` (so that the linearised cost is ``|A delta + r|^2``).
 
 IMU factor between keyframes ``i`` and ``j`` (interval ``T``), navigation on WGS-84 NED
 with the Earth rate and the transport rate: the n frame turns by ``zeta = omega_in T``
@@ -19,8 +19,8 @@ with a constant ``omega_in``); integrating ``v' = C_nb f + g - (2 omega_ie + ome
     r_p = C_i^T (dr(p_j - p_i) - v_i T - g T^2 / 2 + W x v_i T^2 / 2 + omega_in x C_i P1) - dP
 
 with ``W = 2 omega_ie + omega_en`` and ``g`` at the interval midpoint, ``dr`` the NED metres
-between two positions (the linear map of :mod:`compensation.ins_error_model` at the
-midpoint). The sensor dependence is ``dR(s) = dR Exp(J_R ds)``, ``dV + J_v ds``,
+between two positions (:func:`compensation.ins_error_model.ned_delta`). The sensor dependence is
+``dR(s) = dR Exp(J_R ds)``, ``dV + J_v ds``,
 ``dP + J_p ds`` (Forster et al. 2017 eq (44)). The small dependence of ``omega_in``, ``W`` and
 ``g`` on the state (< 2e-7 relative) is left out of the Jacobians (the residual is exact, so
 Gauss-Newton still converges to the right point).
@@ -31,31 +31,10 @@ from __future__ import annotations
 import numpy as np
 
 from ins_sim.core import earth as E
-from ins_sim.core.rotations import attitude_error_n, dcm_to_rotvec, rotvec_to_dcm, skew
+from ins_sim.core.rotations import dcm_to_rotvec, rotvec_to_dcm, skew
 
-from . import aiding
-
-
-def ned_delta(earth: E.EarthModel, pos_j: np.ndarray, pos_i: np.ndarray) -> np.ndarray:
-    """NED metres from ``pos_i`` to ``pos_j`` (linear map at the midpoint; flat Earth: difference)."""
-    if isinstance(earth, E.FlatEarth):
-        return pos_j - pos_i
-    lat_m = 0.5 * (pos_i[..., 0] + pos_j[..., 0])
-    h_m = 0.5 * (pos_i[..., 2] + pos_j[..., 2])
-    r_m, r_n = E.principal_radii(lat_m)
-    d = pos_j - pos_i
-    return np.stack([d[..., 0] * (r_m + h_m), d[..., 1] * (r_n + h_m) * np.cos(lat_m), -d[..., 2]], axis=-1)
-
-
-def retract_position(earth: E.EarthModel, pos: np.ndarray, dr_n: np.ndarray) -> np.ndarray:
-    """Position moved by ``dr_n`` NED metres (inverse of :func:`ned_delta` to first order)."""
-    if isinstance(earth, E.FlatEarth):
-        return pos + dr_n
-    r_m, r_n = E.principal_radii(pos[..., 0])
-    h = pos[..., 2]
-    return pos + np.stack(
-        [dr_n[..., 0] / (r_m + h), dr_n[..., 1] / ((r_n + h) * np.cos(pos[..., 0])), -dr_n[..., 2]], axis=-1
-    )
+from .ins_error_model import ned_delta, retract_position
+from .measurements import MeasurementModel
 
 
 def jr_inv(r: np.ndarray) -> np.ndarray:
@@ -155,45 +134,6 @@ def imu_factors(earth, pos, v, C, T, pre, sigma_bias_rw):
     return Ai, Aj, As, r, Bi, Bj
 
 
-def predict_batch(kind: str, earth, z, lever_b, pos, v_n, C_nb, omega_b, a_n, tau):
-    """:func:`aiding.predict` and :func:`aiding.rate_jacobian` for many measurements of one
-    ``kind`` at once: residuals ``dz (n, 3)``, ``H (n, 3, 9)`` and the rate Jacobian
-    ``J_w = d dz / d omega_b (n, 3, 3)`` (the same models, vectorised; checked against them
-    in the tests)."""
-    n = len(tau)
-    H = np.zeros((n, 3, 9))
-    Jw = np.zeros((n, 3, 3))
-    C_t = C_nb @ rotvec_to_dcm(omega_b * tau[:, None])
-    v_t = v_n + a_n * tau[:, None]
-    I3 = np.broadcast_to(np.eye(3), (n, 3, 3))
-    if kind == "gnss_position":
-        l_n = np.einsum("nij,nj->ni", C_t, lever_b)
-        d_n = v_n * tau[:, None] + 0.5 * a_n * tau[:, None] ** 2 + l_n
-        if isinstance(earth, E.Wgs84):
-            dz = aiding.offset_residual(pos, d_n, z)
-        else:
-            dz = pos + d_n - z
-        H[:, :, 6:9] = I3
-        H[:, :, 0:3] = skew(l_n)
-        Jw = -tau[:, None, None] * C_t @ skew(lever_b)
-    elif kind == "gnss_velocity":
-        lv_n = np.einsum("nij,nj->ni", C_t, np.cross(omega_b, lever_b))
-        dz = v_t + lv_n - z
-        H[:, :, 3:6] = I3
-        H[:, :, 0:3] = skew(lv_n)
-        Jw = -C_t @ skew(lever_b)
-    elif kind == "attitude":
-        dz = attitude_error_n(C_t, z)
-        H[:, :, 0:3] = I3
-        Jw = -tau[:, None, None] * C_t
-    elif kind == "zupt":
-        dz = v_t - z
-        H[:, :, 3:6] = I3
-    else:
-        raise ValueError(f"measurement kind {kind!r}: allowed {', '.join(aiding.KINDS)}")
-    return dz, H, Jw
-
-
 def body_rates(dtheta_w, R_w, taps, dt, bg, gyro_matrix, m_pairs, K):
     """Compensated body rate at many measurement times and its sensor Jacobian.
 
@@ -229,19 +169,21 @@ def body_rates(dtheta_w, R_w, taps, dt, bg, gyro_matrix, m_pairs, K):
     return w, G
 
 
-def measurement_factors(kind: str, earth, z, R, lever_b, dt_m, pos_i, v_i, C_i, pre, tau_k, omega_b, G_w, var_w, f_b):
-    """Whitened rows of ``n`` aiding measurements of one kind, each on its keyframe ``i``
+def measurement_factors(
+    model: type[MeasurementModel], earth, z, R, lever_b, dt_m, pos_i, v_i, C_i, pre, tau_k, omega_b, G_w, var_w, f_b
+):
+    """Whitened rows of ``n`` aiding measurements of one kind (``model``), each on its keyframe ``i``
     through a partial preintegration (``pre`` at the measurement's IMU epoch, ``tau_k`` s
     after the keyframe; ``dt_m`` s from that epoch to the measurement time; ``f_b`` the
     compensated specific force there). ``omega_b (n, 3)`` is the compensated body rate at
     the measurement time, ``G_w (n, 3, 6 + n_m + 3p)`` its sensor Jacobian and ``var_w (n,)`` its
     noise variance per axis (:func:`body_rates`, :func:`compensation.body_rate.noise_variance`).
-    Returns ``(A_x (n, 3, 15), A_s (n, 3, n_s), r (n, 3))``.
+    Returns ``(A_x (n, dim, 15), A_s (n, dim, n_s), r (n, dim))``.
 
     The state at the epoch, ``e_k = Phi e_i + Gamma ds``, with ``phi_k = phi_i - C_k J_R ds``,
     ``dv_k = dv_i + [C_i dV x] phi_i + C_i J_v ds``, ``dr_k = dr_i + tau dv_i +
-    [C_i dP x] phi_i + C_i J_p ds``; the model, ``H`` and the rate Jacobian ``J_w`` are those
-    of :func:`aiding.predict` and :func:`aiding.rate_jacobian` (:func:`predict_batch`), the
+    [C_i dP x] phi_i + C_i J_p ds``; the residual, ``H`` and the rate Jacobian ``J_w`` are the
+    model's (:meth:`~compensation.measurements.base.MeasurementModel.predict`), the
     acceleration for the extrapolation over ``dt_m`` is ``C f + g - W x v``. The sensor
     columns are ``H Gamma + J_w G_w`` (the gyro bias enters through the keyframe's bias
     block), and the covariance ``R + var_w J_w J_w^T``.
@@ -249,7 +191,7 @@ def measurement_factors(kind: str, earth, z, R, lever_b, dt_m, pos_i, v_i, C_i, 
     dR, dV, dP, V1, P1, J = pre
     pos_k, v_k, C_k = imu_predict(earth, pos_i, v_i, C_i, dR, dV, dP, V1, P1, tau_k)
     a_n = np.einsum("nij,nj->ni", C_k, f_b) + earth.gravity_n(pos_k) - np.cross(frame_rates(earth, pos_k, v_k)[1], v_k)
-    dz, H, Jw = predict_batch(kind, earth, z, lever_b, pos_k, v_k, C_k, omega_b, a_n, dt_m)
+    dz, H, Jw = model.predict(earth, z, lever_b, pos_k, v_k, C_k, omega_b, a_n, dt_m)
     n = len(tau_k)
     Phi = np.broadcast_to(np.eye(9), (n, 9, 9)).copy()
     Phi[:, 3:6, 0:3] = skew(np.einsum("nij,nj->ni", C_i, dV))

@@ -39,7 +39,7 @@ def chain_marginals(bn: gtsam.GaussianBayesNet, x_keys: list[int], s_key: int | 
     else:
         cov_s, n_s = np.zeros((0, 0)), 0
     # joint covariance of the parents of the next conditional, in the order (x_{i+1}, s)
-    joint = None
+    joint = cov_s  # of the last conditional's parent: s alone
     for i in reversed(range(len(x_keys))):
         c = conds[x_keys[i]]
         parents, R, S = _blocks(c, dims)
@@ -49,7 +49,7 @@ def chain_marginals(bn: gtsam.GaussianBayesNet, x_keys: list[int], s_key: int | 
                 f"chain_marginals: conditional of key {x_keys[i]} has parents {parents}, expected {expect}"
             )
         Ri = np.linalg.inv(R)
-        P = cov_s if i + 1 == len(x_keys) else joint
+        P = joint
         if parents != expect:  # S's columns follow the conditional's key order: permute (x_{i+1}, s)
             perm = np.concatenate([np.arange(n_x, n_x + n_s), np.arange(n_x)])
             P = P[np.ix_(perm, perm)]

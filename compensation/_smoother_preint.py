@@ -45,10 +45,10 @@ of a pure coning motion, ``sum_j c_j 4 sin^2(x/2) sin(j x) = (x - sin x)/2`` (``
 Ignagni, JGCD 19(2), 1996), through ``x^7``: with ``4 sin^2(x/2) sin(j x) = 2 sin(j x) -
 sin((j+1) x) - sin((j-1) x)``, ``sum_j c_j (2 j^n - (j+1)^n - (j-1)^n) = -1/2`` for
 ``n = 3, 5, 7``, so ``c = (113/840, -13/420, 1/280)``. (One previous sample, ``c_1 = 1/12``,
-matches through ``x^3`` only: at 200 Hz it left a rectified sculling remainder of 1.7e-3
+matches through ``x^3`` only: at 200 Hz it leaves a rectified sculling remainder of 1.7e-3
 m/s^2 in the 1 deg / 1 g 20 Hz motion of sculling-lever-arm, 12% of what K1 x100 rectifies,
-and biased K1 by several percent; the relative coning error at ``x = 0.63`` is 5e-4 instead
-of 8e-2.) Without these terms a three-axis vibration leaves residuals of ~3e-7 rad per 1 s
+and biases K1 by several percent; the relative coning error at ``x = 0.63`` is 8e-2 with it,
+5e-4 with the three.) Without these terms a three-axis vibration leaves residuals of ~3e-7 rad per 1 s
 interval at the truth. Their sensor Jacobians are included (``B`` gains the ``[p_th x]``,
 ``[p_v x]`` terms and the previous samples enter through ``B_prev sum_j c_j G_{k-j}``); in the
 noise covariance the correlation they create between neighbouring samples (relative size
@@ -134,8 +134,8 @@ def _compensate(dtheta, dv, dt, R, k, bg, ba, N, m_pairs, K, m, dth, dvc, G):
 @njit(cache=True)
 def _update_jacobian(J, E, Mu, Mw, Bth, Bvth, Bvv, Bpth, Bpv, Pth, Pvth, Pvv, G, G_prev, dt, higher_order):
     """``J <- A J + B G_k + B_prev G_prev`` written out column by column (no temporaries);
-    ``G_prev = c_1 G_{k-1} + c_2 G_{k-2}`` (the previous samples enter the coning and sculling
-    terms with the same structure, scaled by their coefficients)."""
+    ``G_prev = sum_j c_j G_{k-j}`` over the three previous samples (they enter the coning and
+    sculling terms with the same structure, scaled by their coefficients)."""
     for c in range(J.shape[1]):
         f0, f1, f2 = J[0, c], J[1, c], J[2, c]
         v0, v1, v2 = J[3, c], J[4, c], J[5, c]
@@ -196,9 +196,10 @@ def preintegrate(
 
     ``kf`` (M+1,) keyframe sample indices; ``bg, ba`` (M, 3) per-interval biases;
     ``gyro_matrix`` (3, 3) the gyro error matrix ``M`` and ``m_pairs`` (n_m, 2) int64 its
-    estimated entries ``(i, j)`` (the Jacobian columns); ``K`` (3, p); ``R`` (N, 3, p). Query ``n`` reads interval ``q_int[n]`` after the samples
-    ``kf[q_int[n]] .. q_idx[n] - 1`` (queries sorted by interval, then sample). Returns
-    ``dR (Q,3,3), dV, dP, V1, P1 (Q,3), J (Q,9,ns), S (Q,9,9)`` (``S`` zero unless ``with_cov``).
+    estimated entries ``(i, j)`` (the Jacobian columns); ``K`` (3, p); ``R`` (N, 3, p). Query ``n``
+    reads interval ``q_int[n]`` after the samples ``kf[q_int[n]] .. q_idx[n] - 1`` (queries sorted
+    by interval, then sample). Returns ``dR (Q,3,3), dV, dP, V1, P1 (Q,3), J (Q,9,ns), S (Q,9,9)``
+    (``S`` zero unless ``with_cov``).
     """
     p = R.shape[2]
     ns = 6 + m_pairs.shape[0] + 3 * p
@@ -257,7 +258,7 @@ def preintegrate(
             if k == k1:
                 break
             _compensate(dtheta, dv, dt, R, k, bg, ba, N, m_pairs, K, m, dth, dvc, G)
-            # rotation vector and velocity terms (coning/sculling with the two previous
+            # rotation vector and velocity terms (coning/sculling with the three previous
             # samples, module docstring), all into preallocated buffers
             # the previous samples' weighted sums sum_j c_j x_{k-j}
             for i in range(3):

@@ -2,7 +2,7 @@
 
 An aiding measurement between IMU epochs needs the body rate at its own time: the antenna
 velocity of a lever arm is ``C_nb (omega_nb_b x l_b)``, and the navigation state is carried
-from the last epoch to the measurement time with it (:func:`compensation.aiding.predict`).
+from the last epoch to the measurement time with it (:mod:`compensation.measurements`).
 Under vibration the rate changes by ``omega_dot dt`` within an interval (isolator vibration
 of 20-60 Hz at a 200 Hz output turns the phase by up to 1.9 rad per sample), so neither the
 last interval's mean rate nor a local quadratic through three of them will do.
@@ -175,7 +175,7 @@ def sensitivity(
     w = rate(dtheta_window, a, dt)
     for q, (i, k) in enumerate(m_pairs):
         D[i, 3 + q] = w[k]
-    if p:
+    if R_window is not None and p:
         r = np.einsum("m,mjq->jq", a, R_window) / dt  # (3, p): interpolated rate regressors
         for g in range(3):
             D[:, 3 + n_m + g * p : 3 + n_m + (g + 1) * p] = np.outer(gyro_input_axes_b[g], r[g])

@@ -12,7 +12,7 @@ increment (:func:`rigid_dynamic_error_operator`); for a tone at ``W`` rad/sample
 compensated increments are ``dtheta_c = G_K * dtheta_m`` with ``G_K(W) = (I - (W/dt)^2 A)^-1``
 up to Nyquist (:func:`rigid_compensation_kernel`, with ``W^2`` in a smooth periodic form,
 :func:`smooth_w2`). For ``K1 < 0`` (the flexure lags,
-PHYSICS.md §2.1) ``1 + |K1| (2 pi f)^2 >= 1``: a two-sided low-pass with corner ``f_n``, well
+docs/physics.md §2.1) ``1 + |K1| (2 pi f)^2 >= 1``: a two-sided low-pass with corner ``f_n``, well
 conditioned. (Iterating ``R = r(dtheta - R K)`` diverges once ``|K| (2 pi f)^2 > 1`` inside
 the differentiator's band, K x100 at 400 Hz; one step leaves ``(K (2 pi f)^2)^2``, 8% at 20 Hz
 with K x100.) Flexible models (products of derivatives): one step from the raw output.

@@ -19,8 +19,9 @@ the estimated and the true position, ``J = d omega_en / d v_n``)
 
 with ``d_omega_ie``, ``d_omega_en`` the changes of Earth and transport rate caused by the
 position and velocity errors, and ``dg`` the change of normal gravity with latitude and
-height (``d gamma/dh ~ -2 gamma/R``: the unstable vertical channel). The Jacobians are written next to the maths and checked in
-the tests against finite differences of the full nonlinear mechanization equations.
+height (``d gamma/dh ~ -2 gamma/R``: the unstable vertical channel). The Jacobians are written
+next to the maths and checked in the tests against finite differences of the full nonlinear
+mechanization equations.
 """
 
 from __future__ import annotations
@@ -129,3 +130,30 @@ def sensor_input_matrices(C_nb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     g_gyro[PHI] = -C_nb
     g_acc[DV] = C_nb
     return g_gyro, g_acc
+
+
+def retract_position(earth: E.EarthModel, pos: np.ndarray, dr_n: np.ndarray) -> np.ndarray:
+    """``pos`` moved by ``dr_n`` NED metres (arrays ``(..., 3)``): on WGS-84 the lla step
+    ``(dr_N/(R_M+h), dr_E/((R_N+h) cos lat), -dr_D)`` at ``pos`` (first order in ``dr/R``: 1e-7 m
+    for metre-level steps); on the flat Earth the sum."""
+    if isinstance(earth, E.FlatEarth):
+        return pos + dr_n
+    r_m, r_n = E.principal_radii(pos[..., 0])
+    h = pos[..., 2]
+    step = np.empty(np.shape(dr_n))
+    step[..., 0] = dr_n[..., 0] / (r_m + h)
+    step[..., 1] = dr_n[..., 1] / ((r_n + h) * np.cos(pos[..., 0]))
+    step[..., 2] = -dr_n[..., 2]
+    return pos + step
+
+
+def ned_delta(earth: E.EarthModel, pos_j: np.ndarray, pos_i: np.ndarray) -> np.ndarray:
+    """NED metres from ``pos_i`` to ``pos_j`` (the inverse of :func:`retract_position` at the
+    midpoint; flat Earth: the difference)."""
+    if isinstance(earth, E.FlatEarth):
+        return pos_j - pos_i
+    lat_m = 0.5 * (pos_i[..., 0] + pos_j[..., 0])
+    h_m = 0.5 * (pos_i[..., 2] + pos_j[..., 2])
+    r_m, r_n = E.principal_radii(lat_m)
+    d = pos_j - pos_i
+    return np.stack([d[..., 0] * (r_m + h_m), d[..., 1] * (r_n + h_m) * np.cos(lat_m), -d[..., 2]], axis=-1)

@@ -14,7 +14,7 @@ estimator has only the measured increments ``dtheta_k`` (rad per interval ``k``)
 - at the two ends of a record (``L`` samples) the nearest interior value is repeated.
 
 The rigid model's interval regressor is then ``Delta w1`` over the interval: one derivative
-less than the rate form needs (PHYSICS.md §5). The estimate needs ``L`` samples of
+less than the rate form needs (docs/physics.md §5). The estimate needs ``L`` samples of
 look-ahead (16 ms at 1 kHz), so the EKF computes regressors over the record before filtering.
 Above ``FIR_PASS`` the estimate rolls off: run vibration calibrations at a nav rate of at
 least ~5x the highest vibration frequency. ``truth_regressors`` gives the same regressors
@@ -45,7 +45,7 @@ def _design_differentiator(L: int, f_pass: float, f_stop: float) -> np.ndarray:
     The two taps next to ``t_k`` are held at zero: the quantization error of the integrated
     angle at ``t_k``, ``e_k``, enters ``sum_i c_i dtheta_{k+i}`` with weight ``c_{-1} - c_0``; with
     it nonzero the regressor correlates with the attitude error an aiding update sees at
-    ``t_k`` (errors in variables), which biased K by several percent in a lab calibration.
+    ``t_k`` (errors in variables), which biases K by several percent in a lab calibration.
     """
     f = np.concatenate([np.linspace(1e-4, f_pass, 200), np.linspace(f_stop, 0.5, 200)])
     W = 2 * np.pi * f

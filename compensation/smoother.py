@@ -2,135 +2,52 @@
 axis misalignments) and the dynamic-error coefficients K over a whole record — the reference
 estimate for the EKF.
 
-Variables: one 15-dim keyframe variable ``X(i) = [C_nb, v_n, pos, b_g, b_a]`` every
-``keyframe_interval_s`` (tangent ``[phi_n, dv_n, dr_n, db_g, db_a]``, conventions of
-:mod:`compensation.ins_error_model`), and one constant sensor variable ``S = [M_ij, K (3p)]``:
-the entries of the gyro error matrix ``M`` that ``gyro_errors`` selects (as the EKF's,
-:data:`compensation.ekf.GYRO_ERRORS`: ``"scale_factor"`` the diagonal, ``"full"`` plus the six
-axis misalignments, ``"none"``; compensator ``(I + M)^-1 (dtheta - b_g dt - R K)``,
-:func:`compensation.ekf.compensate`) and the identifiable set of the configured
-dynamic-error model.
+Variables: a 15-dim keyframe ``X(i) = [C_nb, v_n, pos, b_g, b_a]`` every ``keyframe_interval_s``
+(tangent ``[phi_n, dv_n, dr_n, db_g, db_a]``, :mod:`compensation.ins_error_model`) and one
+constant ``S = [M_ij, K (3p)]`` (``gyro_errors`` as :data:`compensation.config.GYRO_ERRORS`;
+compensator :func:`compensation.ekf.compensate`). Factors (:mod:`compensation._smoother_factors`):
+the preintegrated IMU factor between keyframes (:mod:`compensation._smoother_preint`, Forster
+et al. 2017, WGS-84 NED with Earth rate, transport rate and Coriolis; sensor Jacobians
+accumulated sample by sample with the time-varying regressors) and the bias random walk
+``b_j - b_i ~ N(0, q T)``; each aiding measurement (its model of :mod:`compensation.measurements`,
+``dim`` whitened rows) on the state at its IMU epoch, with the compensated body rate at its own
+time (:mod:`compensation.body_rate`), whose sensor Jacobian enters as ``J_w G_w`` and noise as
+``var_w J_w J_w^T``; priors on ``X(0)`` and ``S`` from :class:`~compensation.priors.EstimatorPriors`,
+the EKF's initial sigmas.
 
-Factors (:mod:`compensation._smoother_factors`):
+Quantization: keyframes hold the integrated attitude and velocity, so each measurement of an
+integrated output carries a white ``q^2/12`` per axis (``quantization_variance`` of its model:
+``q_g`` for an attitude, ``q_a`` for a velocity) and an attitude reference, with estimated
+regressors, the injected regressor noise ``var(w1) sum_q K_jq^2`` per gyro axis
+(:func:`compensation.regressors.w1_noise_variance`; ``K`` held per Gauss-Newton run). The
+reported sigmas include the same terms.
 
-- between consecutive keyframes, the preintegrated IMU factor (:mod:`compensation._smoother_preint`,
-  Forster et al. 2017, with the Earth rate, transport rate and Coriolis of WGS-84 NED) whose
-  sensor Jacobians are accumulated sample by sample with the time-varying regressors, and the
-  bias random walk ``b_j - b_i ~ N(0, q T)``;
-- aiding measurements (:mod:`compensation.aiding`: GNSS position with lever arm, GNSS velocity,
-  attitude reference, zero velocity) on the state at their IMU epoch, reached from the
-  preceding keyframe by a partial preintegration, with the model and Jacobian of
-  :func:`aiding.predict`. The body rate those models use (lever-arm velocity, the carry
-  from the epoch to the measurement time) is the compensated rate *at the measurement
-  time*, interpolated from the window of increments around it (:mod:`compensation.body_rate`)
-  with the current ``b_g, M, K``; its sensor Jacobian (the gyro output carries the dynamic
-  error ``K1 omega''``, a source of K information through a lever arm) enters the rows as
-  ``J_w G_w`` (:func:`aiding.rate_jacobian`, :func:`_smoother_factors.body_rates`) and its
-  quantization and angle-random-walk noise as ``var_w J_w J_w^T`` in ``R``;
-- priors on ``X(0)`` and ``S`` with the sigmas of the EKF's initial covariance
-  (:meth:`SmootherConfig.from_ekf`).
+Solver: Gauss-Newton driven from Python (numba re-preintegration of the whole record, whitened
+``gtsam.JacobianFactor`` s, sequential QR elimination ``gtsam.EliminateQR`` in the chain order
+``X(0) .. X(M), S``; a step that raises the cost is halved; stop at ``rel_tolerance``); the
+preintegration noise covariance computed once, at the initial estimate; marginals from the same
+QR factors (:mod:`compensation._smoother_marginals`); variables scaled by :data:`SCALES`.
 
-Quantization. The keyframe attitude and velocity are the *integrated* ones, which carry the
-gyro and accelerometer quantization error of that instant (bounded, because the sensors carry
-their pulse remainders); the preintegration between keyframes then has no quantization
-noise, and each attitude measurement carries ``q_g^2/12`` and each velocity measurement
-``q_a^2/12`` per axis on top of its own noise (uniform quantization error, one pulse ``q``).
-With estimated regressors the compensator also injects the regressors' own quantization
-noise, ``K n_w1`` (:func:`compensation.regressors.w1_noise_variance`; 0.16" per gyro at 1 kHz
-with K1 = 1.75e-7 s^2, 5% of ``q^2/12``): each attitude measurement carries ``var(w1) sum_q
-K_jq^2`` per gyro axis ``j`` as well, with ``K`` held at its value at the start of each
-Gauss-Newton run (as the EKF's ``_injected_attitude_cov``). The reported attitude/velocity
-sigmas against truth include the same terms.
+Measured regressors: after the first solution, for the gyros whose K1 it determines to 10%
+(physical sign), the fixed point ``R = r(y - R K)``
+(:func:`compensation.fixed_point.compensated_regressors`) linearised about that ``K*`` with the
+sensitivity form ``R_eff``: the factors see ``y - (R - R_eff) K*`` and ``R_eff``. Solve and
+recompute until K moves by less than 0.05 sigma (:data:`MAX_REGRESSOR_PASSES`).
 
-White remainders are a moment match, right when the readout renews the remainder every
-interval: the dither-subtracted readout (``triad.gyro_readout = "randomised"``,
-:mod:`ins_sim.sensors.gyro_model`, as the physics gyro's ``pickoff_subtraction`` stripping)
-gives chi2/dof 0.97 on ``lab-calibration`` (10 seeds). The counts of whole dither
-periods (``"carried"``, the shipped scenarios) keep the remainder while the angle stands
-still. A still or slowly turning gyro's remainder is then a sawtooth, and under a *periodic*
-excitation sampled by commensurate aiding epochs (integer-Hz tones, period 1 s, 100 Hz
-reference) a vibrating gyro's remainders repeat from period to period, decorrelated only by
-angle random walk and by the Earth-rate drift per period: the least squares K1 error from
-the remainders alone, over random initial remainders, is 0.56 / 2.69 / 0.51 of the white
-prediction for x / y / z (y sees no Earth rate: its pattern repeats for ~15 s; x, z drift
-0.44 pulse per period, anti-correlating successive periods) and 0.97 / 0.99 / 1.12 with the
-tone frequencies scaled by ``1 + 1/sqrt(1000)`` (the period then no multiple of the
-reference interval; ``lab-calibration``'s tones are off integer Hz since). A still gyro
-with no Earth rate (y, east, on ``lab-calibration``) emits no pulse for seconds: its output
-is flat, so its integrated angle error stays constant until a pulse boundary is crossed
-(its angle random walk and remainder change together), where the model has angle-random-
-walk process noise plus white ``q^2/12``: its whitened attitude residuals have mean square
-0.64 / 0.77 in its still segments (1.0 on the vibrating and Earth-rate axes), and chi2/dof
-is 0.85: conservative, with K's spread across seeds matching its sigma
-(``tests/test_smoother.py``: ``test_lab_calibration_chi2_matches_dof_with_white_remainders``,
-``test_lab_calibration_spread_matches_sigma``). Two Gaussian models of the carried
-remainders' correlation were tried and left out: the prior sawtooth correlation was
-over-confident (chi2/dof up to 1.9: the pulses the output emits tell where a boundary was
-crossed, the prior does not), and chains between pulses with an unknown drift, one keyframe
-at a time, moved the deficit to the Earth-rate axes (mean square 0.57).
+Record edges (estimated regressors only): one start-edge rotation per gyro, a sensor column
+spread over the first ``L = FIR_HALF_LENGTH`` intervals with prior ``sigma_K0`` times the RMS of
+the regressors' ``L``-interval sums (floor :data:`EDGE_SIGMA_FLOOR_RAD`), absorbs the
+uncompensated ``K (w1(t_L) - w1(t_0))``; the keyframes end ``L`` intervals before the record's
+end and later measurements are listed in ``rejected`` (NIS NaN).
 
-Solver. Gauss-Newton driven from Python: every iteration re-preintegrates the whole record
-with the current biases, gyro error matrix and K (numba, linear in the record length), linearises
-every factor in numpy, builds a ``gtsam.GaussianFactorGraph`` of whitened
-``gtsam.JacobianFactor`` s and solves it by sequential QR elimination (``gtsam.EliminateQR``;
-Cholesky fails on these stiff graphs) in the chain ordering ``X(0) .. X(M), S`` (each
-conditional holds one keyframe and its parents ``{X(i+1), S}``: linear cost). A step that
-raises the cost is halved; the iterations stop when the cost falls by less than
-``rel_tolerance`` or the linearised cost at the Gauss-Newton step predicts no more than that.
-The preintegration noise covariance is computed once, at the initial estimate (it depends
-on the estimate only through small changes of ``dR`` and of the compensated increments). Marginal covariances of ``S`` and of each keyframe come from the
-same QR factors (:mod:`compensation._smoother_marginals`; gtsam's ``marginalCovariance``
-re-eliminates with Cholesky and fails on these graphs). Variables are scaled internally
-(:data:`SCALES`) so that the whitened Jacobian columns are of similar size.
-
-Measured regressors. The gyro output carries the dynamic error itself, so regressors from
-the raw output overstate ``omega_dot`` by ``1 + |K1| W^2`` for a tone (28% at 20 Hz with K
-x100) and bias K by as much. After the first solution, for the gyros whose K1 it determined
-to 10% (with the physical sign), the regressors are the fixed point ``R = r(y - R K)`` of the
-output ``y`` (:func:`compensation.fixed_point.compensated_regressors`, exact for the rigid
-model), and the compensated increments, which move with K by the sensitivity form
-``R_eff`` (``R / (1 + |K1| W^2)`` for a tone), are linearised about that ``K*``:
-``y - R K* - R_eff (K - K*) = (y - (R - R_eff) K*) - R_eff K``, which the factors see as
-increments and regressors. Solve and recompute alternate until K moves by less than 0.05
-sigma (:data:`MAX_REGRESSOR_PASSES`). (A single recompute from the first solution left its
-error ``d`` as ``|K1| W^2 d`` in the second, and using ``R`` instead of ``R_eff`` overstates the
-information on K by ``(1 + |K1| W^2)^2``: over seeds the K1 errors were 1.6 times those with
-truth regressors at the same reported sigma.)
-
-Record edges. Estimated regressors need ``L = FIR_HALF_LENGTH`` samples either side
-(:func:`compensation.regressors.rate_derivatives` holds the nearest interior value at a
-record's ends), so the dynamic error of the first and last ``L`` intervals is not
-compensated. The rigid error telescopes: over the first ``L`` intervals it is ``K (w1(t_L) -
-w1(t_0))``, a rotation of everything after ``t_L`` against the first keyframe whose size
-needs the record's unmeasured ``omega_dot(t_0)``. With the first keyframe's prior at the
-initial state this left a constant attitude offset (-470 urad about x on a sculling x100
-record) that the prior and the aiding fought over: the smoothed attitude was worse than the
-EKF's. The smoother therefore estimates one *edge rotation* per gyro, a sensor column spread
-evenly over the first ``L`` intervals (so the preintegration carries it exactly like K), with
-prior sigma ``sigma_K0`` times the RMS over the record of the regressors' sum over ``L``
-intervals (what ``K (w1(t_L) - w1(t_0))`` can be a priori; a floor of
-:data:`EDGE_SIGMA_FLOOR_RAD` for a still record); the first keyframe keeps its prior. At the
-other end the keyframes stop ``L`` intervals before the record's end and measurements after
-that are rejected (``rejected``, NIS NaN, as the EKF does): those states are not
-compensated, and no measurement constrains them. (Runner records carry
-``MARGIN_INTERVALS`` of IMU data past the last measurement, so nothing is lost.) With
-truth regressors (``regressors=``) neither applies.
-
-Output: :class:`compensation.results.EstimationResult` with ``method="smoother"``: errors of the
-smoothed keyframes against the truth in ``imu`` and their sigmas, ``K_hat`` with covariance,
-the final cost ``chi2`` (sum of squared whitened residuals) and its degrees of freedom
-``dof = rows - variables``, and ``nis[kind]`` the *post-fit* normalised residual square
-``r_k^T R_k^-1 r_k`` of each measurement at the solution. Unlike the EKF's innovations these
-are residuals of a fit that used the measurement: with the whitened Jacobian ``A`` of the
-whole graph, the residual is ``(I - A (A^T A)^-1 A^T) n``, so
-``E[nis_k] = dim_k - tr(A_k (A^T A)^-1 A_k^T)`` (the measurement's influence, its share of
-the estimated variables; the influences of all rows sum to the number of variables). With
-many measurements per estimated state the mean per kind is slightly below its dimension 3.
+Output: :class:`compensation.results.EstimationResult` (``method="smoother"``) with the final
+cost ``chi2``, ``dof = rows - variables`` and the post-fit ``nis[kind]``, whose expectation is
+``dim_k - tr(A_k (A^T A)^-1 A_k^T)`` (slightly below the measurement's dimension). Design
+rationale: see docs/decisions.md D31-D35.
 """
 
 from __future__ import annotations
 
-import itertools
 import time
 from dataclasses import dataclass
 
@@ -140,17 +57,18 @@ import numpy as np
 from ins_sim.core import earth as E
 from ins_sim.core.imu_data import ImuData
 from ins_sim.core.metrics import nav_errors, position_error_n
-from ins_sim.core.nav_state import NavState
+from ins_sim.core.nav_state import NavSolution, NavState
 from ins_sim.core.rotations import attitude_error_n, rotvec_to_dcm
 from ins_sim.sensors.dynamic_error import IDENTIFIABLE_NAMES
-from ins_sim.sensors.geometry import NOMINAL_GYRO_AXES
 
-from . import aiding, body_rate
-from ._smoother_factors import body_rates, imu_factors, imu_predict, measurement_factors, retract_position
+from . import body_rate
+from ._smoother_factors import body_rates, imu_factors, imu_predict, measurement_factors
 from ._smoother_marginals import chain_marginals
 from ._smoother_preint import preintegrate
-from .ekf import GYRO_ERRORS, EkfConfig, check_flexible_bending, gyro_matrix_sigma, k_prior_sigma, per_axis_sigma
+from .config import GYRO_ERRORS, SmootherConfig
 from .fixed_point import compensated_regressors
+from .ins_error_model import retract_position
+from .measurements import MODELS, Measurement
 from .regressors import FIR_HALF_LENGTH, measured_regressors, w1_noise_variance
 from .results import EstimationResult
 
@@ -164,132 +82,24 @@ SCALES = {"phi": 1e-6, "v": 1e-4, "r": 1e-2, "b_g": 1e-9, "b_a": 1e-5, "M": 1e-6
 EDGE_SIGMA_FLOOR_RAD = 1e-9
 
 
-@dataclass(frozen=True)
-class SmootherConfig:
-    """Smoother design (SI units). ``dynamic_error``: ``None`` (no K) or a model kind; its
-    identifiable set is estimated. ``gyro_errors``: the estimated entries of the gyro error
-    matrix, as :class:`compensation.ekf.EkfConfig` (priors ``sigma_gyro_matrix0``). Prior
-    sigmas mirror :class:`compensation.ekf.EkfConfig`, the K prior included
-    (:func:`compensation.ekf.k_prior_sigma`: ``sigma_K0_cross_s2`` for the rigid model's K2, K3,
-    ``flexible_bending`` for the flexible models' coefficients after K1)."""
-
-    dynamic_error: str | None = "rigid"
-    gyro_errors: str = "scale_factor"
-    keyframe_interval_s: float = 1.0
-    coning: bool = True
-    sigma_attitude0_rad: float = 1e-4
-    sigma_velocity0_m_per_s: float = 0.01
-    sigma_position0_m: float = 0.1
-    sigma_gyro_bias0_rad_per_s: float = 1e-7
-    sigma_accel_bias0_m_per_s2: float | tuple[float, float, float] = 1e-3
-    sigma_gyro_matrix0: float | tuple = 1e-4
-    sigma_K0_s2: float = 1e-6
-    sigma_K0_cross_s2: float | None = None
-    flexible_bending: tuple[float, float] | None = None
-    arw_rad_per_sqrt_s: float = 1e-6
-    vrw_m_per_s_per_sqrt_s: float = 1e-4
-    gyro_bias_rw_rad_per_s_per_sqrt_s: float = 1e-11
-    accel_bias_rw_m_per_s2_per_sqrt_s: float = 1e-7
-    gyro_quantum_rad: float = 0.0
-    accel_quantum_m_per_s: float = 0.0
-    max_iterations: int = 15
-    rel_tolerance: float = 1e-7
-    gyro_axes_b: tuple = NOMINAL_GYRO_AXES
-
-    def __post_init__(self) -> None:
-        if self.dynamic_error is not None and self.dynamic_error not in IDENTIFIABLE_NAMES:
-            raise ValueError(
-                f"SmootherConfig.dynamic_error = {self.dynamic_error!r}: allowed None or "
-                f"{', '.join(IDENTIFIABLE_NAMES)}"
-            )
-        if self.gyro_errors not in GYRO_ERRORS:
-            raise ValueError(f"SmootherConfig.gyro_errors = {self.gyro_errors!r}: allowed {', '.join(GYRO_ERRORS)}")
-        if not (np.isfinite(self.keyframe_interval_s) and 0.0 < self.keyframe_interval_s <= 10.0):
-            raise ValueError(f"SmootherConfig.keyframe_interval_s = {self.keyframe_interval_s!r}: must be in (0, 10] s")
-        object.__setattr__(
-            self,
-            "sigma_accel_bias0_m_per_s2",
-            per_axis_sigma("SmootherConfig", "sigma_accel_bias0_m_per_s2", self.sigma_accel_bias0_m_per_s2),
-        )
-        gyro_matrix_sigma("SmootherConfig", self.sigma_gyro_matrix0, ())
-        for name in (
-            "sigma_attitude0_rad",
-            "sigma_velocity0_m_per_s",
-            "sigma_position0_m",
-            "sigma_gyro_bias0_rad_per_s",
-            "sigma_K0_s2",
-            "arw_rad_per_sqrt_s",
-            "vrw_m_per_s_per_sqrt_s",
-            "gyro_bias_rw_rad_per_s_per_sqrt_s",
-            "accel_bias_rw_m_per_s2_per_sqrt_s",
-        ):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v > 0.0):
-                raise ValueError(
-                    f"SmootherConfig.{name} = {v!r}: must be finite and > 0 (the factors are whitened by it)"
-                )
-        if self.sigma_K0_cross_s2 is not None and not (
-            np.isfinite(self.sigma_K0_cross_s2) and self.sigma_K0_cross_s2 > 0.0
-        ):
-            raise ValueError(
-                f"SmootherConfig.sigma_K0_cross_s2 = {self.sigma_K0_cross_s2!r}: must be finite and > 0, or None"
-            )
-        check_flexible_bending("SmootherConfig", self.flexible_bending)
-        for name in ("gyro_quantum_rad", "accel_quantum_m_per_s"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0.0):
-                raise ValueError(f"SmootherConfig.{name} = {v!r}: must be finite and >= 0")
-        if not (isinstance(self.max_iterations, int) and 1 <= self.max_iterations <= 100):
-            raise ValueError(f"SmootherConfig.max_iterations = {self.max_iterations!r}: must be an integer in [1, 100]")
-        if not 0.0 < self.rel_tolerance < 1.0:
-            raise ValueError(f"SmootherConfig.rel_tolerance = {self.rel_tolerance!r}: must be in (0, 1)")
-
-    @classmethod
-    def from_ekf(cls, ekf: EkfConfig, **overrides) -> SmootherConfig:
-        """The same priors, noise densities, model and gyro axes as an EKF design."""
-        names = (
-            "dynamic_error",
-            "gyro_errors",
-            "sigma_attitude0_rad",
-            "sigma_velocity0_m_per_s",
-            "sigma_position0_m",
-            "sigma_gyro_bias0_rad_per_s",
-            "sigma_accel_bias0_m_per_s2",
-            "sigma_gyro_matrix0",
-            "sigma_K0_s2",
-            "sigma_K0_cross_s2",
-            "flexible_bending",
-            "arw_rad_per_sqrt_s",
-            "vrw_m_per_s_per_sqrt_s",
-            "gyro_bias_rw_rad_per_s_per_sqrt_s",
-            "accel_bias_rw_m_per_s2_per_sqrt_s",
-            "gyro_quantum_rad",
-            "gyro_axes_b",
-        )
-        return cls(**{**{n: getattr(ekf, n) for n in names}, **overrides})
-
-
 @dataclass
 class _State:
-    """The current estimate: keyframes (M+1) and the constant sensor parameters (``m`` the
-    estimated entries of the gyro error matrix, in the order of ``m_pairs``)."""
+    """The current estimate: the keyframes' navigation states ``nav`` (M+1 epochs at the keyframe
+    times), their biases ``bg``, ``ba`` (M+1, 3), and the constant sensor parameters ``m`` (the
+    estimated entries of the gyro error matrix, in the order of ``m_pairs``) and ``K`` (3, pi:
+    each gyro's coefficients, then its edge rotation)."""
 
-    pos: np.ndarray
-    v: np.ndarray
-    C: np.ndarray
+    nav: NavSolution
     bg: np.ndarray
     ba: np.ndarray
     m: np.ndarray
     K: np.ndarray
 
-    def copy(self) -> _State:
-        return _State(*(x.copy() for x in (self.pos, self.v, self.C, self.bg, self.ba, self.m, self.K)))
-
 
 @dataclass
 class _Linear:
     """One linearisation: the gtsam graph, its cost and row count, the whitened aiding
-    residuals (one row per measurement, in measurement order)."""
+    residuals (``dim`` rows per measurement, in measurement order)."""
 
     graph: gtsam.GaussianFactorGraph
     cost: float
@@ -314,11 +124,13 @@ class BatchSmoother:
         self.p = 0 if self.kind is None else len(IDENTIFIABLE_NAMES[self.kind])
         self.m_pairs = np.array(GYRO_ERRORS[config.gyro_errors], dtype=np.int64).reshape(-1, 2)
         self.n_m = len(self.m_pairs)
-        self.axes = np.asarray(config.gyro_axes_b, dtype=float)
+        self.axes = np.asarray(config.priors.gyro_axes_b, dtype=float)
         self.x_scale = np.repeat([SCALES["phi"], SCALES["v"], SCALES["r"], SCALES["b_g"], SCALES["b_a"]], 3)
         self._set_edges(0)
+        #: preintegration noise covariance at the keyframe intervals, computed once per run
+        self._S_cov: np.ndarray | None = None
         names = [f"M_{'xyz'[i]}{'xyz'[j]}" for i, j in self.m_pairs]
-        if self.p:
+        if self.kind is not None:
             names += [f"{k}_{a}" for a in "xyz" for k in IDENTIFIABLE_NAMES[self.kind]]
         self.sensor_names = tuple(names)
 
@@ -344,9 +156,7 @@ class BatchSmoother:
         E_[:L, :, 0] = 1.0 / L
         P = np.concatenate([np.zeros((1, 3, self.p)), np.cumsum(R, axis=0)])
         ms = np.mean((P[L:] - P[:-L]) ** 2, axis=0)  # (3, p)
-        sig_k = k_prior_sigma(
-            self.kind, self.config.sigma_K0_s2, self.config.sigma_K0_cross_s2, self.config.flexible_bending
-        )
+        sig_k = self.config.priors.k_sigma(self.kind)
         return E_, np.sqrt(ms @ sig_k**2 + EDGE_SIGMA_FLOOR_RAD**2)[:, None]
 
     def _keyframes(self, n: int, dt: float) -> np.ndarray:
@@ -356,7 +166,7 @@ class BatchSmoother:
             kf = np.append(kf, n) if n - kf[-1] >= max(1, step // 2) or len(kf) == 1 else np.append(kf[:-1], n)
         return kf
 
-    def _queries(self, kf: np.ndarray, meas: list[aiding.Measurement], t0: float, dt: float, n: int):
+    def _queries(self, kf: np.ndarray, meas: list[Measurement], t0: float, dt: float, n: int):
         M = len(kf) - 1
         k_m = np.array([int(np.floor((m.t - t0) / dt + 1e-9)) for m in meas], dtype=np.int64).clip(0, n)
         i_m = (np.searchsorted(kf, k_m, side="right") - 1).clip(0, M - 1)
@@ -376,7 +186,7 @@ class BatchSmoother:
         return out
 
     def _preintegrate(self, st: _State, with_cov: bool):
-        c = self.config
+        c, pr = self.config, self.config.priors
         dt = self._dt
         K = st.K if self.pi else np.zeros((3, 0))
         return preintegrate(
@@ -392,23 +202,23 @@ class BatchSmoother:
             K,
             self._q_idx,
             self._q_int,
-            c.arw_rad_per_sqrt_s**2 * dt,
-            c.vrw_m_per_s_per_sqrt_s**2 * dt,
+            pr.arw_rad_per_sqrt_s**2 * dt,
+            pr.vrw_m_per_s_per_sqrt_s**2 * dt,
             with_cov,
-            c.coning,
+            c.coning != "none",
         )
 
     def _linearise(self, st: _State, pre) -> _Linear:
-        c = self.config
+        pr, nav = self.config.priors, st.nav
         dR, dV, dP, V1, P1, J, S = pre
         e = self._imu_q
         if self._S_cov is None:
             self._S_cov = S[e].copy()
         imu_pre = (dR[e], dV[e], dP[e], V1[e], P1[e], J[e], self._S_cov)
         sig_rw = np.concatenate(
-            [np.full(3, c.gyro_bias_rw_rad_per_s_per_sqrt_s), np.full(3, c.accel_bias_rw_m_per_s2_per_sqrt_s)]
+            [np.full(3, pr.gyro_bias_rw_rad_per_s_per_sqrt_s), np.full(3, pr.accel_bias_rw_m_per_s2_per_sqrt_s)]
         )
-        Ai, Aj, As, r, Bi, Bj = imu_factors(self.earth, st.pos, st.v, st.C, self._T, imu_pre, sig_rw)
+        Ai, Aj, As, r, Bi, Bj = imu_factors(self.earth, nav.pos, nav.v_n, nav.C_nb, self._T, imu_pre, sig_rw)
         b = np.concatenate([st.bg, st.ba], axis=1)
         rb = (b[1:] - b[:-1]) / (sig_rw[None, :] * np.sqrt(self._T)[:, None])
         xs, ss = self.x_scale, self.s_scale
@@ -426,30 +236,30 @@ class BatchSmoother:
                 graph.add(gtsam.JacobianFactor(_X(i), A1, _X(i + 1), A2, _S, A3, -rr, self._unit[15]))
             else:
                 graph.add(gtsam.JacobianFactor(_X(i), A1, _X(i + 1), A2, -rr, self._unit[15]))
-        # aiding, vectorised per kind, then one factor per keyframe
-        n_meas = len(self._meas)
-        rm = np.zeros((0, 3))
-        if n_meas:
-            Ax = np.empty((n_meas, 3, 15))
-            Am = np.empty((n_meas, 3, self.n_s))
-            rm = np.empty((n_meas, 3))
+        # aiding, vectorised per kind into the rows of each measurement, then one factor per keyframe
+        n_rows = self._n_rows
+        rm = np.zeros(0)
+        if n_rows:
+            Ax = np.empty((n_rows, 15))
+            Am = np.empty((n_rows, self.n_s))
+            rm = np.empty(n_rows)
             Mg = self.gyro_matrix(st.m)
-            for kind, g in self._by_kind.items():
+            K = st.K if self.pi else np.zeros((3, 0))
+            for g in self._by_kind.values():
                 q, i, k = self._meas_q[g["idx"]], self._i_m[g["idx"]], np.minimum(self._k_m[g["idx"]], self._N - 1)
-                K = st.K if self.pi else np.zeros((3, 0))
                 w = g["window"]
                 w_b, G_w = body_rates(self._dtheta[w], self._R[w], g["taps"], self._dt, st.bg[i], Mg, self.m_pairs, K)
                 f_b = self._dv[k] / self._dt - st.ba[i]
                 ax, am, r_ = measurement_factors(
-                    kind,
+                    g["model"],
                     self.earth,
                     g["z"],
                     g["R"],
                     g["lever"],
                     g["dt_m"],
-                    st.pos[i],
-                    st.v[i],
-                    st.C[i],
+                    nav.pos[i],
+                    nav.v_n[i],
+                    nav.C_nb[i],
                     (dR[q], dV[q], dP[q], V1[q], P1[q], J[q]),
                     g["tau"],
                     w_b,
@@ -457,27 +267,27 @@ class BatchSmoother:
                     g["var_w"],
                     f_b,
                 )
-                Ax[g["idx"]], Am[g["idx"]], rm[g["idx"]] = ax, am, r_
+                m_rows = g["rows"]
+                Ax[m_rows] = ax.reshape(len(m_rows), 15)
+                Am[m_rows] = am.reshape(len(m_rows), self.n_s)
+                rm[m_rows] = r_.reshape(len(m_rows))
             cost += float(np.sum(rm**2))
-            rows += 3 * n_meas
-            order, starts = self._meas_order, self._meas_starts
-            for a, b in itertools.pairwise(starts):
-                sel = order[a:b]
-                i = int(self._i_m[sel[0]])
-                A1 = (Ax[sel] * xs).reshape(-1, 15)
-                rr = rm[sel].reshape(-1)
+            rows += n_rows
+            for i, sel in self._meas_factors:
+                A1 = Ax[sel] * xs
+                rr = rm[sel]
                 model = gtsam.noiseModel.Unit.Create(len(rr))
                 if self.n_s:
-                    graph.add(gtsam.JacobianFactor(_X(i), A1, _S, (Am[sel] * ss).reshape(-1, self.n_s), -rr, model))
+                    graph.add(gtsam.JacobianFactor(_X(i), A1, _S, Am[sel] * ss, -rr, model))
                 else:
                     graph.add(gtsam.JacobianFactor(_X(i), A1, -rr, model))
         # priors
         r0 = (
             np.concatenate(
                 [
-                    attitude_error_n(st.C[0], self._init.C_nb),
-                    st.v[0] - self._init.v_n,
-                    position_error_n(st.pos[0], self._init.pos, self.earth),
+                    attitude_error_n(nav.C_nb[0], self._init.C_nb),
+                    nav.v_n[0] - self._init.v_n,
+                    position_error_n(nav.pos[0], self._init.pos, self.earth),
                     st.bg[0],
                     st.ba[0],
                 ]
@@ -500,22 +310,17 @@ class BatchSmoother:
         return bn, bn.optimize()
 
     def _retract(self, st: _State, delta: gtsam.VectorValues, step: float) -> _State:
-        M1 = len(st.pos)
+        M1 = len(st.nav)
         d = np.stack([delta.at(_X(i)) for i in range(M1)]) * self.x_scale * step
-        out = st.copy()
-        out.C = rotvec_to_dcm(-d[:, 0:3]) @ st.C
-        U, _, Vt = np.linalg.svd(out.C)
-        out.C = U @ Vt
-        out.v = st.v + d[:, 3:6]
-        out.pos = retract_position(self.earth, st.pos, d[:, 6:9])
-        out.bg = st.bg + d[:, 9:12]
-        out.ba = st.ba + d[:, 12:15]
+        U, _, Vt = np.linalg.svd(rotvec_to_dcm(-d[:, 0:3]) @ st.nav.C_nb)
+        nav = NavSolution(st.nav.t, retract_position(self.earth, st.nav.pos, d[:, 6:9]), st.nav.v_n + d[:, 3:6], U @ Vt)
+        m, K = st.m, st.K
         if self.n_s:
             ds = delta.at(_S) * self.s_scale * step
-            out.m = st.m + ds[: self.n_m]
+            m = st.m + ds[: self.n_m]
             if self.pi:
-                out.K = st.K + ds[self.n_m :].reshape(3, self.pi)
-        return out
+                K = st.K + ds[self.n_m :].reshape(3, self.pi)
+        return _State(nav, st.bg + d[:, 9:12], st.ba + d[:, 12:15], m, K)
 
     def _gauss_newton(self, st: _State) -> tuple[_State, _Linear, list[float]]:
         """Gauss-Newton with step halving from ``st`` to convergence (``rel_tolerance``)."""
@@ -549,7 +354,7 @@ class BatchSmoother:
     def run(
         self,
         imu: ImuData,
-        measurements: list[aiding.Measurement],
+        measurements: list[Measurement],
         initial: NavState,
         regressors: np.ndarray | None = None,
     ) -> EstimationResult:
@@ -560,7 +365,7 @@ class BatchSmoother:
         the measurements after the last keyframe are listed in ``rejected`` (module docstring,
         record edges)."""
         t_start = time.perf_counter()
-        c = self.config
+        pr = self.config.priors
         dt, N = imu.dt, imu.n_intervals
         times = np.array([m.t for m in measurements])
         if len(times) and (times.min() < imu.t[0] or times.max() > imu.t[-1]):
@@ -572,7 +377,7 @@ class BatchSmoother:
         self._dt, self._N, self._t = dt, N, imu.t
         self._dtheta = np.ascontiguousarray(imu.dtheta_b, dtype=float)
         self._dv = np.ascontiguousarray(imu.dv_b, dtype=float)
-        if self.p:
+        if self.kind is not None:
             R = measured_regressors(self.kind, self.axes, imu.dtheta_b, dt) if regressors is None else regressors
             if R.shape != (N, 3, self.p):
                 raise ValueError(f"regressors have shape {R.shape}, expected {(N, 3, self.p)}")
@@ -598,68 +403,24 @@ class BatchSmoother:
         self._q_idx, self._q_int, self._imu_q, self._meas_q, self._k_m, self._i_m = self._queries(
             self._kf, self._meas, imu.t[0], dt, N
         )
-        self._extra = {
-            "attitude": c.gyro_quantum_rad**2 / 12.0,
-            "gnss_velocity": c.accel_quantum_m_per_s**2 / 12.0,
-            "zupt": c.accel_quantum_m_per_s**2 / 12.0,
-            "gnss_position": 0.0,
-        }
-        self._by_kind = {}
-        for kind in aiding.KINDS:
-            idx = np.array([n for n, m in enumerate(self._meas) if m.kind == kind], dtype=np.int64)
-            if len(idx) == 0:
-                continue
-            ms = [self._meas[n] for n in idx]
-            # attitude: carried from the IMU epoch at or before its time by the mean rate since
-            # then (the angle turned), not by the rate at its time
-            since = self._k_m[idx] if kind == "attitude" else None
-            first, taps, skip = self._rate_windows(np.array([m.t for m in ms]), imu.t[0], dt, N, since)
-            window = first[:, None] + np.arange(taps.shape[1])
-            self._by_kind[kind] = {
-                "window": window,
-                "taps": taps,
-                "var_w": np.array(
-                    [
-                        body_rate.noise_variance(a, dt, c.gyro_quantum_rad, c.arw_rad_per_sqrt_s, sk)
-                        for a, sk in zip(taps, skip)
-                    ]
-                ),
-                "idx": idx,
-                "z": np.array([m.z for m in ms], dtype=float),
-                "R0": np.array([m.R for m in ms], dtype=float) + np.eye(3) * self._extra[kind],
-                "lever": np.array([m.lever_arm_b for m in ms], dtype=float),
-                "dt_m": np.array([m.t for m in ms]) - imu.t[self._k_m[idx]],
-                "tau": (self._k_m[idx] - self._kf[self._i_m[idx]]) * dt,
-            }
-        self._meas_order = np.argsort(self._i_m, kind="stable")
-        im_sorted = self._i_m[self._meas_order]
-        self._meas_starts = (
-            np.concatenate([[0], np.nonzero(np.diff(im_sorted))[0] + 1, [len(im_sorted)]])
-            if len(im_sorted)
-            else np.zeros(1, dtype=np.int64)
-        )
+        self._measurement_layout(imu.t[0], dt, N)
         self._unit = {n: gtsam.noiseModel.Unit.Create(n) for n in (15, self.n_s) if n}
         self._sig_x0 = np.concatenate(
             [
                 np.repeat(
                     [
-                        c.sigma_attitude0_rad,
-                        c.sigma_velocity0_m_per_s,
-                        c.sigma_position0_m,
-                        c.sigma_gyro_bias0_rad_per_s,
+                        pr.sigma_attitude0_rad,
+                        pr.sigma_velocity0_m_per_s,
+                        pr.sigma_position0_m,
+                        pr.sigma_gyro_bias0_rad_per_s,
                     ],
                     3,
                 ),
-                c.sigma_accel_bias0_m_per_s2,
+                pr.sigma_accel_bias0_m_per_s2,
             ]
         )
-        sig_k = np.tile(k_prior_sigma(self.kind, c.sigma_K0_s2, c.sigma_K0_cross_s2, c.flexible_bending), (3, 1))
-        self._sig_s0 = np.concatenate(
-            [
-                gyro_matrix_sigma("SmootherConfig", c.sigma_gyro_matrix0, self.m_pairs),
-                np.hstack([sig_k, sig_edge]).ravel(),
-            ]
-        )
+        sig_k = np.tile(pr.k_sigma(self.kind), (3, 1))
+        self._sig_s0 = np.concatenate([pr.gyro_matrix_sigma(self.m_pairs), np.hstack([sig_k, sig_edge]).ravel()])
         self._init = initial
         self._S_cov = None
         ordering = gtsam.Ordering()
@@ -669,11 +430,11 @@ class BatchSmoother:
             ordering.push_back(_S)
         self._ordering = ordering
 
-        st = self._initial_state(initial, M)
-        self._w1_var = w1_noise_variance(dt, c.gyro_quantum_rad, c.arw_rad_per_sqrt_s) if self.n_edge else 0.0
+        st = self._initial_state(initial, imu.t[self._kf])
+        self._w1_var = w1_noise_variance(dt, pr.gyro_quantum_rad, pr.arw_rad_per_sqrt_s) if self.n_edge else 0.0
         self._set_injected(st.K)
         st, lin, history = self._gauss_newton(st)
-        if self.p and regressors is None:
+        if self.kind is not None and regressors is None:
             # regressors of the output compensated for its own dynamic error (module docstring)
             for _ in range(MAX_REGRESSOR_PASSES):
                 bt, _ = self._solve(lin)
@@ -704,14 +465,61 @@ class BatchSmoother:
         return self._w1_var * np.sum(K[:, : self.p] ** 2, axis=1)
 
     def _set_injected(self, K: np.ndarray) -> None:
-        """Each measurement's covariance ``R``: its own plus (attitude) the injected regressor
-        noise of the coefficients ``K`` in the measured attitude's gyro axes. Held through one
-        Gauss-Newton run (so its cost is a fixed least-squares problem)."""
+        """Each measurement's covariance ``R``: its own plus, for an attitude reference (a
+        gyro-quantized ``z = C_nb``), the injected regressor noise of the coefficients ``K`` in
+        the measured attitude's gyro axes. Held through one Gauss-Newton run (so its cost is a
+        fixed least-squares problem)."""
         v = self._injected_variance(K)
-        for kind, g in self._by_kind.items():
+        for g in self._by_kind.values():
             g["R"] = g["R0"]
-            if kind == "attitude" and np.any(v):
+            if g["model"].quantized_by == "gyro" and np.any(v):
                 g["R"] = g["R0"] + np.einsum("nij,j,nkj->nik", g["z"], v, g["z"])
+
+    def _measurement_layout(self, t0: float, dt: float, n: int) -> None:
+        """Per kind (``_by_kind``) the measurements' data, rate windows and residual rows, and
+        per keyframe (``_meas_factors``) the rows of the measurements that hang on it
+        (``dim`` rows per measurement, in measurement order)."""
+        pr = self.config.priors
+        dims = np.array([MODELS[m.kind].dim for m in self._meas], dtype=np.int64)
+        row0 = np.cumsum(dims) - dims
+        self._n_rows = int(dims.sum())
+        self._by_kind = {}
+        for kind, model in MODELS.items():
+            idx = np.array([j for j, m in enumerate(self._meas) if m.kind == kind], dtype=np.int64)
+            if len(idx) == 0:
+                continue
+            ms = [self._meas[j] for j in idx]
+            # attitude: carried from the IMU epoch at or before its time by the mean rate since
+            # then (the angle turned), not by the rate at its time
+            since = self._k_m[idx] if model.mean_rate else None
+            first, taps, skip = self._rate_windows(np.array([m.t for m in ms]), t0, dt, n, since)
+            self._by_kind[kind] = {
+                "model": model,
+                "window": first[:, None] + np.arange(taps.shape[1]),
+                "taps": taps,
+                "var_w": np.array(
+                    [
+                        body_rate.noise_variance(a, dt, pr.gyro_quantum_rad, pr.arw_rad_per_sqrt_s, sk)
+                        for a, sk in zip(taps, skip, strict=True)
+                    ]
+                ),
+                "idx": idx,
+                "rows": (row0[idx][:, None] + np.arange(model.dim)).ravel(),
+                "z": np.array([m.z for m in ms], dtype=float),
+                "R0": np.array([m.R for m in ms], dtype=float)
+                + np.eye(model.dim) * model.quantization_variance(pr.gyro_quantum_rad, pr.accel_quantum_m_per_s),
+                "lever": np.array([m.lever_arm_b for m in ms], dtype=float),
+                "dt_m": np.array([m.t for m in ms]) - self._t[self._k_m[idx]],
+                "tau": (self._k_m[idx] - self._kf[self._i_m[idx]]) * dt,
+            }
+        # rows sorted by keyframe (stable: measurement order, then row order within a measurement)
+        row_meas = np.repeat(np.arange(len(dims)), dims)
+        order = np.argsort(self._i_m[row_meas], kind="stable")
+        kf_of_row = self._i_m[row_meas[order]]
+        cuts = np.nonzero(np.diff(kf_of_row))[0] + 1
+        self._meas_factors = [
+            (int(kf_of_row[sel[0]]), order[sel]) for sel in np.split(np.arange(len(order)), cuts) if len(sel)
+        ]
 
     @staticmethod
     def _rate_windows(
@@ -728,37 +536,39 @@ class BatchSmoother:
             taps = [body_rate.weights(x) for _, x in loc]
             skip = [None] * len(t)
         else:
-            taps, skip = zip(*(body_rate.mean_rate_since(f, x, e, dt) for (f, x), e in zip(loc, since)))
+            taps, skip = zip(
+                *(body_rate.mean_rate_since(f, x, e, dt) for (f, x), e in zip(loc, since, strict=True)), strict=True
+            )
         return first, np.array(taps).reshape(len(t), 2 * body_rate.HALF + 1), skip
 
-    def _initial_state(self, initial: NavState, M: int) -> _State:
-        """Dead reckoning through the preintegrated intervals with zero sensor corrections."""
-        z3 = np.zeros((M + 1, 3))
-        st = _State(
-            np.tile(np.asarray(initial.pos, float), (M + 1, 1)),
-            np.tile(np.asarray(initial.v_n, float), (M + 1, 1)),
-            np.tile(np.asarray(initial.C_nb, float), (M + 1, 1, 1)),
-            z3.copy(),
-            z3.copy(),
-            np.zeros(self.n_m),
-            np.zeros((3, self.pi)),
+    def _initial_state(self, initial: NavState, t_kf: np.ndarray) -> _State:
+        """Dead reckoning through the preintegrated intervals with zero sensor corrections
+        (keyframes at the times ``t_kf``)."""
+        M1 = len(t_kf)
+        z3 = np.zeros((M1, 3))
+        nav = NavSolution(
+            t_kf,
+            np.tile(np.asarray(initial.pos, float), (M1, 1)),
+            np.tile(np.asarray(initial.v_n, float), (M1, 1)),
+            np.tile(np.asarray(initial.C_nb, float), (M1, 1, 1)),
         )
+        st = _State(nav, z3.copy(), z3.copy(), np.zeros(self.n_m), np.zeros((3, self.pi)))
         dR, dV, dP, V1, P1, _, _ = self._preintegrate(st, with_cov=False)
         e = self._imu_q
-        for i in range(M):
+        for i in range(M1 - 1):
             q = e[i]
-            st.pos[i + 1], st.v[i + 1], st.C[i + 1] = imu_predict(
-                self.earth, st.pos[i], st.v[i], st.C[i], dR[q], dV[q], dP[q], V1[q], P1[q], self._T[i]
+            nav.pos[i + 1], nav.v_n[i + 1], nav.C_nb[i + 1] = imu_predict(
+                self.earth, nav.pos[i], nav.v_n[i], nav.C_nb[i], dR[q], dV[q], dP[q], V1[q], P1[q], self._T[i]
             )
         return st
 
     def _result(self, imu: ImuData, st: _State, lin: _Linear, bt, wall: float) -> EstimationResult:
-        c = self.config
-        M1 = len(st.pos)
+        pr, nav = self.config.priors, st.nav
+        M1 = len(nav)
         kf = self._kf
-        errs = nav_errors(imu.t[kf], st.pos, st.v, st.C, imu.pos[kf], imu.v_n[kf], imu.C_nb[kf], self.earth)
+        errs = nav_errors(nav.t, nav.pos, nav.v_n, nav.C_nb, imu.pos[kf], imu.v_n[kf], imu.C_nb[kf], self.earth)
         quant = np.concatenate(
-            [np.full(3, c.gyro_quantum_rad**2 / 12.0), np.full(3, c.accel_quantum_m_per_s**2 / 12.0), np.zeros(3)]
+            [np.full(3, pr.gyro_quantum_rad**2 / 12.0), np.full(3, pr.accel_quantum_m_per_s**2 / 12.0), np.zeros(3)]
         )
         dims = {_X(i): 15 for i in range(M1)}
         dims[_S] = self.n_s
@@ -766,7 +576,7 @@ class BatchSmoother:
         P_x = P_x * np.outer(self.x_scale, self.x_scale)
         P_s = P_s * np.outer(self.s_scale, self.s_scale)
         P_nav = P_x[:, :9, :9] + np.diag(quant)
-        P_nav[:, 0:3, 0:3] += np.einsum("nij,j,nkj->nik", st.C, self._injected_variance(st.K), st.C)
+        P_nav[:, 0:3, 0:3] += np.einsum("nij,j,nkj->nik", nav.C_nb, self._injected_variance(st.K), nav.C_nb)
         P_last = P_x[-1]
         nees = np.einsum("ni,nij,nj->n", errs.phi_n, np.linalg.inv(P_nav[:, 0:3, 0:3]), errs.phi_n)
         K_cov = P_s[np.ix_(self._k_idx, self._k_idx)]
@@ -807,7 +617,10 @@ class BatchSmoother:
             K_history_sigma=np.sqrt(np.diag(K_cov)).reshape(1, 3, self.p) if self.p else np.zeros((1, 3, 0)),
             sensor_hat=sensor_hat,
             sensor_sigma=sensor_sigma,
-            nis={kind: np.sum(lin.meas_r[g["idx"]] ** 2, axis=1) for kind, g in self._by_kind.items()},
+            nis={
+                kind: np.sum(lin.meas_r[g["rows"]].reshape(len(g["idx"]), -1) ** 2, axis=1)
+                for kind, g in self._by_kind.items()
+            },
             nees_attitude=nees,
             rejected=list(self._rejected),
             chi2=lin.cost,

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from compensation import aiding
+from compensation.measurements import AidingSource, simulate
 from ins_sim.core import earth as E
 from ins_sim.core.imu_data import ImuData
 from ins_sim.core.units import ARCSEC
@@ -28,10 +28,10 @@ def table_record(trajectory: str, seed: int, t_end: float, overrides: dict | Non
         tr = traj.evaluate(np.asarray(t), 0)
         return tr.pos, tr.v_n, tr.C_nb, tr.omega[0]
 
-    sources = [aiding.AidingSource("attitude", 100.0, 0.1 * ARCSEC)]
+    sources = [AidingSource("attitude", 100.0, 0.1 * ARCSEC)]
     if zupt_hz:
-        sources.append(aiding.AidingSource("zupt", zupt_hz, 1e-3))
-    ms = aiding.simulate(sources, truth, t_end, E.WGS84, np.random.default_rng(1000 + seed))
+        sources.append(AidingSource("zupt", zupt_hz, 1e-3))
+    ms = simulate(sources, truth, t_end, E.WGS84, np.random.default_rng(1000 + seed))
     cat = lambda f: np.concatenate([getattr(chunks[0], f)] + [getattr(c, f)[1:] for c in chunks[1:]])  # noqa: E731
     return imu, ms, cat, cfg
 

@@ -1,4 +1,4 @@
-"""EKF consistency over seeds on the shipped scenarios (issue 4 acceptance), with the statistics
+"""EKF consistency over seeds on the shipped scenarios, with the statistics
 of :mod:`ins_sim.app.consistency`: per-epoch attitude NEES and per-kind NIS averaged over
 seeds against the chi-square band of that average, NEES of the determined K. Reduced in CI
 (4 seeds: ``lab-calibration``'s quick window, the first 300 s of ``field-isolator``);
@@ -44,11 +44,11 @@ def test_lab_calibration_is_consistent_over_seeds():
 @pytest.mark.xfail(
     FULL,
     strict=True,
-    reason="found in session 5 (the same on the session-3/4 code, whose benchmark printed "
-    "89%): at full size 88.9% of the 17999 epochs' seed-averaged attitude NEES inside the 95% band (mean "
-    "2.77, inside; 8.6% below, 2.5% above). Per axis over 12 seeds the down axis is conservative "
-    "(z^2 0.66-0.71 while the Earth-rate gyro z is not vibrated, 0.93 when it is; north and east "
-    "0.91-1.02): the sawtooth remainder of the slowly turning gyro against the white q^2/12; not fixed",
+    reason="known limit: at full size 88.9% of the 17999 epochs' seed-averaged "
+    "attitude NEES inside the 95% band (mean 2.77, inside; 8.6% below, 2.5% above). Per axis over 12 "
+    "seeds the down axis is conservative (z^2 0.66-0.71 while the Earth-rate gyro z is not vibrated, "
+    "0.93 when it is; north and east 0.91-1.02): the sawtooth remainder of the slowly turning gyro "
+    "against the white q^2/12",
 )
 def test_lab_calibration_attitude_nees_inside_on_90_percent_of_epochs():
     """At least 90% of the epochs' seed-averaged attitude NEES inside its 95% band."""
@@ -69,10 +69,8 @@ def test_gnss_aided_field_isolator_is_consistent_over_units():
     a population of units (``unit_population``: the preset's scale factors and misalignments
     drawn per seed, the truth a draw from the filter's priors): no seed diverges; the attitude
     NEES and each NIS inside their 95% bands (mean over epochs) and at least 90% of the epochs
-    inside; all three K1 determined and their NEES inside its band. Measured over 30 seeds of
-    30 min (``benchmarks/ekf_consistency.py field-isolator-amplified --unit-population``):
-    before the full gyro matrix, the per-axis priors and the bias-instability random walk the
-    attitude NEES was 13.8 (roll and pitch 2-3 times their sigma, vertical velocity 3.5 times).
+    inside; all three K1 determined and their NEES inside its band. Full size: 30 seeds of
+    30 min (``benchmarks/ekf_consistency.py field-isolator-amplified --unit-population``).
     Reduced: the first 300 s (its first minute is conservative: the widened start covariance)."""
     s = run(
         "field-isolator-amplified",

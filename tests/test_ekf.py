@@ -7,8 +7,10 @@ import os
 import numpy as np
 import pytest
 
-from compensation import aiding
-from compensation.ekf import AugmentedEkf, EkfConfig, FilterDivergence, compensate
+from compensation.config import EkfConfig
+from compensation.ekf import AugmentedEkf, FilterDivergence, compensate
+from compensation.measurements import AidingSource, Measurement, simulate
+from compensation.priors import EstimatorPriors
 from compensation.regressors import differentiator_gain, measured_regressors, rate_derivatives, truth_regressors
 from ins_sim.core import earth as E
 from ins_sim.core.imu_data import ImuData
@@ -50,18 +52,19 @@ def test_output_range_matches_a_direct_computation():
         assert np.allclose(output_range(d, before, after), direct, rtol=0, atol=1e-12), (before, after)
 
 
-def _ekf(cfg) -> AugmentedEkf:
+def _lab_priors(cfg, **kw) -> EstimatorPriors:
+    """Priors for the rate-table records: the preset's ARW and pulse, a 3 x 0.005 deg/h gyro bias."""
     g = cfg.gyros[0]
-    return AugmentedEkf(
-        EkfConfig(
-            dynamic_error="rigid",
-            gyro_errors="full",
-            arw_rad_per_sqrt_s=g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H,
-            gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC,
-            sigma_gyro_bias0_rad_per_s=3 * 0.005 * np.pi / 180 / 3600,
-        ),
-        E.WGS84,
+    return EstimatorPriors(
+        arw_rad_per_sqrt_s=g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H,
+        gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC,
+        sigma_gyro_bias0_rad_per_s=3 * 0.005 * np.pi / 180 / 3600,
+        **kw,
     )
+
+
+def _ekf(cfg) -> AugmentedEkf:
+    return AugmentedEkf(EkfConfig(priors=_lab_priors(cfg), dynamic_error="rigid", gyro_errors="full"), E.WGS84)
 
 
 def test_w1_noise_variance_matches_monte_carlo():
@@ -124,14 +127,14 @@ def test_lab_calibration_recovers_K1_of_the_excited_gyro(seed):
     ab = _ekf(cfg).run(imu, ms, init, regressors=Rt)
     assert abs(ab.K_hat[0, 0] - k_true) < 3 * ab.K_sigma[0, 0]
     # scale-factor error of gyro x separated from K1 (2 ppm true): under one tone K1 looks like a
-    # scale-factor error -K1 W^2 (PHYSICS.md §5), 170 ppm at the lowest tone (5 Hz); the
+    # scale-factor error -K1 W^2 (docs/physics.md §5), 170 ppm at the lowest tone (5 Hz); the
     # multi-tone motion pins the scale factor far below that
     sf_true = imu.metadata["sensor_truth"]["gyro_scale_factor_error"][0]
     sf_sigma = res.sensor_sigma["gyro_scale_factor"][0]
     assert abs(res.sensor_hat["gyro_scale_factor"][0] - sf_true) < 3 * sf_sigma
     assert sf_sigma < 0.05 * abs(k_true) * (2 * np.pi * 5.0) ** 2
     # the gate throws out the rare innovations where a quantization remainder is not the uniform
-    # one of the moment match (see compensation.ekf): well under 1% of updates
+    # one of the moment match (docs/decisions.md D20): well under 1% of updates
     n_att = sum(m.kind == "attitude" for m in ms)
     assert len([r for r in res.rejected if np.isfinite(r[2])]) < 0.01 * n_att  # gated
 
@@ -149,7 +152,7 @@ def test_quantization_remainder_of_slowly_turning_gyros_is_consistent():
     q^2/12 = (0.7")^2) that a 0.1" reference sees at every update, the east gyro's a constant.
     Over seeds: no update gated, the mean NIS no higher than its 99% chi-square bound and the
     mean attitude NEES (against truth) no higher either. (Counting only the remainder swept
-    since the previous update put R near (0.1")^2 on the Earth-rate axes: gated from 0.1 s on,
+    since the previous update puts R near (0.1")^2 on the Earth-rate axes: gated from 0.1 s on,
     1, 31 and 57 of 400 updates on seeds 0-2, NEES 3.6-18.)"""
     from scipy.stats import chi2
 
@@ -157,16 +160,11 @@ def test_quantization_remainder_of_slowly_turning_gyros_is_consistent():
     nis, nees, gated = [], [], []
     for seed in seeds:
         imu, ms, cfg = _static_record(seed, 4.0)
-        g = cfg.gyros[0]
         ekf = AugmentedEkf(
             EkfConfig(
+                priors=_lab_priors(cfg, sigma_K0_s2=5.3e-7, sigma_K0_cross_s2=5.3e-10),
                 dynamic_error="rigid",
                 gyro_errors="full",
-                arw_rad_per_sqrt_s=g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H,
-                gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC,
-                sigma_gyro_bias0_rad_per_s=3 * 0.005 * np.pi / 180 / 3600,
-                sigma_K0_s2=5.3e-7,
-                sigma_K0_cross_s2=5.3e-10,
                 max_consecutive_rejections=10**6,
             ),
             E.WGS84,
@@ -187,11 +185,8 @@ def test_flexible_coefficient_priors_have_the_physical_scale():
     """The runner's K prior for the flexible model (missile scenario, tactical-grade preset):
     each identifiable coefficient's true value (from the sensor's physical parameters) lies
     within 3 sigma of the zero-mean prior, and no sigma is more than 100x the largest true
-    magnitude of its coefficient. (sigma_K1, 2.4e-7 s^2, on K5, K6 of order 1e-20 made the
+    magnitude of its coefficient. (sigma_K1, 2.4e-7 s^2, on K5, K6 of order 1e-20 makes the
     filter's attitude sigma tens of radians within 0.1 s.)"""
-    from types import SimpleNamespace
-
-    from compensation.ekf import k_prior_sigma
     from ins_sim.app import runner as rn
     from ins_sim.app.scenario import load_scenario
 
@@ -199,8 +194,7 @@ def test_flexible_coefficient_priors_have_the_physical_scale():
     cfg = sc.sensor_config()
     kind = cfg.gyros[0].dynamic_error_model
     assert kind == "flexible_corrected"
-    t = rn.tuning(sc, SimpleNamespace(metadata={"dynamic_error_model": kind}))
-    sig = k_prior_sigma(kind, t["sigma_K0_s2"], t["sigma_K0_cross_s2"], t["flexible_bending"])
+    sig = rn.estimator_priors(sc).k_sigma(kind)
     K_true = np.abs(SensorTriad(cfg, np.random.default_rng(0)).K_true)  # (3 gyros, 4)
     assert np.all(K_true <= 3.0 * sig), (K_true, sig)
     assert np.all(sig <= 100.0 * K_true.max(axis=0)), (K_true, sig)
@@ -209,19 +203,15 @@ def test_flexible_coefficient_priors_have_the_physical_scale():
 def test_runner_k_prior_of_the_rigid_cross_terms_scales_with_dither_axis_misalignment():
     """The runner's K prior for the rigid model (sculling x100, navigation grade, dither-axis
     misalignments 10-20"): the true K2 = theta_s K1, K3 = -theta_o K1 of every gyro lie within
-    3 sigma of the zero-mean prior, and their sigma is at most 10x the largest of them (at
-    1e-3 of K1's sigma it was 31x, and the EKF's heading sigma grew from 110 to 210 urad in 60 s
-    against errors of 15-75 urad)."""
-    from types import SimpleNamespace
-
-    from compensation.ekf import k_prior_sigma
+    3 sigma of the zero-mean prior, and their sigma is at most 10x the largest of them (a prior
+    of 1e-3 of K1's sigma is 31x, and lets the EKF's heading sigma grow from 110 to 210 urad in
+    60 s against errors of 15-75 urad)."""
     from ins_sim.app import runner as rn
     from ins_sim.app.scenario import load_scenario
 
     sc = load_scenario("sculling-lever-arm-amplified")
     cfg = sc.sensor_config()
-    t = rn.tuning(sc, SimpleNamespace(metadata={"dynamic_error_model": "rigid"}))
-    sig = k_prior_sigma("rigid", t["sigma_K0_s2"], t["sigma_K0_cross_s2"], t["flexible_bending"])
+    sig = rn.estimator_priors(sc).k_sigma("rigid")
     K_true = np.abs(SensorTriad(cfg, np.random.default_rng(0)).K_true) * sc.amplification  # (3 gyros, 3)
     assert np.all(K_true[:, 1:] > 0.0)
     assert np.all(K_true <= 3.0 * sig), (K_true, sig)
@@ -247,15 +237,13 @@ def test_per_axis_priors_reach_the_initial_covariance():
     """Accelerometer-bias priors per body axis and gyro-matrix priors per entry (a 3x3 table,
     row: gyro) land on their states; one number still means every axis or entry."""
     table = ((1e-6, 2e-5, 3e-5), (4e-5, 5e-6, 6e-5), (7e-5, 8e-5, 9e-6))
-    ekf = AugmentedEkf(
-        EkfConfig(gyro_errors="full", sigma_accel_bias0_m_per_s2=(1e-4, 2e-4, 5e-4), sigma_gyro_matrix0=table), E.WGS84
-    )
+    priors = EstimatorPriors(sigma_accel_bias0_m_per_s2=(1e-4, 2e-4, 5e-4), sigma_gyro_matrix0=table)
+    ekf = AugmentedEkf(EkfConfig(priors=priors, gyro_errors="full"), E.WGS84)
     sig = np.sqrt(np.diag(ekf._initial_covariance())) * ekf.scales
     assert np.allclose(sig[ekf.sl_ba], [1e-4, 2e-4, 5e-4], rtol=1e-12)
     assert np.allclose(sig[ekf.sl_M], [table[i][j] for i, j in ekf.m_pairs], rtol=1e-12)
-    flat = AugmentedEkf(
-        EkfConfig(gyro_errors="full", sigma_accel_bias0_m_per_s2=3e-4, sigma_gyro_matrix0=2e-5), E.WGS84
-    )
+    priors = EstimatorPriors(sigma_accel_bias0_m_per_s2=3e-4, sigma_gyro_matrix0=2e-5)
+    flat = AugmentedEkf(EkfConfig(priors=priors, gyro_errors="full"), E.WGS84)
     sig = np.sqrt(np.diag(flat._initial_covariance())) * flat.scales
     assert np.allclose(sig[flat.sl_ba], 3e-4, rtol=1e-12) and np.allclose(sig[flat.sl_M], 2e-5, rtol=1e-12)
 
@@ -266,26 +254,30 @@ def test_bad_inputs_and_divergence_are_reported():
     ekf = _ekf(cfg)
     with pytest.raises(ValueError, match="out of time order"):
         ekf.run(imu, [ms[3], ms[1]], init)
-    late = aiding.Measurement("zupt", 99.0, np.zeros(3), np.eye(3))
+    late = Measurement("zupt", 99.0, np.zeros(3), np.eye(3))
     with pytest.raises(ValueError, match="outside the IMU record"):
         ekf.run(imu, [late], init)
     with pytest.raises(ValueError, match="propagation_samples"):
         EkfConfig(propagation_samples=3)
     with pytest.raises(ValueError, match="sigma_K0_s2"):
-        EkfConfig(sigma_K0_s2=float("nan"))
+        EstimatorPriors(sigma_K0_s2=float("nan"))
     with pytest.raises(ValueError, match="quantization_memory_s"):
         EkfConfig(quantization_memory_s=0.0)
+    with pytest.raises(ValueError, match="gate_probability"):
+        EkfConfig(gate_probability=1.0)
+    with pytest.raises(ValueError, match="priors"):
+        EkfConfig(priors={"sigma_K0_s2": 1e-6})
     with pytest.raises(ValueError, match="flexible_bending"):
-        EkfConfig(flexible_bending=(1e-8, -1e-5))
+        EstimatorPriors(flexible_bending=(1e-8, -1e-5))
     with pytest.raises(
         ValueError, match=r"sigma_accel_bias0_m_per_s2 = \(1e-05, 0.0, 1e-05\): must be a number or three"
     ):
-        EkfConfig(sigma_accel_bias0_m_per_s2=(1e-5, 0.0, 1e-5))
-    with pytest.raises(ValueError, match="sigma_gyro_matrix0 = .*3x3 table"):
-        EkfConfig(sigma_gyro_matrix0=(1e-5, 2e-5, 3e-5))
+        EstimatorPriors(sigma_accel_bias0_m_per_s2=(1e-5, 0.0, 1e-5))
+    with pytest.raises(ValueError, match=r"sigma_gyro_matrix0 = .*3x3 table"):
+        EstimatorPriors(sigma_gyro_matrix0=(1e-5, 2e-5, 3e-5))
     # an attitude reference that is off by 10 degrees: every update is gated out, then the run stops
     bad = [
-        aiding.Measurement(
+        Measurement(
             "attitude",
             m.t,
             m.z @ np.array([[1, 0, 0], [0, np.cos(0.17), -np.sin(0.17)], [0, np.sin(0.17), np.cos(0.17)]]),
@@ -308,7 +300,7 @@ def test_gnss_aided_field_isolator_is_consistent():
 
     rate, t_end = 400.0, 120.0
     ov = {"triad.nav_rate_hz": rate}
-    for a, f in zip("xyz", (380.0, 440.0, 560.0)):
+    for a, f in zip("xyz", (380.0, 440.0, 560.0), strict=True):
         ov[f"gyro.{a}.natural_frequency_hz"] = f / np.sqrt(10.0)
     cfg = load_sensor_config("navigation-grade", overrides=ov)
     traj = Trajectory.from_catalogue("field-isolator")
@@ -325,28 +317,21 @@ def test_gnss_aided_field_isolator_is_consistent():
 
     arm = (0.5, 0.2, -0.8)
     sources = [
-        aiding.AidingSource("gnss_position", 1.0, 0.5, offset_s=0.37, lever_arm_b=arm),
-        aiding.AidingSource("gnss_velocity", 1.0, 0.02, offset_s=0.37, lever_arm_b=arm),
+        AidingSource("gnss_position", 1.0, 0.5, offset_s=0.37, lever_arm_b=arm),
+        AidingSource("gnss_velocity", 1.0, 0.02, offset_s=0.37, lever_arm_b=arm),
     ]
-    ms = aiding.simulate(sources, truth, t_end, E.WGS84, np.random.default_rng(7))
-    g = cfg.gyros[0]
-    ekf = AugmentedEkf(
-        EkfConfig(
-            dynamic_error="rigid",
-            propagation_samples=40,
-            sigma_K0_s2=1e-5,
-            sigma_K0_cross_s2=1e-8,
-            sigma_attitude0_rad=1e-3,
-            sigma_velocity0_m_per_s=0.1,
-            sigma_position0_m=1.0,
-            arw_rad_per_sqrt_s=g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H,
-            vrw_m_per_s_per_sqrt_s=cfg.accels[0].vrw_m_per_s_per_sqrt_h / 60.0,
-            accel_bias_rw_m_per_s2_per_sqrt_s=1e-6,
-            gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC,
-            sigma_gyro_bias0_rad_per_s=3 * 0.005 * np.pi / 180 / 3600,
-        ),
-        E.WGS84,
+    ms = simulate(sources, truth, t_end, E.WGS84, np.random.default_rng(7))
+    priors = _lab_priors(
+        cfg,
+        sigma_K0_s2=1e-5,
+        sigma_K0_cross_s2=1e-8,
+        sigma_attitude0_rad=1e-3,
+        sigma_velocity0_m_per_s=0.1,
+        sigma_position0_m=1.0,
+        vrw_m_per_s_per_sqrt_s=cfg.accels[0].vrw_m_per_s_per_sqrt_h / 60.0,
+        accel_bias_rw_m_per_s2_per_sqrt_s=1e-6,
     )
+    ekf = AugmentedEkf(EkfConfig(priors=priors, dynamic_error="rigid", propagation_samples=40), E.WGS84)
     res = ekf.run(imu, ms, NavState(0.0, imu.pos[0], imu.v_n[0], imu.C_nb[0]))
     assert not [r for r in res.rejected if np.isfinite(r[2])]  # none gated (the record's start is not used)
     for kind in ("gnss_position", "gnss_velocity"):
@@ -452,9 +437,11 @@ def test_gnss_aided_amplified_sculling_recovers_K1_of_the_excited_gyro():
     """sculling-lever-arm-amplified (K x100: the output 28% too large at 20 Hz; GNSS position +
     velocity at 10 Hz, 60 s at 400 Hz), the scenario's own EKF: K1 of the x gyro (the one the
     sculling excites) within 2% and 3 sigma, mean NIS of each kind in its 99% band, nothing
-    gated. With the one-step regressor correction K1 came out 9.5% high (10 sigma)."""
+    gated. (With a one-step regressor correction instead of the exact fixed point K1 comes out
+    9.5% high, 10 sigma.)"""
     from scipy.stats import chi2
 
+    from compensation.measurements import MODELS
     from ins_sim.app import runner as rn
     from ins_sim.app.scenario import load_scenario
 
@@ -470,7 +457,7 @@ def test_gnss_aided_amplified_sculling_recovers_K1_of_the_excited_gyro():
     assert not [r for r in res.rejected if np.isfinite(r[2])]  # none gated (the record's start is not used)
     for kind, nis in res.nis.items():
         if len(nis):
-            lo, hi = chi2.ppf([0.005, 0.995], 3 * len(nis)) / len(nis)
+            lo, hi = chi2.ppf([0.005, 0.995], MODELS[kind].dim * len(nis)) / len(nis)
             assert lo < nis.mean() < hi, (kind, nis.mean(), lo, hi)
 
 
@@ -481,8 +468,8 @@ def test_sensor_columns_match_the_strapdowns_response(coning):
     sculling terms rectify) against the strapdown itself: navigate the exact increments with
     and without an error ``R dK`` (and ``b dt``) and compare the changes of attitude, velocity
     and position with the columns times the error (first order: to 2e-3 of the response).
-    Before the columns mirrored the strapdown's sculling terms, the K1 velocity response was
-    off by 1%, which biased K1 by as much on the amplified sculling scenario."""
+    Columns without the strapdown's sculling terms give a K1 velocity response off by 1%, which
+    biases K1 by as much on the amplified sculling scenario."""
     from compensation._ekf_kernels import sensor_columns
     from ins_sim.core.metrics import nav_errors
     from ins_sim.sensors.geometry import NOMINAL_GYRO_AXES
@@ -532,8 +519,8 @@ def test_record_start_dynamic_error_is_held_by_the_initial_attitude_covariance()
     """A vibration already running at the record's start (quadrature 100 rad/s^2 at 20 Hz, K x100):
     the regressors do not exist over the first START_INTERVALS, so the filter leaves their
     dynamic error (up to 360") in the attitude, widens the initial attitude covariance to hold
-    it, and uses no measurement there (listed as rejected, NIS NaN). Without this the filter
-    stopped itself at t = 0.6 s. The attitude error stays within 4 sigma at every epoch
+    it, and uses no measurement there (listed as rejected, NIS NaN); without this the filter
+    stops itself at t = 0.6 s. The attitude error stays within 4 sigma at every epoch
     before the first update, and the excited gyros' K1 ends within 3 sigma."""
     from compensation.ekf import START_INTERVALS
     from ins_sim.app import runner as rn
@@ -555,3 +542,37 @@ def test_record_start_dynamic_error_is_held_by_the_initial_attitude_covariance()
     assert np.abs(res.nav_errors.phi_n[before]).max() > 20 * 4.848e-6  # the start error is there to hold
     zK = (res.K_hat - res.K_true)[1:, 0] / np.sqrt(np.diag(res.K_cov)).reshape(3, -1)[1:, 0]
     assert np.all(np.abs(zK) < 3.0), zK
+
+
+def test_scenario_estimator_options_are_checked_at_load():
+    """A scenario's ``[ekf]`` and ``[smoother]`` tables are validated by the estimators' config
+    classes when the file is loaded: an unknown key or an invalid value (an option or a prior
+    override) is a ScenarioError naming the file, the field, the value and what is allowed."""
+    from ins_sim.app.scenario import ScenarioError, load_scenario, scenario_from_dict
+
+    base = load_scenario("lab-calibration").to_dict()
+    cases = {
+        (
+            "ekf",
+            "sigma_gyro_matrix0",
+            -1.0,
+        ): r"ekf\.sigma_gyro_matrix0 = -1\.0 is not allowed: must be a number or a 3x3",
+        (
+            "ekf",
+            "propagation_samples",
+            3,
+        ): r"ekf\.propagation_samples = 3 is not allowed: must be None or a positive mult",
+        (
+            "smoother",
+            "keyframes_s",
+            1.0,
+        ): r"smoother\.keyframes_s = 1\.0 is not allowed: unknown key; allowed keys are \[",
+        ("smoother", "keyframe_interval_s", 20.0): r"smoother\.keyframe_interval_s = 20\.0 .* in \(0, 10\]",
+        ("smoother", "gyro_errors", "diagonal"): r"smoother\.gyro_errors = 'diagonal' is not allowed: allowed: 'none'",
+    }
+    for (table, key, value), message in cases.items():
+        d = {**base, table: {key: value}}
+        with pytest.raises(ScenarioError, match=r"^lab\.toml: " + message):
+            scenario_from_dict(d, "lab.toml")
+    ok = scenario_from_dict({**base, "smoother": {"keyframe_interval_s": 0.5, "sigma_K0_s2": 1e-6}}, "lab.toml")
+    assert ok.smoother_options["keyframe_interval_s"] == 0.5

@@ -4,7 +4,7 @@ equations (an independent computation: no shared code beyond the Earth model).""
 import numpy as np
 import pytest
 
-from compensation.ins_error_model import N_NAV, nav_error_matrix, sensor_input_matrices
+from compensation.ins_error_model import N_NAV, nav_error_matrix, ned_delta, retract_position, sensor_input_matrices
 from ins_sim.core import earth as E
 from ins_sim.core.metrics import position_error_n
 from ins_sim.core.rotations import attitude_error_n, euler_to_dcm, rotvec_to_dcm, skew
@@ -47,7 +47,7 @@ def _edot(earth, state, e, d_w, d_f, h=1e-2):
 STATES = [
     (
         E.WGS84,
-        euler_to_dcm([0.1, -0.05, 2.0]),
+        euler_to_dcm(np.array([0.1, -0.05, 2.0])),
         np.array([60.0, -35.0, 2.0]),
         np.array([np.radians(52.0), 0.3, 800.0]),
         np.array([0.02, -0.01, 0.05]),
@@ -55,7 +55,7 @@ STATES = [
     ),
     (
         E.WGS84,
-        euler_to_dcm([-0.4, 0.2, -1.0]),
+        euler_to_dcm(np.array([-0.4, 0.2, -1.0])),
         np.array([-200.0, 150.0, -10.0]),
         np.array([np.radians(-30.0), 2.0, 1e4]),
         np.array([-0.3, 0.2, 0.1]),
@@ -63,7 +63,7 @@ STATES = [
     ),
     (
         E.FlatEarth(9.81),
-        euler_to_dcm([0.3, 0.1, 0.5]),
+        euler_to_dcm(np.array([0.3, 0.1, 0.5])),
         np.array([5.0, 1.0, 0.0]),
         np.array([10.0, -5.0, -3.0]),
         np.array([0.1, 0.2, -0.3]),
@@ -97,3 +97,21 @@ def test_sensor_error_inputs_match_nonlinear_differences():
     assert np.allclose(_edot(earth, (C, v, pos, w_b, f_b), z, dw, 0.0) - base, G_g @ dw, rtol=1e-4, atol=1e-15)
     assert np.allclose(_edot(earth, (C, v, pos, w_b, f_b), z, 0.0, df) - base, G_a @ df, rtol=1e-4, atol=1e-15)
     assert np.allclose(G_g[:3], -C) and np.allclose(skew(np.ones(3)), -skew(np.ones(3)).T)
+
+
+def test_position_retraction_and_ned_delta_are_the_error_convention():
+    """``retract_position`` moves a position by NED metres and ``ned_delta`` measures them back:
+    on WGS-84 to second order in ``d/R`` (below 1e-6 m for the metre-level steps of the EKF's
+    feedback), agreeing as well with ``position_error_n`` (the metrics' convention, estimate minus
+    truth); exactly on the flat Earth; one position or many at once alike."""
+    rng = np.random.default_rng(2)
+    lat, lon = np.radians(rng.uniform(-60, 60, 4)), np.radians(rng.uniform(-180, 180, 4))
+    pos = np.column_stack([lat, lon, rng.uniform(0, 1e3, 4)])
+    d = rng.normal(0.0, 1.0, (4, 3))
+    moved = retract_position(E.WGS84, pos, d)
+    assert np.abs(ned_delta(E.WGS84, moved, pos) - d).max() < 1e-6
+    assert np.abs(position_error_n(moved, pos, E.WGS84) - d).max() < 1e-6
+    for k in range(4):
+        np.testing.assert_array_equal(retract_position(E.WGS84, pos[k], d[k]), moved[k])
+    flat = E.FlatEarth()
+    assert np.array_equal(ned_delta(flat, retract_position(flat, pos, d), pos), (pos + d) - pos)

@@ -11,13 +11,15 @@ import gtsam
 import numpy as np
 import pytest
 
-from compensation import aiding
-from compensation._smoother_factors import imu_factors, predict_batch
+from compensation._smoother_factors import imu_factors
 from compensation._smoother_marginals import chain_marginals
 from compensation._smoother_preint import preintegrate
-from compensation.ekf import GYRO_ERRORS, compensate
+from compensation.config import GYRO_ERRORS, SmootherConfig
+from compensation.ekf import compensate
+from compensation.measurements import MODELS, AidingSource, Measurement, simulate
+from compensation.priors import EstimatorPriors
 from compensation.regressors import truth_regressors
-from compensation.smoother import BatchSmoother, SmootherConfig
+from compensation.smoother import BatchSmoother
 from ins_sim.core import earth as E
 from ins_sim.core.imu_data import ImuData
 from ins_sim.core.nav_state import NavState
@@ -44,7 +46,7 @@ def _synthetic(n=400, dt=0.005, p=3, seed=0):
     return dtheta, dv, dt, R
 
 
-#: every entry of the gyro error matrix (EKF's ``gyro_errors="full"``), and a matrix with
+#: every entry of the gyro error matrix (``gyro_errors="full"``), and a matrix with
 #: scale factors of 1e-4 and misalignments of 1-5e-5 rad (the preset's 3-5 arcsec)
 FULL_PAIRS = np.array(GYRO_ERRORS["full"], dtype=np.int64)
 M_TEST = np.array([[1e-4, 2e-5, -5e-5], [-3e-5, -2e-4, 1e-5], [4e-5, -2.5e-5, 3e-4]])
@@ -70,9 +72,9 @@ def _run_pre(dtheta, dv, dt, R, kf, bg, ba, m, K, higher):
 def _nav_grade(rate_hz, amplified=False, sf_ppm=None):
     ov = {"triad.nav_rate_hz": rate_hz}
     if sf_ppm is not None:  # gyro scale-factor errors drawn per seed (Monte Carlo over the prior)
-        for ax, v in zip("xyz", sf_ppm):
+        for ax, v in zip("xyz", sf_ppm, strict=True):
             ov[f"gyro.{ax}.scale_factor_error_ppm"] = float(v)
-    for ax, f in zip("xyz", (50.0, 62.0, 90.0)):
+    for ax, f in zip("xyz", (50.0, 62.0, 90.0), strict=True):
         if amplified:  # K ~ 1/omega_nat^2: x58, x50, x33 (the config's floor is 50 Hz)
             ov[f"gyro.{ax}.natural_frequency_hz"] = f
         # neither estimator models axis misalignments or accelerometer scale factors
@@ -83,15 +85,18 @@ def _nav_grade(rate_hz, amplified=False, sf_ppm=None):
 
 
 def _smoother_config(cfg, **kw):
+    """The smoother with the preset's noise densities and quanta; ``kw``: design options and
+    overrides of the priors."""
     g, a = cfg.gyros[0], cfg.accels[0]
-    return SmootherConfig(
+    priors = EstimatorPriors(
         arw_rad_per_sqrt_s=g.arw_rad_per_sqrt_s,
         vrw_m_per_s_per_sqrt_s=a.vrw_m_per_s_per_sqrt_h / 60.0,
         gyro_quantum_rad=g.scale_factor_rad_per_pulse,
         accel_quantum_m_per_s=a.quantum_m_per_s,
         accel_bias_rw_m_per_s2_per_sqrt_s=a.bias_instability_ug * UG * np.sqrt(2.0 / a.bias_correlation_time_s),
-        **kw,
+        **{k: v for k, v in kw.items() if k in EstimatorPriors.names()},
     )
+    return SmootherConfig(priors=priors, **{k: v for k, v in kw.items() if k not in EstimatorPriors.names()})
 
 
 def _record(name, cfg, seed, t_end, sources):
@@ -111,7 +116,7 @@ def _record(name, cfg, seed, t_end, sources):
         tr = traj.evaluate(np.asarray(t), 0)
         return tr.pos, tr.v_n, tr.C_nb, tr.omega[0]
 
-    meas = aiding.simulate(sources, truth, imu.t[-1], E.WGS84, np.random.default_rng(10_000 + seed))
+    meas = simulate(sources, truth, imu.t[-1], E.WGS84, np.random.default_rng(10_000 + seed))
     return imu, meas, R_truth
 
 
@@ -137,7 +142,7 @@ def test_preintegration_jacobians_match_finite_differences(higher):
     worst = 0.0
     for col in range(6 + 9 + 9):
 
-        def perturbed(h):
+        def perturbed(h, col=col):
             bg2, ba2, m2, K2 = bg.copy(), ba.copy(), m_ij.copy(), K.copy()
             if col < 3:
                 bg2[:, col] += h * steps["bg"]
@@ -225,34 +230,6 @@ def test_imu_residuals_at_truth_sculling_200hz():
 
 
 # ----------------------------------------------------------------------------- measurement models
-def test_batched_measurement_models_equal_aiding_predict():
-    rng = np.random.default_rng(3)
-    n = 5
-    pos = np.column_stack(
-        [np.radians(45 + rng.normal(0, 1, n)), np.radians(7 + rng.normal(0, 1, n)), rng.normal(100, 10, n)]
-    )
-    v = rng.normal(0, 10, (n, 3))
-    C = euler_to_dcm(rng.normal(0, 0.5, (n, 3)))
-    w = rng.normal(0, 0.5, (n, 3))
-    a = rng.normal(0, 2, (n, 3))
-    tau = rng.uniform(0, 0.005, n)
-    lever = rng.normal(0, 1, (n, 3))
-    for kind in aiding.KINDS:
-        if kind == "gnss_position":
-            z = np.array([E.ned_to_lla(rng.normal(0, 2, 3), pos[k]) for k in range(n)])
-        elif kind == "attitude":
-            z = rotvec_to_dcm(rng.normal(0, 1e-3, (n, 3))) @ C
-        else:
-            z = rng.normal(0, 1, (n, 3))
-        dz, H, Jw = predict_batch(kind, E.WGS84, z, lever, pos, v, C, w, a, tau)
-        for k in range(n):
-            m = aiding.Measurement(kind, 1.0, z[k], np.eye(3), lever[k])
-            dz_ref, H_ref = aiding.predict(m, E.WGS84, pos[k], v[k], C[k], w[k], a[k], tau[k])
-            np.testing.assert_allclose(dz[k], dz_ref, rtol=1e-12, atol=1e-12)
-            np.testing.assert_allclose(H[k], H_ref, rtol=1e-12, atol=1e-15)
-            np.testing.assert_allclose(Jw[k], aiding.rate_jacobian(m, C[k], w[k], tau[k]), rtol=1e-12, atol=1e-15)
-
-
 def test_body_rates_match_body_rate_module_and_finite_differences():
     """The vectorised compensated rate and its sensor Jacobian: with ``M = 0`` the rate is
     :func:`body_rate.rate` of the compensated window and ``G`` is minus
@@ -286,7 +263,7 @@ def test_body_rates_match_body_rate_module_and_finite_differences():
         [(c, 1e-6) for c in range(3)] + [(c, 1e-6) for c in range(6, 15)] + [(c, 1e-8) for c in range(15, 24)]
     ):
 
-        def f(sign):
+        def f(sign, col=col, h=h):
             bg2, m2, K2 = bg.copy(), m.copy(), K.copy()
             if col < 3:
                 bg2[:, col] += sign * h
@@ -300,17 +277,17 @@ def test_body_rates_match_body_rate_module_and_finite_differences():
         np.testing.assert_allclose(G[:, :, col], fd, rtol=1e-6, atol=1e-9 * np.abs(G[:, :, col]).max())
 
 
-@pytest.mark.parametrize("kind", ["gnss_velocity", "gnss_position", "attitude"])
+@pytest.mark.parametrize("kind", ["gnss_velocity", "gnss_position", "attitude", "barometer"])
 def test_measurement_sensor_jacobian_matches_finite_differences(kind):
     """The whitened rows of an aiding measurement 33 samples after its keyframe, on a 1.8 m
     lever arm, against central differences of the whole chain (partial preintegration from
     the keyframe, compensated body rate at the measurement time from its window, model of
-    :func:`aiding.predict`): the keyframe's gyro-bias columns and every gyro-error-matrix
+    the measurement model): the keyframe's gyro-bias columns and every gyro-error-matrix
     (scale factors and misalignments, at a non-zero ``M``) and K column agree to 1e-5 of the
     largest block entry (the rate noise term, which only
-    re-weights, is zero here). The measurement is on an IMU epoch: between epochs
-    :func:`aiding.predict`'s ``H`` leaves out the attitude dependence of the carry ``a_n tau``
-    (first order in ``tau``; 0.7% of the bias columns of a velocity row at 0.3 samples here)."""
+    re-weights, is zero here). The measurement is on an IMU epoch: between epochs the models'
+    ``H`` leaves out the attitude dependence of the carry ``a_n tau`` (first order in ``tau``;
+    0.7% of the bias columns of a velocity row at 0.3 samples here)."""
     from compensation import body_rate
     from compensation._smoother_factors import body_rates, imu_predict, measurement_factors
 
@@ -323,16 +300,14 @@ def test_measurement_sensor_jacobian_matches_finite_differences(kind):
     win = first + np.arange(taps.shape[1])[None]
     # positions on the flat Earth for the position rows (latitude in float64 resolves 1e-9 m,
     # too coarse for central differences of a 1e-9 m response)
-    earth = E.FlatEarth() if kind == "gnss_position" else E.WGS84
-    pos = (
-        np.array([[10.0, -5.0, -100.0]])
-        if kind == "gnss_position"
-        else np.array([[np.radians(45.0), np.radians(7.0), 100.0]])
-    )
+    flat = kind in ("gnss_position", "barometer")
+    earth = E.FlatEarth() if flat else E.WGS84
+    pos = np.array([[10.0, -5.0, -100.0]]) if flat else np.array([[np.radians(45.0), np.radians(7.0), 100.0]])
     v = np.array([[3.0, -1.0, 0.2]])
     C = euler_to_dcm(np.array([[0.1, -0.2, 0.7]]))
-    lever = np.array([[0.3, -0.5, 1.8]])
-    Rm = np.eye(3)[None] * 1e-4
+    model = MODELS[kind]
+    lever = np.array([[0.3, -0.5, 1.8]]) if model.lever_arm else np.zeros((1, 3))
+    Rm = np.eye(model.dim)[None] * 1e-4
 
     def partial(bg, m, K):
         bgs, bas = np.tile(bg, (2, 1)), np.zeros((2, 3))
@@ -345,7 +320,7 @@ def test_measurement_sensor_jacobian_matches_finite_differences(kind):
         pm = partial(bg, m, K)
         w, G = body_rates(dtheta[win], R[win], taps, dt, bg[None], _matrix(m), FULL_PAIRS, K)
         return measurement_factors(
-            kind,
+            model,
             earth,
             z,
             Rm,
@@ -368,6 +343,8 @@ def test_measurement_sensor_jacobian_matches_finite_differences(kind):
     pos_k, v_k, C_k = imu_predict(earth, pos, v, C, *partial(bg, m, K)[:5], np.array([(k_m - 150) * dt]))
     if kind == "gnss_position":
         z = pos_k + C_k[0] @ lever[0] + np.array([0.01, -0.02, 0.01])
+    elif kind == "barometer":
+        z = -pos_k[:, 2:] + 0.01
     elif kind == "attitude":
         z = rotvec_to_dcm(np.array([[1e-6, -2e-6, 5e-7]])) @ C_k
     else:
@@ -378,7 +355,7 @@ def test_measurement_sensor_jacobian_matches_finite_differences(kind):
     for col in range(an.shape[1]):
         h = 1e-6 if col < 12 else 1e-8
 
-        def r(sign):
+        def r(sign, col=col, h=h):
             bg2, m2, K2 = bg.copy(), m.copy(), K.copy()
             if col < 3:
                 bg2[col] += sign * h
@@ -400,7 +377,7 @@ def test_measurement_sensor_jacobian_matches_finite_differences(kind):
 @pytest.fixture(scope="module")
 def short_gnss_record():
     cfg = _nav_grade(200.0, amplified=True)
-    srcs = [aiding.AidingSource("gnss_position", 1.0, 0.3), aiding.AidingSource("gnss_velocity", 1.0, 0.01)]
+    srcs = [AidingSource("gnss_position", 1.0, 0.3), AidingSource("gnss_velocity", 1.0, 0.01)]
     imu, meas, R_truth = _record("sculling-lever-arm", cfg, 0, 12.0, srcs)
     return cfg, imu, meas, R_truth
 
@@ -453,8 +430,7 @@ def test_lab_calibration_misalignments_lower_chi2_far_beyond_their_dof():
     for sc, *rest in _scenario_cases("lab-calibration"):
         chi2 = {}
         for option in ("scale_factor", "full"):
-            opts = MappingProxyType({**sc.ekf_options, "gyro_errors": option})
-            opts = MappingProxyType({k: v for k, v in opts.items() if k in _SHARED_EKF_KEYS})
+            opts = MappingProxyType({"gyro_errors": option})
             chi2[option] = runner.run_smoother(replace(sc, smoother_options=opts), *rest).chi2
         assert chi2["scale_factor"] - chi2["full"] > 6.0 + 5.0 * np.sqrt(12.0), chi2
 
@@ -495,19 +471,21 @@ def test_result_structure_and_convergence(short_gnss_run):
 def test_config_validation():
     with pytest.raises(ValueError, match="keyframe_interval_s"):
         SmootherConfig(keyframe_interval_s=0.0)
-    with pytest.raises(ValueError, match="arw_rad_per_sqrt_s"):
-        SmootherConfig(arw_rad_per_sqrt_s=0.0)
+    with pytest.raises(ValueError, match=r"arw_rad_per_sqrt_s = 0\.0: must be > 0 for the smoother"):
+        SmootherConfig(priors=EstimatorPriors(arw_rad_per_sqrt_s=0.0))
     with pytest.raises(ValueError, match="dynamic_error"):
         SmootherConfig(dynamic_error="elastic")
     with pytest.raises(ValueError, match="gyro_errors"):
         SmootherConfig(gyro_errors="diagonal")
+    with pytest.raises(ValueError, match="coning"):
+        SmootherConfig(coning=True)
     with pytest.raises(ValueError, match="sigma_gyro_matrix0"):
-        SmootherConfig(sigma_gyro_matrix0=0.0)
-    with pytest.raises(ValueError, match="sigma_gyro_matrix0 = .*3x3 table"):
-        SmootherConfig(sigma_gyro_matrix0=((1e-5, 1e-5), (1e-5, 1e-5)))
-    with pytest.raises(ValueError, match="sigma_accel_bias0_m_per_s2 = .*three numbers"):
-        SmootherConfig(sigma_accel_bias0_m_per_s2=(1e-4, 1e-4))
-    assert SmootherConfig(sigma_accel_bias0_m_per_s2=2e-4).sigma_accel_bias0_m_per_s2 == (2e-4, 2e-4, 2e-4)
+        EstimatorPriors(sigma_gyro_matrix0=0.0)
+    with pytest.raises(ValueError, match=r"sigma_gyro_matrix0 = .*3x3 table"):
+        EstimatorPriors(sigma_gyro_matrix0=((1e-5, 1e-5), (1e-5, 1e-5)))
+    with pytest.raises(ValueError, match=r"sigma_accel_bias0_m_per_s2 = .*three numbers"):
+        EstimatorPriors(sigma_accel_bias0_m_per_s2=(1e-4, 1e-4))
+    assert EstimatorPriors(sigma_accel_bias0_m_per_s2=2e-4).sigma_accel_bias0_m_per_s2 == (2e-4, 2e-4, 2e-4)
 
 
 # ----------------------------------------------------------------------------- statistics over seeds
@@ -530,7 +508,7 @@ def _gnss_runs(keyframe_s=1.0, dynamic_error="rigid"):
     can be compared with the reported sigma (a fixed confounder with a wide prior would make
     sigma larger than the spread). K itself is fixed by physics (priors :data:`K1_PRIOR`,
     :data:`K_CROSS_PRIOR`, wider than it)."""
-    srcs = [aiding.AidingSource("gnss_position", 1.0, 0.3), aiding.AidingSource("gnss_velocity", 1.0, 0.01)]
+    srcs = [AidingSource("gnss_position", 1.0, 0.3), AidingSource("gnss_velocity", 1.0, 0.01)]
     out = []
     for seed in GNSS_SEEDS:
         draw = np.random.default_rng(20_000 + seed)
@@ -571,12 +549,13 @@ def _observable(res):
 @pytest.mark.slow
 def test_gnss_amplified_K_within_2_sigma_and_spread_matches_sigma(gnss_runs):
     """sculling-lever-arm, K amplified, GNSS 1 Hz; truth regressors (the measured ones are
-    judged separately: see the report in the module of regressors). K within 2 sigma for
+    judged separately: :func:`test_lab_calibration_K1_from_measured_regressors` and the
+    scenario tests below). K within 2 sigma for
     >= 90% of coefficient-seed pairs; with >= 10 seeds, the spread of the data-determined
     coefficients across seeds agrees with the reported sigma within 30%. (With the cross
-    terms' prior at K1's, 1e-4 s^2, K2 of gyro y wandered to +-6e-5 s^2, six times K1x, and
-    K1x's sigma, linearised there, grew with it, 5e-8 to 2e-7 s^2 across seeds (correlation
-    0.997): its spread was 0.42 of the mean sigma.)"""
+    terms' prior at K1's, 1e-4 s^2, K2 of gyro y wanders to +-6e-5 s^2, six times K1x, and
+    K1x's sigma, linearised there, grows with it, 5e-8 to 2e-7 s^2 across seeds (correlation
+    0.997): its spread is then 0.42 of the mean sigma.)"""
     z = np.array([(r.K_hat - r.K_true) / r.K_sigma for r in gnss_runs])
     assert np.mean(np.abs(z) < 2.0) >= 0.9, z
     obs = np.all([_observable(r) for r in gnss_runs], axis=0)
@@ -604,7 +583,7 @@ def test_chi2_matches_dof_and_grows_without_K(gnss_runs):
 def test_keyframe_spacing_does_not_bias_K(gnss_runs):
     """1 s and 0.1 s keyframes give K estimates that agree within their sigma."""
     fine = _gnss_runs(keyframe_s=0.1)
-    for a, b in zip(gnss_runs, fine):
+    for a, b in zip(gnss_runs, fine, strict=True):
         obs = _observable(a)
         assert np.all(np.abs(a.K_hat - b.K_hat)[obs] < a.K_sigma[obs]), (a.K_hat, b.K_hat)
 
@@ -618,7 +597,7 @@ def test_lab_calibration_K_within_2_sigma():
     """lab-calibration at 1 kHz, attitude reference 100 Hz (0.1"), zero velocity 10 Hz; truth
     regressors. Reduced: the first segment (x vibration), K1 of gyro x; full: 240 s, 10 seeds."""
     cfg = _nav_grade(1000.0)
-    srcs = [aiding.AidingSource("attitude", 100.0, 0.1 * ARCSEC), aiding.AidingSource("zupt", 10.0, 1e-3)]
+    srcs = [AidingSource("attitude", 100.0, 0.1 * ARCSEC), AidingSource("zupt", 10.0, 1e-3)]
     z = []
     for seed in LAB_SEEDS:
         imu, meas, R_truth = _record("lab-calibration", cfg, seed, LAB_T, srcs)
@@ -630,40 +609,45 @@ def test_lab_calibration_K_within_2_sigma():
     assert np.mean(np.abs(z) < 2.0) >= 0.9, z
 
 
-def test_config_from_ekf_maps_the_shared_design():
-    from compensation.ekf import EkfConfig
-    from compensation.smoother import SmootherConfig
+def test_runner_gives_both_estimators_one_priors_object():
+    """The runner builds the priors once from the sensor specification and both estimators hold
+    that object; the scenario's ``[ekf]`` sets the gyro error model and its priors for both
+    (lab-calibration: the full matrix), the EKF's own options only for the EKF; the smoother's
+    preintegration takes its coning/sculling terms unless the scenario's coning is "none"."""
+    from dataclasses import replace
+    from types import SimpleNamespace
 
-    ekf = EkfConfig(gyro_errors="full", sigma_gyro_matrix0=3e-5, sigma_K0_s2=2e-6, gyro_quantum_rad=1e-5)
-    sm = SmootherConfig.from_ekf(ekf, keyframe_interval_s=0.5)
-    assert sm.gyro_errors == "full" and sm.sigma_gyro_matrix0 == 3e-5 and sm.sigma_K0_s2 == 2e-6
-    assert sm.gyro_quantum_rad == 1e-5 and sm.keyframe_interval_s == 0.5
-    for option in GYRO_ERRORS:
-        assert SmootherConfig.from_ekf(EkfConfig(gyro_errors=option)).gyro_errors == option
+    from compensation.priors import gyro_matrix_magnitude
+    from ins_sim.app import runner
+    from ins_sim.app.scenario import load_scenario
+
+    sc = load_scenario("lab-calibration")
+    imu = SimpleNamespace(metadata={"dynamic_error_model": "rigid"})
+    priors = runner.estimator_priors(sc)
+    ekf, sm = runner.ekf_config(sc, imu, priors), runner.smoother_config(sc, imu, priors)
+    assert ekf.priors is not priors and ekf.priors == sm.priors  # [ekf] sigma_gyro_matrix0 on both
+    assert ekf.priors.sigma_gyro_matrix0 == ((1e-4,) * 3,) * 3 and ekf.gyro_errors == sm.gyro_errors == "full"
+    assert (ekf.dynamic_error, ekf.coning) == (sm.dynamic_error, sm.coning) == ("rigid", "two-sample")
+    bare = replace(sc, ekf_options=MappingProxyType({"propagation_samples": 40}))
+    ekf, sm = runner.ekf_config(bare, imu, priors), runner.smoother_config(bare, imu, priors)
+    assert ekf.priors is priors and sm.priors is priors and ekf.propagation_samples == 40
+    assert priors.sigma_gyro_matrix0 == gyro_matrix_magnitude(sc.sensor_config().gyros)
 
 
 def test_lab_calibration_K1_from_measured_regressors():
     """The smoother's own regressors (from the output compensated for its dynamic error, one
     fixed-point step) recover K1 of the vibrated gyro within 2% and 3 sigma on the first 20 s
-    of lab-calibration; from raw output the (f/f_n)^2 inflation biased it by ~7%."""
-    from compensation.ekf import EkfConfig
-    from compensation.smoother import BatchSmoother, SmootherConfig
-    from ins_sim.core import earth as E
-    from ins_sim.core.nav_state import NavState
-    from ins_sim.core.units import ARCSEC, DEG_PER_SQRT_H
+    of lab-calibration; from raw output the (f/f_n)^2 inflation biases it by ~7%."""
+    from ins_sim.core.units import DEG_PER_SQRT_H
 
     imu, ms, _, cfg = lab_record(0, 20.0)
     g = cfg.gyros[0]
-    sm = BatchSmoother(
-        SmootherConfig.from_ekf(
-            EkfConfig(
-                arw_rad_per_sqrt_s=g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H,
-                gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC,
-                sigma_gyro_bias0_rad_per_s=3 * 0.005 * np.pi / 180 / 3600,
-            )
-        ),
-        E.WGS84,
+    priors = EstimatorPriors(
+        arw_rad_per_sqrt_s=g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H,
+        gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC,
+        sigma_gyro_bias0_rad_per_s=3 * 0.005 * np.pi / 180 / 3600,
     )
+    sm = BatchSmoother(SmootherConfig(priors=priors), E.WGS84)
     res = sm.run(imu, ms, NavState(0.0, imu.pos[0], imu.v_n[0], imu.C_nb[0]))
     k_true, k_hat, k_sig = res.K_true[0, 0], res.K_hat[0, 0], res.K_sigma[0, 0]
     assert abs(k_hat - k_true) < 0.02 * abs(k_true), (k_hat, k_true)
@@ -706,27 +690,16 @@ def _scenario_cases(name, unit_population=False, gyro_readout=None):
     return tuple(out)
 
 
-#: the EKF's gyro error model, which the smoother takes from ``[ekf]`` too (lab-calibration:
-#: the full matrix); a no-op once the runner passes these keys to both estimators
-_SHARED_EKF_KEYS = ("gyro_errors", "sigma_gyro_matrix0")
-
-
 @functools.cache
 def _scenario_runs(name, estimator="smoother", unit_population=False, gyro_readout=None):
-    """``estimator`` as the runner runs it (:data:`ins_sim.app.runner.ESTIMATORS`: tuning,
-    measured regressors with the fixed-point pass) on :func:`_scenario_cases`; the smoother
-    with the scenario's ``[ekf]`` gyro error model (:data:`_SHARED_EKF_KEYS`)."""
-    from dataclasses import replace
-
+    """``estimator`` as the runner runs it (:data:`ins_sim.app.runner.ESTIMATORS`: the priors
+    of the sensor specification, the scenario's ``[ekf]`` gyro error model for both estimators,
+    measured regressors with the fixed-point pass) on :func:`_scenario_cases`."""
     from ins_sim.app import runner
 
-    out = []
-    for sc, *rest in _scenario_cases(name, unit_population, gyro_readout):
-        if estimator == "smoother":
-            shared = {k: v for k, v in sc.ekf_options.items() if k in _SHARED_EKF_KEYS}
-            sc = replace(sc, smoother_options=MappingProxyType({**shared, **sc.smoother_options}))
-        out.append(runner.ESTIMATORS[estimator](sc, *rest))
-    return tuple(out)
+    return tuple(
+        runner.ESTIMATORS[estimator](sc, *rest) for sc, *rest in _scenario_cases(name, unit_population, gyro_readout)
+    )
 
 
 def _seed_statistics(runs):
@@ -742,13 +715,13 @@ def _determined(runs):
 
 
 def _post_fit_nis_below_dim(runs):
-    """Post-fit NIS: its mean per kind is ``3 - influence`` (module docstring of the smoother),
-    so below 3 up to the chi-square spread of the mean, and not far below (the influences sum
-    to the number of variables, a small share of the rows)."""
+    """Post-fit NIS: its mean per kind is ``dim - influence`` (module docstring of the smoother),
+    so below the kind's dimension up to the chi-square spread of the mean, and not far below
+    (the influences sum to the number of variables, a small share of the rows)."""
     for kind in runs[0].nis:
-        q = np.concatenate([r.nis[kind] for r in runs])
+        q, d = np.concatenate([r.nis[kind] for r in runs]), MODELS[kind].dim
         assert np.all(q >= 0.0)
-        assert 3.0 - 0.5 < q.mean() < 3.0 + 3.0 * np.sqrt(6.0 / len(q)), (kind, q.mean(), len(q))
+        assert d - 0.5 < q.mean() < d + 3.0 * np.sqrt(2.0 * d / len(q)), (kind, q.mean(), len(q))
 
 
 _SCULLING_ONE_UNIT = pytest.mark.xfail(
@@ -772,10 +745,10 @@ _SCULLING_ONE_UNIT = pytest.mark.xfail(
     ],
 )
 def test_scenario_K_within_2_sigma_over_seeds(name, unit_population):
-    """Issue-5 acceptance on the shipped scenarios, estimated regressors: K within 2 sigma for
+    """K on the shipped scenarios, estimated regressors: K within 2 sigma for
     >= 90% of the coefficient-seed pairs; with >= 10 seeds (INS_SIM_FULL=1) the spread of the
     data-determined coefficients across seeds within 30% of the reported sigma; chi2/dof within
-    its chi-square spread and a few percent of 1 (issue 5), and the post-fit NIS per kind
+    its chi-square spread and a few percent of 1, and the post-fit NIS per kind
     consistent with the model."""
     runs = _scenario_runs(name, "smoother", unit_population)
     z, ratio = _seed_statistics(runs)
@@ -811,17 +784,17 @@ def _rms_at_common_epochs(ekf, sm, dt):
 
 @pytest.mark.slow
 def test_smoother_beats_ekf_on_sculling_lever_arm_amplified():
-    """Issue-5 comparison on the same data (the runner's stages, :func:`_scenario_cases`):
+    """The smoother against the EKF on the same data (the runner's stages, :func:`_scenario_cases`):
     the median over seeds of the smoother's ``|K1x_hat - K1x|`` is no larger than the EKF's,
     and the RMS over seeds and epochs of its smoothed attitude and position errors is below
-    that of the EKF's filtered solution at the same epochs. (Before the start-edge rotation,
-    full size: attitude 1.5e-4 rad against the EKF's 1.0e-4.)"""
+    that of the EKF's filtered solution at the same epochs (the start-edge rotation matters
+    here: docs/decisions.md D32)."""
     name = "sculling-lever-arm-amplified"
     ekf, sm = _scenario_runs(name, "ekf"), _scenario_runs(name)
     dt = _scenario_cases(name)[0][1].dt
     k_err = np.array([[abs(r.K_hat[0, 0] - r.K_true[0, 0]) for r in runs] for runs in (ekf, sm)])
     assert np.median(k_err[1]) <= np.median(k_err[0]), k_err
-    figs = np.array([_rms_at_common_epochs(e, s, dt) for e, s in zip(ekf, sm)])  # (seeds, 4)
+    figs = np.array([_rms_at_common_epochs(e, s, dt) for e, s in zip(ekf, sm, strict=True)])  # (seeds, 4)
     pooled = np.sqrt(np.mean(figs**2, axis=0))
     assert pooled[1] < pooled[0], ("attitude", figs[:, :2])
     assert pooled[3] < pooled[2], ("position", figs[:, 2:])
@@ -840,7 +813,8 @@ def test_start_edge_rotation_and_end_cut():
     from ins_sim.app import runner
 
     name = "sculling-lever-arm-amplified"
-    for (sc, cal, meas, init, earth), res in zip(_scenario_cases(name), _scenario_runs(name)):
+    cases = _scenario_cases(name)
+    for (_, cal, *_), res in zip(cases, _scenario_runs(name), strict=True):
         true_edge = cal.dyn_error[:L].sum(axis=0)
         edge, sig = res.sensor_hat["edge_rotation_rad"], res.sensor_sigma["edge_rotation_rad"]
         assert sig[0] < abs(true_edge[0]) / 3.0, (sig, true_edge)
@@ -848,20 +822,21 @@ def test_start_edge_rotation_and_end_cut():
         roll = res.nav_errors.phi_n[1:] @ cal.C_nb[0][:, 0]  # about body x at the start
         assert abs(roll.mean()) < 3.0 * res.nav_sigma[1:, 0].mean(), (roll.mean(), res.nav_sigma[1:, 0].mean())
         assert abs(res.nav_errors.t[-1] - cal.t[cal.n_intervals - L]) < 1e-9
-    late = aiding.Measurement("gnss_velocity", float(cal.t[-1]), cal.v_n[-1], np.eye(3) * 1e-4)
+    sc, cal, meas, init, earth = cases[-1]
+    late = Measurement("gnss_velocity", float(cal.t[-1]), cal.v_n[-1], np.eye(3) * 1e-4)
     res = runner.run_smoother(sc, cal, list(meas) + [late], init, earth)
     assert len(res.rejected) == 1 and res.rejected[0][:2] == (late.t, "gnss_velocity")
 
 
 @pytest.mark.slow
 def test_lab_calibration_spread_matches_sigma():
-    """Issue-5 K acceptance on ``lab-calibration`` (the runner's stages, estimated regressors): K
+    """K on ``lab-calibration`` (the runner's stages, estimated regressors): K
     within 2 sigma for >= 90% of the coefficient-seed pairs and, with >= 10 seeds, the spread
-    of the determined coefficients within 30% of the reported sigma (with the profile's tones
-    at integer Hz the remainders repeated and it was 0.38-1.49; the tones are now off integer
-    Hz, see the trajectory). Reduced (the x segment, 20 s, two seeds, too few pairs for a 90%
+    of the determined coefficients within 30% of the reported sigma (the profile's tones are
+    off integer Hz, see the trajectory; at integer Hz the remainders repeat and the spread is
+    0.38-1.49). Reduced (the x segment, 20 s, two seeds, too few pairs for a 90%
     rule): K1 of the vibrated gyro x, the one coefficient determined there, within 3 sigma on
-    each seed (the still gyros' K1, half determined there, reach -3.3 sigma on both profiles)."""
+    each seed (the still gyros' K1, half determined there, reach -3.3 sigma)."""
     runs = _scenario_runs("lab-calibration", "smoother")
     z, ratio = _seed_statistics(runs)
     det = _determined(runs)
@@ -875,7 +850,7 @@ def test_lab_calibration_spread_matches_sigma():
 
 @pytest.mark.slow
 def test_lab_calibration_chi2_matches_dof_with_white_remainders():
-    """Issue-5 chi2 on ``lab-calibration``, the same motion and noise read out two ways. The
+    """chi2 on ``lab-calibration``, the same motion and noise read out two ways. The
     smoother's quantization model is white ``q^2/12`` (module docstring of the smoother). With
     the dither-subtracted readout (``triad.gyro_readout = "randomised"``) the remainders are
     white: chi2/dof within its chi-square spread and a few percent of 1, post-fit NIS

@@ -1,4 +1,4 @@
-"""EKF consistency over Monte Carlo seeds on a shipped scenario (issue 4 acceptance).
+"""EKF consistency over Monte Carlo seeds on a shipped scenario.
 
 Run by ``benchmarks/ekf_consistency.py`` (the full counts) and by ``tests/test_consistency.py``
 (reduced in CI). Each seed runs the scenario's own sensors, aiding and EKF
@@ -6,8 +6,9 @@ Run by ``benchmarks/ekf_consistency.py`` (the full counts) and by ``tests/test_c
 state perturbed by a draw from the filter's prior (:func:`perturbed_initial`). Following
 Bar-Shalom, Li & Kirubarajan (2001, §5.4), at every filter epoch the attitude NEES is averaged
 over the N seeds and compared with the two-sided 95% band of ``chi2(3N)/N``; the same for the
-NIS of each aiding kind at every measurement index; the summary gives the mean over epochs and
-the fraction of epochs inside the band (about 95% when the filter is consistent). K: NEES of the
+NIS of each aiding kind at every measurement index (``chi2(dim N)/N``, ``dim`` the kind's
+residual dimension); the summary gives the mean over epochs and the fraction of epochs inside the
+band (about 95% when the filter is consistent). K: NEES of the
 *determined* coefficients (posterior sigma below a tenth of its prior's: the data, not the
 prior, set them; the true coefficients are not draws from the prior, so undetermined ones carry
 no test) against the band of the mean of N ``chi2(d)``; and per coefficient the mean and spread
@@ -27,9 +28,20 @@ from __future__ import annotations
 
 import time
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 
 import numpy as np
 from scipy.stats import chi2
+
+from compensation.ekf import FilterDivergence
+from compensation.measurements import MODELS
+from ins_sim.core import earth as E
+from ins_sim.core.nav_state import NavState
+from ins_sim.core.rotations import rotvec_to_dcm
+
+from . import runner as rn
+from .montecarlo import SPAWN
+from .scenario import load_scenario
 
 
 def perturbed_initial(true, cfg, earth, rng: np.random.Generator):
@@ -37,13 +49,9 @@ def perturbed_initial(true, cfg, earth, rng: np.random.Generator):
     from its prior (``x_0 ~ N(x_hat_0, P_0)``: a NEES test needs the truth to be a draw from
     the filter's prior; started from the true state, an unobservable heading keeps its prior
     sigma against a zero error and the attitude NEES reads 0.5 on a consistent filter)."""
-    from ins_sim.core import earth as E
-    from ins_sim.core.nav_state import NavState
-    from ins_sim.core.rotations import rotvec_to_dcm
-
-    phi = rng.normal(0.0, cfg.sigma_attitude0_rad, 3)
-    dv = rng.normal(0.0, cfg.sigma_velocity0_m_per_s, 3)
-    dr = rng.normal(0.0, cfg.sigma_position0_m, 3)
+    phi = rng.normal(0.0, cfg.priors.sigma_attitude0_rad, 3)
+    dv = rng.normal(0.0, cfg.priors.sigma_velocity0_m_per_s, 3)
+    dr = rng.normal(0.0, cfg.priors.sigma_position0_m, 3)
     pos = E.ned_to_lla(dr, true.pos) if isinstance(earth, E.Wgs84) else true.pos + dr
     return NavState(true.t, pos, true.v_n + dv, rotvec_to_dcm(-phi) @ true.C_nb)
 
@@ -52,11 +60,6 @@ def run_seed(args: tuple[str, bool, int, bool, float | None]) -> dict:
     """The EKF stage of one seed: per-epoch attitude NEES, per-kind NIS and K statistics.
     ``args``: scenario name, quick windows, seed, unit population, and a calibration window
     length that replaces the scenario's (None: the scenario's own)."""
-    from dataclasses import replace
-
-    from ins_sim.app import runner as rn
-    from ins_sim.app.scenario import load_scenario
-
     name, quick, seed, unit_population, calibration_s = args
     sc = load_scenario(name, quick=quick).with_seed(seed)
     if calibration_s is not None:  # only the calibration window is simulated past its margin
@@ -67,8 +70,6 @@ def run_seed(args: tuple[str, bool, int, bool, float | None]) -> dict:
     ms = rn.simulate_aiding(sc, traj, traj.earth)
     cal, k0 = rn.calibration_window(sc, imu)
     cfg = rn.ekf_config(sc, cal)
-    from compensation.ekf import FilterDivergence
-
     t0 = time.perf_counter()
     try:
         initial = perturbed_initial(rn.true_state(imu, k0), cfg, traj.earth, np.random.default_rng([seed, 7]))
@@ -76,13 +77,11 @@ def run_seed(args: tuple[str, bool, int, bool, float | None]) -> dict:
     except FilterDivergence as exc:  # reported, the other seeds go on
         return {"seed": seed, "failed": str(exc)}
     wall = time.perf_counter() - t0
-    from compensation.ekf import k_prior_sigma
-
     return {
         "seed": seed,
         "wall_s": wall,
         "n_samples": cal.n_intervals,
-        "sigma_K0": np.tile(k_prior_sigma(cfg.dynamic_error, cfg.sigma_K0_s2, cfg.sigma_K0_cross_s2), 3).tolist(),
+        "sigma_K0": np.tile(cfg.priors.k_sigma(cfg.dynamic_error), 3).tolist(),
         "nees_attitude": np.asarray(res.nees_attitude, dtype=float).tolist(),
         "nis": {k: np.asarray(v, dtype=float).tolist() for k, v in res.nis.items() if len(v)},
         "K_hat": res.K_hat.tolist(),
@@ -124,7 +123,7 @@ def summarise(all_runs: list[dict]) -> dict:
         "samples_per_s": float(np.sum([r["n_samples"] for r in runs]) / np.sum([r["wall_s"] for r in runs])),
         "rejected_total": int(sum(r["rejected"] for r in runs)),
         "nees_attitude": epoch_test([r["nees_attitude"] for r in runs], 3),
-        "nis": {k: epoch_test([r["nis"][k] for r in runs], 3) for k in runs[0]["nis"]},
+        "nis": {k: epoch_test([r["nis"][k] for r in runs], MODELS[k].dim) for k in runs[0]["nis"]},
     }
     K_hat = np.array([np.ravel(r["K_hat"]) for r in runs])
     K_true = np.array([np.ravel(r["K_true"]) for r in runs])
@@ -133,7 +132,10 @@ def summarise(all_runs: list[dict]) -> dict:
     if K_hat.size:
         det = np.all(sig < 0.1 * np.array(runs[0]["sigma_K0"]), axis=0)  # determined in every seed
         idx = np.nonzero(det)[0]
-        nees = [float(e @ np.linalg.solve(c[np.ix_(idx, idx)], e)) for e, c in zip((K_hat - K_true)[:, idx], cov)]
+        nees = [
+            float(e @ np.linalg.solve(c[np.ix_(idx, idx)], e))
+            for e, c in zip((K_hat - K_true)[:, idx], cov, strict=True)
+        ]
         z = (K_hat - K_true) / sig
         rel = (K_hat - K_true) / np.where(K_true != 0, np.abs(K_true), np.nan)
         out["K"] = {
@@ -203,7 +205,5 @@ def run(
     args = [(name, quick, int(s), unit_population, calibration_s) for s in seeds]
     if jobs <= 1:
         return summarise([run_seed(a) for a in args])
-    from .montecarlo import SPAWN
-
     with ProcessPoolExecutor(jobs, mp_context=SPAWN) as ex:
         return summarise(list(ex.map(run_seed, args)))

@@ -9,17 +9,18 @@ Stages (wall time of each recorded in ``summary["wall_s"]``):
    ``dyn *= a``, ``K_true *= a`` (model mode only; the model gyro adds ``(1 + eps) dyn``
    before counting, so this equals a gyro with ``a`` times the coefficients except for the
    pulse-quantization pattern).
-2. ``aiding`` -- measurements of the calibration window (:func:`compensation.aiding.simulate`)
+2. ``aiding`` -- measurements of the calibration window (:func:`compensation.measurements.simulate`)
    from the trajectory's exact truth, with their own random stream.
 3. one stage per estimator (``ESTIMATORS``: ``"ekf"``, ``"smoother"``), each
-   ``fn(scenario, imu_calibration, measurements, initial_state, earth) -> EstimationResult``
+   ``fn(scenario, imu_calibration, measurements, initial_state, earth, priors) -> EstimationResult``
    on the calibration window (plus ``MARGIN_INTERVALS`` of IMU data without aiding, for the
-   regressors' look-ahead) from the true initial state. A stage that raises is reported as
+   regressors' look-ahead) from the true initial state, with the priors built once from the
+   sensor specification (:func:`estimator_priors`). A stage that raises is reported as
    "failed" with its message; the other stages go on.
 4. ``free_inertial`` -- the free-inertial window navigated from the true state at its start
    with: ``raw`` increments; ``true_K`` = ``dtheta - R K_true``; ``<est>_K`` =
-   ``dtheta - R K_hat`` (K only: isolates the dynamic-error compensation, the comparison of
-   issue 4); ``<est>_full`` = :func:`compensation.ekf.compensate` with the estimator's gyro
+   ``dtheta - R K_hat`` (K only: isolates the dynamic-error compensation); ``<est>_full`` =
+   :func:`compensation.ekf.compensate` with the estimator's gyro
    and accelerometer biases, gyro scale factors and K_hat; ``true_dyn`` = ``dtheta - dyn``
    (the true dynamic error removed: the floor). ``R`` are the regressors of the free
    window's measured increments compensated for the K applied (:func:`output_regressors`:
@@ -44,15 +45,27 @@ from pathlib import Path
 
 import numpy as np
 from scipy.stats import chi2
+from tqdm import tqdm
 
+from compensation.config import EkfConfig, EstimatorConfig, SmootherConfig
+from compensation.ekf import AugmentedEkf, compensate
+from compensation.fixed_point import compensated_regressors
+from compensation.measurements import MODELS, AidingSource, Measurement
+from compensation.measurements import simulate as simulate_measurements
+from compensation.priors import EstimatorPriors, OptionError
+from compensation.regressors import measured_regressors
+from compensation.results import EstimationResult
+from compensation.smoother import BatchSmoother
 from ins_sim.core.earth import EarthModel
 from ins_sim.core.imu_data import ImuData
 from ins_sim.core.metrics import NavErrors, nav_errors
 from ins_sim.core.nav_state import NavState
-from ins_sim.core.units import ARCSEC, DEG_PER_H, DEG_PER_SQRT_H, M_PER_S_PER_SQRT_H, UG
+from ins_sim.sensors.geometry import NOMINAL_GYRO_AXES
 from ins_sim.sensors.triad import SensorTriad
-from ins_sim.strapdown.mechanization import CONING_SAMPLES, Strapdown
+from ins_sim.strapdown.mechanization import Strapdown
+from trajectories import Trajectory
 
+from .plots import run_plots
 from .scenario import Scenario, ScenarioError
 
 #: intervals simulated past the free-inertial window (when the trajectory lasts long enough)
@@ -60,8 +73,6 @@ from .scenario import Scenario, ScenarioError
 #: differentiator of compensation.regressors needs FIR_HALF_LENGTH samples either side and
 #: repeats the nearest interior value at a record's ends.
 MARGIN_INTERVALS = 64
-#: EKF propagation step, IMU samples (rounded up to whole coning groups)
-EKF_STEP_SAMPLES = 20
 #: regime thresholds on the median over the three gyros of sigma(K1) / |K1_true|
 REGIME_STRONG, REGIME_WEAK = 0.1, 1.0
 
@@ -73,8 +84,6 @@ def _seeds(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
 
 
 def trajectory_of(sc: Scenario):
-    from trajectories import Trajectory
-
     return Trajectory.from_catalogue(sc.trajectory)
 
 
@@ -102,8 +111,6 @@ def simulate(sc: Scenario, progress: bool = False, traj=None) -> tuple[ImuData, 
     t_end = max(t_keep, min(traj.duration_s, (sc.allan_record_s or 0.0) + lag_s))
     chunks = traj.iter_motion(grid, chunk_s=10.0, t_end=t_end)
     if progress:
-        from tqdm import tqdm
-
         chunks = tqdm(
             chunks, total=math.ceil(t_end / 10.0 - 1e-9), desc=f"{sc.name}: simulate", unit="chunk", leave=False
         )
@@ -198,13 +205,11 @@ def truth_function(traj, earth: EarthModel):
     return truth
 
 
-def simulate_aiding(sc: Scenario, traj, earth: EarthModel) -> list:
+def simulate_aiding(sc: Scenario, traj, earth: EarthModel) -> list[Measurement]:
     """Stage 2: the calibration window's measurements."""
-    from compensation import aiding
-
     _, rng = _seeds(sc.seed)
     sources = [
-        aiding.AidingSource(
+        AidingSource(
             a.kind,
             a.rate_hz,
             a.sigma,
@@ -215,128 +220,71 @@ def simulate_aiding(sc: Scenario, traj, earth: EarthModel) -> list:
         )
         for a in sc.aiding
     ]
-    return aiding.simulate(sources, truth_function(traj, earth), sc.calibration_end_s, earth, rng)
+    return simulate_measurements(sources, truth_function(traj, earth), sc.calibration_end_s, earth, rng)
 
 
 # ---------------------------------------------------------------------------- estimators
-def _accel_bias_like_ug(a, axis: int) -> float:
-    """1-sigma of what the estimated bias of the accelerometer on body axis ``axis`` has to
-    absorb, ug: the turn-on draw, the bias instability and, under gravity along body z (the
-    records start level), the part of ``g`` its scale-factor error and axis misalignment put
-    on it: ``eps (e . z) + ((m x e) . z)`` for its axis ``e`` and misalignment rotation ``m``
-    (the estimators have no states for them): the scale factor for z, the misalignment about
-    y for x and about x for y. On the sculling scenario a 50 ppm z scale factor left out of the
-    prior pushed 50 ug of vertical error into K1x (-0.9%, 3 sigma); taken into every axis's
-    prior, the 50 ppm made field-isolator's roll and pitch sigmas too large."""
-    e = np.eye(3)[axis]
-    m = np.asarray(a.axis_misalignment_arcsec) * ARCSEC
-    along_g = a.scale_factor_error_ppm * e[2] + 1e6 * np.cross(m, e)[2]
-    return math.sqrt(a.bias_repeatability_ug**2 + a.bias_instability_ug**2 + along_g**2)
+def estimator_priors(sc: Scenario) -> EstimatorPriors:
+    """The estimators' priors from the scenario's sensor specification
+    (:meth:`~compensation.priors.EstimatorPriors.from_sensor_config`, the K prior times the
+    amplification); shared by the EKF and the smoother so both see the same priors."""
+    return EstimatorPriors.from_sensor_config(sc.sensor_config(), sc.amplification)
 
 
-def _gyro_matrix_magnitude(gyros) -> tuple:
-    """3x3 magnitudes of the gyro error matrix ``M`` of the configured unit (row: gyro, column:
-    body axis; ``omega_out_i = omega_i + sum_j M_ij omega_j``): ``|eps_i|`` on the diagonal and
-    ``|(m_i x e_i)_j|`` off it (gyro ``i``'s axis ``e_i`` turned by its misalignment rotation
-    ``m_i``), at least 0.1 ppm each."""
-    rows = []
-    for i, g in enumerate(gyros):
-        e = np.eye(3)[i]
-        row = np.abs(np.cross(np.asarray(g.axis_misalignment_arcsec) * ARCSEC, e))
-        row[i] = abs(g.scale_factor_error_ppm) * 1e-6
-        rows.append(tuple(float(x) for x in np.maximum(row, 1e-7)))
-    return tuple(rows)
+def _configured(sc: Scenario, table: str, cls, priors: EstimatorPriors | None, options, **design):
+    """``cls.with_options`` (:class:`compensation.config.EstimatorConfig`) with the priors of ``sc``
+    unless given; an invalid option raises :class:`ScenarioError` naming the scenario's table."""
+    try:
+        return cls.with_options(priors or estimator_priors(sc), options, **design)
+    except OptionError as exc:
+        raise ScenarioError(f"{sc.source}: [{table}] {exc}") from None
 
 
-def tuning(sc: Scenario, imu: ImuData) -> dict:
-    """Estimator design from the sensor specification: noise densities, quantum, priors
-    (the configured 1-sigma spreads of the turn-on draws, so that the estimators' covariance
-    predicts the spread of their estimates over seeds; fixed per-unit errors such as the
-    scale factors and misalignments: their magnitudes, :func:`_gyro_matrix_magnitude`;
-    accelerometer biases: :func:`_accel_bias_like_ug` per axis).
-    K, prior mean 0: K1 sigma 3 x the largest nominal
-    ``1/omega_nat^2`` of the triad's flexures (PHYSICS.md §2.1; times the scenario's
-    amplification), the rigid cross terms ``K2 = theta_s K1``, ``K3 = -theta_o K1`` (eq 35,
-    :func:`ins_sim.sensors.dynamic_error.rigid_coefficients`) the largest dither-axis
-    misalignment ``|theta|`` of the triad (floor 1") times that. (At 1e-3 of K1's sigma, ~10
-    times this at the navigation grade's 20", the EKF's heading sigma on sculling x100 grew
-    from 110 to 210 urad in 60 s against errors of 15-75 urad.) Accelerometer bias random
-    walk: the short-term density of the first-order Gauss-Markov bias instability, ``sigma sqrt(2 / tau)`` (left at the
-    estimators' near-constant default, the 5 ug / 600 s instability of the navigation-grade
-    preset made field-isolator's vertical velocity errors 3.5 times their reported sigma over its
-    30 min). EKF propagation steps of ``EKF_STEP_SAMPLES`` rounded up
-    to whole coning groups. The flexible models' further coefficients scaled by the largest
-    bending compliance and lag of the triad (:func:`compensation.ekf.k_prior_sigma`). Shared by
-    the EKF and the smoother so both see the same priors; each takes the keys it knows."""
-    cfg = sc.sensor_config()
-    g = max(cfg.gyros, key=lambda x: x.arw_deg_per_sqrt_h)
-    a = max(cfg.accels, key=lambda x: x.vrw_m_per_s_per_sqrt_h)
+def _design(sc: Scenario, imu: ImuData) -> dict:
+    """The shared design the runner chooses: the sensors' dynamic-error model and the scenario's
+    coning algorithm."""
     kind = imu.metadata.get("dynamic_error_model", "none")
-    sigma_k1 = 3.0 * sc.amplification * max(1.0 / (2.0 * math.pi * x.natural_frequency_hz) ** 2 for x in cfg.gyros)
-    theta_rad = max(max(abs(t) for x in cfg.gyros for t in x.dither_axis_misalignment_arcsec), 1.0) * ARCSEC
-    f_b = [(x.bending_natural_frequency_o_hz, x.bending_damping_ratio_o) for x in cfg.gyros] + [
-        (x.bending_natural_frequency_s_hz, x.bending_damping_ratio_s) for x in cfg.gyros
-    ]
-    bending = (
-        max(1.0 / (2.0 * math.pi * f) ** 2 for f, _ in f_b),
-        max(2.0 * xi / (2.0 * math.pi * f) for f, xi in f_b),
-    )
-    group = CONING_SAMPLES[sc.coning]
-    return {
-        "dynamic_error": None if kind == "none" else kind,
-        "coning": sc.coning,
-        "propagation_samples": group * -(-EKF_STEP_SAMPLES // group),
-        "arw_rad_per_sqrt_s": max(g.arw_deg_per_sqrt_h * DEG_PER_SQRT_H, 1e-9),
-        "vrw_m_per_s_per_sqrt_s": max(a.vrw_m_per_s_per_sqrt_h * M_PER_S_PER_SQRT_H, 1e-6),
-        "gyro_quantum_rad": max(x.scale_factor_arcsec_per_pulse for x in cfg.gyros) * ARCSEC,
-        "sigma_gyro_bias0_rad_per_s": max(max(x.bias_repeatability_deg_per_h for x in cfg.gyros), 1e-4) * DEG_PER_H,
-        "sigma_accel_bias0_m_per_s2": tuple(max(_accel_bias_like_ug(x, i), 1.0) * UG for i, x in enumerate(cfg.accels)),
-        "accel_bias_rw_m_per_s2_per_sqrt_s": max(
-            max(x.bias_instability_ug * UG * math.sqrt(2.0 / x.bias_correlation_time_s) for x in cfg.accels), 1e-7
-        ),
-        "sigma_gyro_matrix0": _gyro_matrix_magnitude(cfg.gyros),
-        "sigma_K0_s2": sigma_k1,
-        "sigma_K0_cross_s2": theta_rad * sigma_k1,
-        "flexible_bending": bending,
-    }
+    return {"dynamic_error": None if kind == "none" else kind, "coning": sc.coning}
 
 
-def _config(cls, base: dict, options) -> object:
-    from dataclasses import fields
-
-    known = {f.name for f in fields(cls)}
-    bad = sorted(set(options) - known)
-    if bad:
-        raise ScenarioError(f"{cls.__name__} has no option(s) {bad}; allowed: {sorted(known)}")
-    return cls(**{**{k: v for k, v in base.items() if k in known}, **dict(options)})
+def ekf_config(sc: Scenario, imu: ImuData, priors: EstimatorPriors | None = None) -> EkfConfig:
+    """:class:`compensation.config.EkfConfig`: the priors and the shared design, then ``[ekf]``."""
+    return _configured(sc, "ekf", EkfConfig, priors, sc.ekf_options, **_design(sc, imu))
 
 
-def ekf_config(sc: Scenario, imu: ImuData):
-    """:class:`compensation.ekf.EkfConfig` from :func:`tuning`, then ``[ekf]``."""
-    from compensation.ekf import EkfConfig
-
-    return _config(EkfConfig, tuning(sc, imu), sc.ekf_options)
-
-
-def run_ekf(sc: Scenario, imu: ImuData, measurements: list, initial: NavState, earth: EarthModel):
-    from compensation.ekf import AugmentedEkf
-
-    return AugmentedEkf(ekf_config(sc, imu), earth).run(imu, measurements, initial)
+def smoother_config(sc: Scenario, imu: ImuData, priors: EstimatorPriors | None = None) -> SmootherConfig:
+    """:class:`compensation.config.SmootherConfig`: the priors and the shared design, then the
+    part of ``[ekf]`` that concerns both estimators (priors, gyro error model: one design for
+    both), then ``[smoother]``."""
+    options = {**EstimatorConfig.shared_options(sc.ekf_options), **sc.smoother_options}
+    return _configured(sc, "smoother", SmootherConfig, priors, options, **_design(sc, imu))
 
 
-def run_smoother(sc: Scenario, imu: ImuData, measurements: list, initial: NavState, earth: EarthModel):
-    """The gtsam batch smoother (``compensation.smoother``, issue 5):
-    ``BatchSmoother(SmootherConfig(...), earth).run(imu, measurements, initial)`` with
-    :func:`tuning` and ``[smoother]``."""
-    from compensation import smoother as sm
+def run_ekf(
+    sc: Scenario,
+    imu: ImuData,
+    measurements: list[Measurement],
+    initial: NavState,
+    earth: EarthModel,
+    priors: EstimatorPriors | None = None,
+) -> EstimationResult:
+    """The EKF (``compensation.ekf``) with :func:`ekf_config`."""
+    return AugmentedEkf(ekf_config(sc, imu, priors), earth).run(imu, measurements, initial)
 
-    # the gyro error model is one design choice for both estimators: [ekf] sets it for both
-    shared = {k: v for k, v in sc.ekf_options.items() if k in ("gyro_errors", "sigma_gyro_matrix0")}
-    cfg = _config(sm.SmootherConfig, {**tuning(sc, imu), **shared}, sc.smoother_options)
-    return sm.BatchSmoother(cfg, earth).run(imu, measurements, initial)
+
+def run_smoother(
+    sc: Scenario,
+    imu: ImuData,
+    measurements: list[Measurement],
+    initial: NavState,
+    earth: EarthModel,
+    priors: EstimatorPriors | None = None,
+) -> EstimationResult:
+    """The gtsam batch smoother (``compensation.smoother``) with :func:`smoother_config`."""
+    return BatchSmoother(smoother_config(sc, imu, priors), earth).run(imu, measurements, initial)
 
 
-Estimator = Callable[[Scenario, ImuData, list, NavState, EarthModel], object]
+Estimator = Callable[[Scenario, ImuData, list, NavState, EarthModel, EstimatorPriors], EstimationResult]
 ESTIMATORS: dict[str, Estimator] = {"ekf": run_ekf, "smoother": run_smoother}
 
 
@@ -360,12 +308,8 @@ def output_regressors(kind: str, dtheta: np.ndarray, dt: float, K: np.ndarray) -
     of K for the true and the estimated coefficients, so the free-inertial variants differ only
     in K. Regressors from the raw output instead would carry the output's own dynamic error,
     ``a (f/f_n)^2`` of the motion (28% at 20 Hz with K x100), and compensating with the *true*
-    K through them injected more error than it removed in several amplified scenarios. A rigid
+    K through them injects more error than it removes in several amplified scenarios. A rigid
     K of the unphysical sign (an estimate) has no inverse: raw-output regressors then."""
-    from compensation.fixed_point import compensated_regressors
-    from compensation.regressors import measured_regressors
-    from ins_sim.sensors.geometry import NOMINAL_GYRO_AXES
-
     axes = np.asarray(NOMINAL_GYRO_AXES)
     try:
         return compensated_regressors(kind, axes, dtheta, dt, K)[0]
@@ -383,8 +327,6 @@ def free_inertial_variants(rec: ImuData, k1: int, k2: int, estimates: dict) -> d
     """The increments of intervals ``k1 .. k2-1`` of ``rec`` navigated in stage 4 (module
     docstring); ``R`` from :func:`output_regressors`, computed over the window widened by
     ``MARGIN_INTERVALS`` where the record allows (interior estimates), then cut."""
-    from compensation.ekf import compensate
-
     a, b = max(0, k1 - MARGIN_INTERVALS), min(rec.n_intervals, k2 + MARGIN_INTERVALS)
     wide = rec.slice(a, b)
     imu = rec.slice(k1, k2)
@@ -402,7 +344,7 @@ def free_inertial_variants(rec: ImuData, k1: int, k2: int, estimates: dict) -> d
     for name, res in estimates.items():
         use_k = has_k and res.K_hat.size > 0
         R = regressors(res.K_hat) if use_k else None
-        if use_k:
+        if R is not None:
             out[f"{name}_K"] = (imu.dtheta_b - np.einsum("njp,jp->nj", R, res.K_hat), imu.dv_b)
         s = res.sensor_hat
         out[f"{name}_full"] = compensate(
@@ -457,7 +399,8 @@ def estimator_metrics(res) -> dict:
     for kind, v in res.nis.items():
         v = np.asarray(v, dtype=float)
         if v.size:
-            out["nis"][kind] = {"mean": float(v.mean()), "n": int(v.size), "mean_band95": _chi2_band(3, v.size)}
+            band = _chi2_band(MODELS[kind].dim, v.size)
+            out["nis"][kind] = {"mean": float(v.mean()), "n": int(v.size), "mean_band95": band}
     return out
 
 
@@ -522,7 +465,7 @@ class RunResult:
 
 
 def versions() -> dict:
-    out = {"python": platform.python_version()}
+    out: dict[str, str | None] = {"python": platform.python_version()}
     for pkg in ("ins-sim", "numpy", "scipy", "numba", "filterpy", "gtsam"):
         try:
             out[pkg] = importlib.metadata.version(pkg)
@@ -555,10 +498,11 @@ def run_scenario(sc: Scenario, progress: bool = False, imu: ImuData | None = Non
     k1, k2 = index_of(imu, sc.calibration_end_s), index_of(imu, t_free_end)
     cal, k0 = calibration_window(sc, imu)
     estimates, est_summary = {}, {}
+    priors = estimator_priors(sc)
     for name in sc.estimators:
         t0 = time.perf_counter()
         try:
-            res = ESTIMATORS[name](sc, cal, meas, true_state(imu, k0), earth)
+            res = ESTIMATORS[name](sc, cal, meas, true_state(imu, k0), earth, priors)
             estimates[name] = res
             est_summary[name] = {"status": "ok", **estimator_metrics(res), **{"regime": regime(res)}}
         except Exception as exc:  # recorded, the run goes on with the other stages
@@ -663,8 +607,6 @@ def dumps(obj) -> str:
 def write_run(result: RunResult, out_dir: str | Path, plots: bool = True) -> Path:
     """``out_dir/{timeseries.npz, *.png, summary.json}``; summary.json is written last, so its
     presence marks a finished run (Monte Carlo resume relies on it)."""
-    from .plots import run_plots
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=out, prefix=".timeseries.", suffix=".npz.tmp")

@@ -22,17 +22,18 @@ Layout (every key carries its unit)::
     start_s = 0.0
     duration_s = 180.0
     [[calibration.aiding]]
-    kind = "attitude"                   # gnss_position | gnss_velocity | attitude | zupt
+    kind = "attitude"                   # a kind of compensation.measurements.MODELS
     rate_hz = 100.0
-    sigma_arcsec = 0.1                  # attitude: sigma_arcsec; gnss_position: sigma_m;
-                                        # gnss_velocity, zupt: sigma_m_per_s
-    lever_arm_m = [0.0, 0.0, 0.0]       # gnss only (antenna in body axes)
+    sigma_arcsec = 0.1                  # the kind's sigma key: attitude sigma_arcsec; gnss_position,
+                                        # barometer sigma_m; gnss_velocity, zupt sigma_m_per_s
+    lever_arm_m = [0.0, 0.0, 0.0]       # the kinds with a lever arm (gnss; antenna in body axes)
 
     [free_inertial]                     # starts where the calibration ends
     duration_s = 60.0
 
-    [ekf]                               # extra EkfConfig fields (compensation.ekf)
-    [smoother]                          # smoother options (compensation.smoother)
+    [ekf]                               # EkfConfig options and EstimatorPriors overrides (compensation.config,
+                                        # compensation.priors); its priors and gyro_errors apply to both
+    [smoother]                          # SmootherConfig options and the smoother's own prior overrides
     [amplified]
     factor = 100.0                      # the "<name>-amplified" variant: true K scaled by this
     allan_record_s = 7200.0             # optional: the sensors run on to here for the Allan
@@ -70,14 +71,14 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
+# --- estimator side: the aiding kinds and the [ekf] / [smoother] options are the estimators'
+from compensation.config import EkfConfig, SmootherConfig
+from compensation.measurements import MODELS
+from compensation.priors import EstimatorPriors, OptionError
+
+# ---
+
 AMPLIFIED_SUFFIX = "-amplified"
-AIDING_KINDS = ("gnss_position", "gnss_velocity", "attitude", "zupt")
-SIGMA_KEY = {
-    "gnss_position": "sigma_m",
-    "gnss_velocity": "sigma_m_per_s",
-    "attitude": "sigma_arcsec",
-    "zupt": "sigma_m_per_s",
-}
 ESTIMATOR_NAMES = ("ekf", "smoother")
 CONING = ("none", "two-sample", "three-sample")
 MODES = ("model", "physics")
@@ -220,25 +221,24 @@ class Scenario:
 
 
 def _aiding_dict(a: AidingSpec) -> dict:
-    sig = a.sigma * (180.0 * 3600.0 / math.pi) if a.kind == "attitude" else a.sigma
-    d = {"kind": a.kind, "rate_hz": a.rate_hz, SIGMA_KEY[a.kind]: sig, "offset_s": a.offset_s}
-    if a.kind.startswith("gnss"):
+    model = MODELS[a.kind]
+    d = {"kind": a.kind, "rate_hz": a.rate_hz, model.sigma_key: a.sigma / model.sigma_to_si, "offset_s": a.offset_s}
+    if model.lever_arm:
         d["lever_arm_m"] = list(a.lever_arm_m)
     return d
 
 
 def _aiding(src: str, i: int, d: Any) -> AidingSpec:
     where = f"calibration.aiding[{i}]"
-    if not isinstance(d, Mapping) or d.get("kind") not in AIDING_KINDS:
-        _fail(src, f"{where}.kind", d.get("kind") if isinstance(d, Mapping) else d, f"must be one of {AIDING_KINDS}")
+    if not isinstance(d, Mapping) or d.get("kind") not in MODELS:
+        _fail(src, f"{where}.kind", d.get("kind") if isinstance(d, Mapping) else d, f"must be one of {tuple(MODELS)}")
     kind = d["kind"]
-    sk = SIGMA_KEY[kind]
-    allowed = {"kind", "rate_hz", sk, "offset_s"} | ({"lever_arm_m"} if kind.startswith("gnss") else set())
+    model = MODELS[kind]
+    sk = model.sigma_key
+    allowed = {"kind", "rate_hz", sk, "offset_s"} | ({"lever_arm_m"} if model.lever_arm else set())
     _keys(src, where, d, allowed, {"rate_hz", sk})
     rate = _number(src, f"{where}.rate_hz", d["rate_hz"], 0.0, 1e4, lo_open=True)
-    sig = _number(src, f"{where}.{sk}", d[sk], 0.0, 1e6, lo_open=True)
-    if kind == "attitude":
-        sig *= math.pi / (180.0 * 3600.0)
+    sig = _number(src, f"{where}.{sk}", d[sk], 0.0, 1e6, lo_open=True) * model.sigma_to_si
     off = _number(src, f"{where}.offset_s", d.get("offset_s", 0.0), 0.0, 1e6)
     if off >= 1.0 / rate:
         _fail(src, f"{where}.offset_s", off, f"must be < 1/rate_hz = {1.0 / rate:g} s")
@@ -315,17 +315,16 @@ def scenario_from_dict(d: Mapping[str, Any], source: str = "<dict>") -> Scenario
     aiding = tuple(_aiding(src, i, a) for i, a in enumerate(aid))
     fi = _keys(src, "free_inertial", d["free_inertial"], {"duration_s"}, {"duration_s"})
     fd = _number(src, "free_inertial.duration_s", fi["duration_s"], 0.0, 1e7, lo_open=True)
-    for key in ("ekf", "smoother"):
+    # --- estimator options: validated now by the estimators' config classes
+    for key, config in (("ekf", EkfConfig), ("smoother", SmootherConfig)):
         if not isinstance(d.get(key, {}), Mapping):
             _fail(src, key, d.get(key), "a table of options")
+        try:
+            config.with_options(EstimatorPriors(), d.get(key, {}), coning=coning)
+        except OptionError as exc:
+            _fail(src, f"{key}.{exc.field}", exc.value, exc.allowed)
     ekf = dict(d.get("ekf", {}))
-    if ekf:
-        from dataclasses import fields
-
-        from compensation.ekf import EkfConfig
-
-        known = {f.name for f in fields(EkfConfig)}
-        _keys(src, "ekf", ekf, known)
+    # ---
     amp = _keys(src, "amplified", d.get("amplified", {}), {"factor"})
     factor = _number(src, "amplified.factor", amp.get("factor", 100.0), 1.0, 1e4)
     amplification = _number(src, "amplification", d.get("amplification", 1.0), 1.0, 1e4)
