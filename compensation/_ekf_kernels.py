@@ -122,7 +122,7 @@ def propagate_step(
     ``dtheta``, ``dv`` (whole update intervals of ``n_group``):
 
     1. the compensator, ``dtheta_c = (I + M)^-1 (dtheta - b_g dt - dyn)``, ``dv_c = dv - b_a dt``
-       with ``dyn = R K + (R_eff - R)(K - K_lin)`` (:func:`compensation.ekf.compensate`);
+       with ``dyn = R K + (R_eff - R)(K - K_lin)`` (:func:`compensation.compensator.compensate`);
     2. the strapdown (:func:`ins_sim.strapdown._kernels.run_groups`; ``q``, ``v``, ``pos`` are the
        integrator's live state, updated in place);
     3. the transition ``Phi``: navigation block ``I + F T + (F T)^2 / 2`` with ``F``

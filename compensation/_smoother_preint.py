@@ -7,7 +7,7 @@ appendix B (bias Jacobians, accumulated sample by sample), written here for incr
 instead of rates and extended to the gyro error matrix and the dynamic-error coefficients.
 
 Per IMU sample ``k`` (interval ``dt``) the compensated increments are those of
-:func:`compensation.ekf.compensate`, with the gyro error matrix ``M`` (diagonal: scale-factor
+:func:`compensation.compensator.compensate`, with the gyro error matrix ``M`` (diagonal: scale-factor
 errors; off-diagonal: axis misalignments; only the entries listed in ``m_pairs`` vary)::
 
     dth_k = (I + M)^-1 (dtheta_k - b_g dt - R_k K),   dv_k = dv_k^m - b_a dt

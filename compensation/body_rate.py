@@ -20,7 +20,7 @@ gain bounded (Oppenheim & Schafer, filter design by least squares; the boxcar of
 mean is the ``sinc``). In-band error (:func:`response_error`): below 1e-4 of the amplitude.
 
 Sensor errors reach the interpolated rate through the same taps: with the compensated
-increments ``dtheta_m - b_g dt - R_m K`` (:func:`compensation.ekf.compensate`) a residual
+increments ``dtheta_m - b_g dt - R_m K`` (:func:`compensation.compensator.compensate`) a residual
 sensor error ``s`` (``d_omega dt = b_g dt + M dtheta + R K``, :mod:`compensation._ekf_kernels`)
 shifts it by ``D s`` (:func:`sensitivity`). The dynamic error is what makes this matter:
 ``K1 omega''`` is 0.012 rad/s for 20-60 Hz isolator vibration (28 rad/s^2 rms) with K x10,

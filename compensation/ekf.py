@@ -9,7 +9,7 @@ Built on ``filterpy.kalman.KalmanFilter``: ``predict(F=Phi, Q=Q)`` and ``update(
 under 0.06 rad of vibration is 0.3″ of attitude; ``"none"``); the identifiable coefficients
 ``K`` (3p) of ``dynamic_error``. Sensor states are scaled internally (``STATE_SCALES``).
 
-Compensator (:func:`compensate`): ``dtheta_c = (I + M)^-1 (dtheta_m - b_g dt - R K)``,
+Compensator (:func:`compensation.compensator.compensate`): ``dtheta_c = (I + M)^-1 (dtheta_m - b_g dt - R K)``,
 ``dv_c = dv_m - b_a dt``, ``R`` the regressors of the output compensated for its own dynamic
 error (:mod:`compensation.fixed_point`; rigid model: the exact fixed point, with the sensitivity
 form ``R_eff`` in the Jacobians). Regressors from the raw output would overstate
@@ -54,12 +54,13 @@ from ins_sim.core import earth as E
 from ins_sim.core.imu_data import ImuData
 from ins_sim.core.metrics import NavErrors, nav_errors
 from ins_sim.core.nav_state import NavState
-from ins_sim.core.rotations import rotvec_to_dcm3
+from ins_sim.core.rotations import rotvec_to_dcm
 from ins_sim.sensors.dynamic_error import IDENTIFIABLE_NAMES
 from ins_sim.strapdown.mechanization import CONING_SAMPLES, Strapdown
 
 from . import body_rate
 from ._ekf_kernels import propagate_step
+from .compensator import compensate
 from .config import GYRO_ERRORS, EkfConfig
 from .fixed_point import compensated_regressors
 from .ins_error_model import N_NAV, retract_position
@@ -68,12 +69,12 @@ from .priors import n_coefficients
 from .regressors import FIR_HALF_LENGTH, FIR_PASS, gyro_regressors, rate_derivatives, w1_noise_variance
 from .results import EstimationResult
 
-__all__ = ["AugmentedEkf", "EkfConfig", "FilterDivergence", "compensate", "output_range"]
+__all__ = ["AugmentedEkf", "EkfConfig", "FilterDivergence", "output_range"]
 
 log = logging.getLogger(__name__)
 
 #: The fixed-point regressors' linearisation point ``K_lin`` moves to K̂ once the remainder of
-#: the first-order expansion of :func:`compensate` could reach this fraction of the output
+#: the first-order expansion of :func:`~compensation.compensator.compensate` could reach this fraction of the output
 #: change one sigma of K makes. For a tone at ``w`` the compensated output is
 #: ``dtheta / (1 + |K| w^2)``: the expansion's remainder is below ``w^4 dK^2`` and one sigma
 #: moves it by ``w^2 sigma`` (both times ``dtheta / (1 + |K| w^2)^2``), so the test is
@@ -111,33 +112,6 @@ def output_range(dtheta: np.ndarray, before: int, after: int) -> np.ndarray:
     # epochs, which leaves the range of the part inside the record
     kw = {"size": size, "axis": 0, "mode": "nearest", "origin": before - size // 2}
     return maximum_filter1d(angle, **kw) - minimum_filter1d(angle, **kw)
-
-
-def compensate(
-    dtheta: np.ndarray,
-    dv: np.ndarray,
-    dt: float,
-    b_g: np.ndarray,
-    b_a: np.ndarray,
-    M: np.ndarray,
-    K: np.ndarray,
-    R: np.ndarray | None,
-    R_eff: np.ndarray | None = None,
-    K_lin: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """The compensator: ``((I + M)^-1 (dtheta - b_g dt - R K), dv - b_a dt)`` (module docstring).
-
-    ``M`` is the 3x3 gyro error matrix, ``R`` ``(N, 3, p)`` and ``K`` ``(3, p)``; R/K may be empty.
-    With ``R_eff`` and ``K_lin``: ``R`` are the fixed-point regressors for ``K_lin`` and
-    ``R_eff`` their sensitivity form (:func:`~compensation.fixed_point.compensated_regressors`);
-    the dynamic term is then the first-order expansion of ``R(K) K`` about ``K_lin``,
-    ``R K_lin + R_eff (K - K_lin) = R K + (R_eff - R)(K - K_lin)`` (``d(R(K) K)/dK = R_eff``), the
-    fixed point for ``K`` up to ``(|K - K_lin| (2 pi f)^2)^2``.
-    """
-    dyn = np.einsum("njp,jp->nj", R, K) if R is not None and K.size else 0.0
-    if R_eff is not None and K.size:
-        dyn = dyn + np.einsum("njp,jp->nj", R_eff - R, K - K_lin)
-    return (dtheta - b_g * dt - dyn) @ np.linalg.inv(np.eye(3) + M).T, dv - b_a * dt
 
 
 @dataclass
@@ -467,7 +441,7 @@ class AugmentedEkf:
         (:func:`~compensation.fixed_point.compensated_regressors`): the regressors of the
         increments compensated for ``K_lin``, a linearisation point near the current K̂, and
         their sensitivity to K, which the transition and the measurement Jacobians use and
-        :func:`compensate` expands the fixed point with. Rigid: the exact fixed point, with
+        :func:`~compensation.compensator.compensate` expands the fixed point with. Rigid: the exact fixed point, with
         each gyro's K1 taken as ``min(K1, 0)`` (the inverse filter needs K1 <= 0; the regressors
         then stay continuous in K̂ while an undetermined gyro's estimate wanders about 0);
         ``K_lin`` moves to K̂ once the expansion's remainder could matter
@@ -624,7 +598,7 @@ class AugmentedEkf:
         kf.x = np.zeros((self.n, 1))
         for k in _RUN_RECORD:
             getattr(run, k).pop()
-        self._record(run, pos, st.v_n - x[3:6], rotvec_to_dcm3(x[0:3]) @ st.C_nb)
+        self._record(run, pos, st.v_n - x[3:6], rotvec_to_dcm(x[0:3]) @ st.C_nb)
         return x[self.sl_K].reshape(3, self.p) if self.p else None
 
     def _rate_at(self, run: _Run, t: float, since: float | None = None) -> tuple[np.ndarray, np.ndarray, float]:

@@ -5,7 +5,7 @@ estimate for the EKF.
 Variables: a 15-dim keyframe ``X(i) = [C_nb, v_n, pos, b_g, b_a]`` every ``keyframe_interval_s``
 (tangent ``[phi_n, dv_n, dr_n, db_g, db_a]``, :mod:`compensation.ins_error_model`) and one
 constant ``S = [M_ij, K (3p)]`` (``gyro_errors`` as :data:`compensation.config.GYRO_ERRORS`;
-compensator :func:`compensation.ekf.compensate`). Factors (:mod:`compensation._smoother_factors`):
+compensator :func:`compensation.compensator.compensate`). Factors (:mod:`compensation._smoother_factors`):
 the preintegrated IMU factor between keyframes (:mod:`compensation._smoother_preint`, Forster
 et al. 2017, WGS-84 NED with Earth rate, transport rate and Coriolis; sensor Jacobians
 accumulated sample by sample with the time-varying regressors) and the bias random walk

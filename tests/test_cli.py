@@ -57,9 +57,8 @@ def test_simulate_navigate_calibrate(tmp_path, capsys):
     code = main(["calibrate", str(f), "--json"])
     cal = json.loads(capsys.readouterr().out)
     assert set(cal) == {"ekf"}
-    assert code == (EXIT_OK if cal["ekf"]["status"] == "ok" else 1)
-    if cal["ekf"]["status"] == "ok":
-        assert np.shape(cal["ekf"]["K_hat"]) == (3, 3) and cal["ekf"]["regime"]["regime"]
+    assert code == EXIT_OK and cal["ekf"]["status"] == "ok", cal["ekf"]
+    assert np.shape(cal["ekf"]["K_hat"]) == (3, 3) and cal["ekf"]["regime"]["regime"]
 
 
 def test_error_free_navigation_check(capsys):

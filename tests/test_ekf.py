@@ -7,8 +7,9 @@ import os
 import numpy as np
 import pytest
 
+from compensation.compensator import compensate
 from compensation.config import EkfConfig
-from compensation.ekf import AugmentedEkf, FilterDivergence, compensate
+from compensation.ekf import AugmentedEkf, FilterDivergence
 from compensation.measurements import AidingSource, Measurement, simulate
 from compensation.priors import EstimatorPriors
 from compensation.regressors import differentiator_gain, measured_regressors, rate_derivatives, truth_regressors

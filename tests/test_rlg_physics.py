@@ -213,6 +213,10 @@ def _adler_brute_force(inc, g, b, h, r0, steps_per_rad):
     piecewise-linear a(t) as count_pulses; returns the lock-in phase change per interval (pulses)."""
     m = inc.shape[0]
     out = np.zeros(m)
+
+    def f(x, tt, a0, s):
+        return a0 + s * tt - b * np.sin(x)
+
     psi = 2 * np.pi * r0
     for k in range(m):
         c = inc[k] / h - 0.5 * (g[k] + g[k + 1])
@@ -224,14 +228,10 @@ def _adler_brute_force(inc, g, b, h, r0, steps_per_rad):
         start = psi
         for j in range(n):
             tau = j * dt
-
-            def f(x, tt):
-                return a0 + s * tt - b * np.sin(x)
-
-            k1 = f(psi, tau)
-            k2 = f(psi + 0.5 * dt * k1, tau + 0.5 * dt)
-            k3 = f(psi + 0.5 * dt * k2, tau + 0.5 * dt)
-            k4 = f(psi + dt * k3, tau + dt)
+            k1 = f(psi, tau, a0, s)
+            k2 = f(psi + 0.5 * dt * k1, tau + 0.5 * dt, a0, s)
+            k3 = f(psi + 0.5 * dt * k2, tau + 0.5 * dt, a0, s)
+            k4 = f(psi + dt * k3, tau + dt, a0, s)
             psi += dt * (k1 + 2 * k2 + 2 * k3 + k4) / 6
         out[k] = (psi - start) / (2 * np.pi) - inc[k]
     return out
@@ -444,7 +444,7 @@ def test_chunked_equals_one_shot_with_every_feature_on():
     om = np.zeros((n + 1, 3))
     od = np.zeros((n + 1, 3))
     dth = np.zeros((n, 3))
-    for ax, (a, f) in enumerate(zip(rng.uniform(0.1, 1, 3), (7.0, 31.0, 113.0))):
+    for ax, (a, f) in enumerate(zip(rng.uniform(0.1, 1, 3), (7.0, 31.0, 113.0), strict=True)):
         w = 2 * np.pi * f
         om[:, ax] = a * np.sin(w * t)
         od[:, ax] = a * w * np.cos(w * t)
@@ -557,7 +557,7 @@ def test_fused_kernel_matches_numpy_reference():
     rng = np.random.default_rng(21)
     t = np.arange(n + 1) * p.dt_s
     om, od, dth = np.zeros((n + 1, 3)), np.zeros((n + 1, 3)), np.zeros((n, 3))
-    for ax, (a, f) in enumerate(zip(rng.uniform(0.5, 2, 3), (11.0, 37.0, 71.0))):
+    for ax, (a, f) in enumerate(zip(rng.uniform(0.5, 2, 3), (11.0, 37.0, 71.0), strict=True)):
         w = 2 * np.pi * f
         om[:, ax] = a * np.sin(w * t + ax)
         od[:, ax] = a * w * np.cos(w * t + ax)
@@ -603,7 +603,7 @@ def _triad_run(threads, chunks, edges_of):
         )
         for f in fds
     ]
-    gyros = [RlgPhysics(p, g) for p, g in zip(params, np.random.default_rng(77).spawn(3))]
+    gyros = [RlgPhysics(p, g) for p, g in zip(params, np.random.default_rng(77).spawn(3), strict=True)]
     strips = [make_stripper("fir", p) for p in params]
     out = [[] for _ in fds]
     calls = [[] for _ in fds]

@@ -14,8 +14,8 @@ import pytest
 from compensation._smoother_factors import imu_factors
 from compensation._smoother_marginals import chain_marginals
 from compensation._smoother_preint import preintegrate
+from compensation.compensator import compensate
 from compensation.config import GYRO_ERRORS, SmootherConfig
-from compensation.ekf import compensate
 from compensation.measurements import MODELS, AidingSource, Measurement, simulate
 from compensation.priors import EstimatorPriors
 from compensation.regressors import truth_regressors
@@ -234,7 +234,7 @@ def test_body_rates_match_body_rate_module_and_finite_differences():
     """The vectorised compensated rate and its sensor Jacobian: with ``M = 0`` the rate is
     :func:`body_rate.rate` of the compensated window and ``G`` is minus
     :func:`body_rate.sensitivity` (all nine entries of ``M``); with ``M != 0`` the rate is
-    that of :func:`compensation.ekf.compensate`'s increments and every column equals central
+    that of :func:`compensation.compensator.compensate`'s increments and every column equals central
     differences of the rate (the map is exactly as written)."""
     from compensation import body_rate
     from compensation._smoother_factors import body_rates

@@ -148,7 +148,7 @@ def test_classical_coning_matches_closed_form():
     """C(t) = rot(u(t), a), u = (0, cos Wt, sin Wt): omega = (-2W sin^2(a/2), -W sin a sin Wt, W sin a cos Wt)."""
     traj = Trajectory.from_toml(
         'earth = "flat"\n[[segment]]\nkind = "coning"\nduration_s = 10.0\n'
-        'half_angle_deg = 2.0\nfrequency_hz = 3.0\nramp_s = 1.0\n'
+        "half_angle_deg = 2.0\nfrequency_hz = 3.0\nramp_s = 1.0\n"
     )
     t = np.linspace(1.5, 8.5, 50)
     w = traj.evaluate(t, 1).omega

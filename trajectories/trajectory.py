@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from typing import Any
 from collections.abc import Iterator
 from dataclasses import dataclass
 from fractions import Fraction
@@ -537,7 +538,7 @@ class Trajectory:
             c_nb, pos_arr, v_arr = c_out, pos_out, v_out
         w_out = np.empty((m + 1, n_s, 3))
         f_out = np.empty((n + 1, n_s, 3))
-        g_flat = 0.0 if wgs84 else float(self.earth.gravity_m_per_s2)
+        g_flat = self.earth.gravity_m_per_s2 if isinstance(self.earth, E.FlatEarth) else 0.0
         _rates_kernel(c_nb, pos_arr, v_arr, m, n, wgs84, g_flat, _EARTH_CONSTS, w_out, f_out)
         tr = Truth(
             t,
@@ -584,10 +585,11 @@ class Trajectory:
             _tone_phases(np.ascontiguousarray(t_base), w, p, sc)
         return _Phases(cols, w, np.ascontiguousarray(coef.T), p, sc, amp)
 
-    def _body_ops(self, t_lo: float, t_hi: float) -> tuple:
+    def _body_ops(self, t_lo: float, t_hi: float) -> list[tuple[int, Any]]:
         """The rotation chain on ``[t_lo, t_hi]`` as :func:`._kernels._body_kernel` ops, the
         inactive terms folded into constants exactly as :meth:`_rotate` does."""
-        ops, const = [], None
+        ops: list[tuple[int, Any]] = []
+        const = None
         for rot in self.program.rotations:
             if rot.window.overlaps(t_lo, t_hi):
                 if const is not None:
@@ -617,7 +619,7 @@ class Trajectory:
         ops_m = np.zeros((n, 3, 3))
         ops_k = np.zeros((n, 3, 3))
         ops_k2 = np.zeros((n, 3, 3))
-        ramp_rows = []
+        ramp_rows: list[tuple[float, float, float, int]] = []
         for r, (kind, x) in enumerate(items):
             ops_i[r, 0] = kind
             if kind == 0:
@@ -744,7 +746,7 @@ class Trajectory:
         angle addition, :func:`.profiles.tones`); ``phases`` are the grid's (:meth:`_phases`)."""
         h = np.diff(t)
         left0 = t[:-1]
-        rows = slice(0, len(t) - 1)
+        rows: slice | np.ndarray = slice(0, len(t) - 1)
         if select is not None:
             h, left0, rows = h[select], left0[select], select
         u, wq = _gauss_rule(*gauss_size(w_h))

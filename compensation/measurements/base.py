@@ -26,7 +26,7 @@ from typing import ClassVar, Literal
 import numpy as np
 
 from ins_sim.core import earth as E
-from ins_sim.core.rotations import rotvec_to_dcm, rotvec_to_dcm3, skew, skew3
+from ins_sim.core.rotations import rotvec_to_dcm, skew
 
 
 class MeasurementModel(ABC):
@@ -110,13 +110,13 @@ def carried_attitude(C_nb: np.ndarray, omega_nb_b: np.ndarray, tau: np.ndarray) 
     if len(tau) == 1:
         if not (tau[0] and omega_nb_b.any()):  # exp(0) = I
             return C_nb
-        return (C_nb[0] @ rotvec_to_dcm3(omega_nb_b[0] * tau[0]))[None]
+        return (C_nb[0] @ rotvec_to_dcm(omega_nb_b[0] * tau[0]))[None]
     return C_nb @ rotvec_to_dcm(omega_nb_b * tau[:, None])
 
 
 def skew_n(v: np.ndarray) -> np.ndarray:
     """``[v x]`` (n, 3, 3) of ``v`` (n, 3)."""
-    return skew3(v[0])[None] if len(v) == 1 else skew(v)
+    return skew(v[0])[None] if len(v) == 1 else skew(v)
 
 
 def lever_turned(C: np.ndarray, lever_arm_b: np.ndarray) -> np.ndarray:

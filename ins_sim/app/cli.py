@@ -185,8 +185,9 @@ def _cmd_navigate(args: argparse.Namespace) -> int:
         if not args.imu:
             raise BadInput("navigate: give an IMU data file (from 'ins-sim simulate') or --trajectory NAME")
         from ins_sim.core.earth import earth_from_name
+        from ins_sim.strapdown.free_inertial import navigate_record
 
-        from .runner import free_inertial_variants, navigate
+        from .runner import free_inertial_variants
 
         imu = _load_imu(args.imu)
         sc = _file_scenario(imu, args.imu)
@@ -200,7 +201,7 @@ def _cmd_navigate(args: argparse.Namespace) -> int:
             "file": args.imu,
             "start_s": float(win.t[0]),
             "end_s": float(win.t[-1]),
-            **{k: navigate(win, dth, dv, earth, args.coning).summary() for k, (dth, dv) in variants.items()},
+            **{k: navigate_record(win, dth, dv, earth, args.coning).summary() for k, (dth, dv) in variants.items()},
         }
     if args.json:
         _print_json(res)
@@ -225,11 +226,12 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     meas = R.simulate_aiding(sc, traj, traj.earth)
     cal, k0 = R.calibration_window(sc, imu)
     out, failed = {}, False
+    priors = R.estimator_priors(sc)
     for name in args.estimator or list(sc.estimators):
         if name not in R.ESTIMATORS:
             raise BadInput(f"calibrate: unknown estimator {name!r}; known: {', '.join(R.ESTIMATORS)}")
         try:
-            res = R.ESTIMATORS[name](sc, cal, meas, R.true_state(imu, k0), traj.earth)
+            res = R.ESTIMATORS[name](sc, cal, meas, R.true_state(imu, k0), traj.earth, priors)
             out[name] = {"status": "ok", **R.estimator_metrics(res), "regime": R.regime(res), "wall_s": res.wall_s}
         except Exception as exc:
             out[name], failed = {"status": "failed", "message": f"{type(exc).__name__}: {exc}"}, True

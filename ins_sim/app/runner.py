@@ -20,10 +20,10 @@ Stages (wall time of each recorded in ``summary["wall_s"]``):
 4. ``free_inertial`` -- the free-inertial window navigated from the true state at its start
    with: ``raw`` increments; ``true_K`` = ``dtheta - R K_true``; ``<est>_K`` =
    ``dtheta - R K_hat`` (K only: isolates the dynamic-error compensation); ``<est>_full`` =
-   :func:`compensation.ekf.compensate` with the estimator's gyro
+   :func:`compensation.compensator.compensate` with the estimator's gyro
    and accelerometer biases, gyro scale factors and K_hat; ``true_dyn`` = ``dtheta - dyn``
    (the true dynamic error removed: the floor). ``R`` are the regressors of the free
-   window's measured increments compensated for the K applied (:func:`output_regressors`:
+   window's measured increments compensated for the K applied (:func:`compensation.compensator.output_regressors`:
    the same function of K for ``true_K`` and ``<est>_K``, so only K differs).
 
 Randomness: ``SeedSequence(scenario.seed).spawn(2)`` -> sensors, aiding. The same scenario
@@ -47,20 +47,18 @@ import numpy as np
 from scipy.stats import chi2
 from tqdm import tqdm
 
+from compensation.compensator import compensate, output_regressors
 from compensation.config import EkfConfig, EstimatorConfig, SmootherConfig
-from compensation.ekf import AugmentedEkf, compensate
-from compensation.fixed_point import compensated_regressors
+from compensation.ekf import AugmentedEkf
 from compensation.measurements import MODELS, AidingSource, Measurement
 from compensation.measurements import simulate as simulate_measurements
 from compensation.priors import EstimatorPriors, OptionError
-from compensation.regressors import measured_regressors
 from compensation.results import EstimationResult
 from compensation.smoother import BatchSmoother
 from ins_sim.core.earth import EarthModel
 from ins_sim.core.imu_data import ImuData
 from ins_sim.core.metrics import NavErrors, nav_errors
 from ins_sim.core.nav_state import NavState
-from ins_sim.sensors.geometry import NOMINAL_GYRO_AXES
 from ins_sim.sensors.triad import SensorTriad
 from ins_sim.strapdown.mechanization import Strapdown
 from trajectories import Trajectory
@@ -301,22 +299,6 @@ def navigate(imu: ImuData, dtheta: np.ndarray, dv: np.ndarray, earth: EarthModel
     return nav_errors(imu.t[idx], pos, v, C, imu.pos[idx], imu.v_n[idx], imu.C_nb[idx], earth)
 
 
-def output_regressors(kind: str, dtheta: np.ndarray, dt: float, K: np.ndarray) -> np.ndarray:
-    """Regressors of the measured increments compensated for their own dynamic error ``K``
-    (:func:`compensation.fixed_point.compensated_regressors`, nominal gyro axes), so that
-    ``dtheta - R K`` is what a compensator with coefficients ``K`` outputs: the same function
-    of K for the true and the estimated coefficients, so the free-inertial variants differ only
-    in K. Regressors from the raw output instead would carry the output's own dynamic error,
-    ``a (f/f_n)^2`` of the motion (28% at 20 Hz with K x100), and compensating with the *true*
-    K through them injects more error than it removes in several amplified scenarios. A rigid
-    K of the unphysical sign (an estimate) has no inverse: raw-output regressors then."""
-    axes = np.asarray(NOMINAL_GYRO_AXES)
-    try:
-        return compensated_regressors(kind, axes, dtheta, dt, K)[0]
-    except ValueError:
-        return measured_regressors(kind, axes, dtheta, dt)
-
-
 def _gyro_matrix(sensor_hat: dict) -> np.ndarray:
     if "gyro_matrix" in sensor_hat:
         return np.asarray(sensor_hat["gyro_matrix"], dtype=float)
@@ -325,7 +307,7 @@ def _gyro_matrix(sensor_hat: dict) -> np.ndarray:
 
 def free_inertial_variants(rec: ImuData, k1: int, k2: int, estimates: dict) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """The increments of intervals ``k1 .. k2-1`` of ``rec`` navigated in stage 4 (module
-    docstring); ``R`` from :func:`output_regressors`, computed over the window widened by
+    docstring); ``R`` from :func:`compensation.compensator.output_regressors`, computed over the window widened by
     ``MARGIN_INTERVALS`` where the record allows (interior estimates), then cut."""
     a, b = max(0, k1 - MARGIN_INTERVALS), min(rec.n_intervals, k2 + MARGIN_INTERVALS)
     wide = rec.slice(a, b)

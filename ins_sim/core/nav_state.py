@@ -3,9 +3,12 @@ the strapdown, the estimators and the application share."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+
+_EYE3 = np.eye(3)
 
 
 @dataclass(frozen=True)
@@ -24,23 +27,25 @@ class NavState:
 
     def __post_init__(self) -> None:
         t = float(self.t)
-        if not np.isfinite(t):
+        if not math.isfinite(t):
             raise ValueError(f"NavState.t = {self.t!r}: must be finite")
         object.__setattr__(self, "t", t)
         for name, shape in (("pos", (3,)), ("v_n", (3,)), ("C_nb", (3, 3))):
             arr = np.array(getattr(self, name), dtype=float)
             if arr.shape != shape:
                 raise ValueError(f"NavState.{name} has shape {arr.shape}: expected {shape}")
-            if not np.all(np.isfinite(arr)):
+            if not math.isfinite(arr.sum()):  # a NaN or an infinity anywhere makes the sum non-finite
                 raise ValueError(f"NavState.{name} = {arr.tolist()}: all entries must be finite")
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
         c = self.C_nb
-        ortho = float(np.max(np.abs(c @ c.T - np.eye(3))))
-        if ortho > 1e-9 or np.linalg.det(c) < 0.0:
+        ortho = float(np.abs(c @ c.T - _EYE3).max())
+        (a, b, d), (e, f, g), (h, i, j) = c.tolist()
+        det = a * (f * j - g * i) - b * (e * j - g * h) + d * (e * i - f * h)
+        if ortho > 1e-9 or det < 0.0:
             raise ValueError(
                 f"NavState.C_nb is not a rotation matrix (max |C C^T - I| = {ortho:.3g}, "
-                f"det = {np.linalg.det(c):.6g}): need orthonormal to 1e-9 with det +1"
+                f"det = {det:.6g}): need orthonormal to 1e-9 with det +1"
             )
 
 

@@ -26,7 +26,11 @@ from scipy.spatial.transform import Rotation
 
 
 def skew(v: np.ndarray) -> np.ndarray:
-    """Cross-product matrix ``[v x]`` so that ``skew(v) @ u == cross(v, u)``; ``(..., 3, 3)``."""
+    """Cross-product matrix ``[v x]`` so that ``skew(v) @ u == cross(v, u)``; ``(..., 3, 3)``.
+    A single vector takes a scalar path (the filters' per-update calls)."""
+    if np.ndim(v) == 1:
+        x, y, w = float(v[0]), float(v[1]), float(v[2])
+        return np.array([[0.0, -w, y], [w, 0.0, -x], [-y, x, 0.0]])
     v = np.asarray(v, dtype=float)
     z = np.zeros_like(v[..., 0])
     return np.stack(
@@ -47,29 +51,21 @@ def vee(m: np.ndarray) -> np.ndarray:
     )
 
 
-def skew3(v) -> np.ndarray:
-    """:func:`skew` of a single 3-vector, without array broadcasting (hot loops of the filters)."""
-    x, y, z = float(v[0]), float(v[1]), float(v[2])
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-
-
-def rotvec_to_dcm3(phi) -> np.ndarray:
-    """:func:`rotvec_to_dcm` of a single rotation vector (same formula and series)."""
-    k = skew3(phi)
-    a2 = float(phi[0]) ** 2 + float(phi[1]) ** 2 + float(phi[2]) ** 2
-    if a2 < 1e-8:
-        s1, s2 = 1.0 - a2 / 6.0 + a2 * a2 / 120.0, 0.5 - a2 / 24.0 + a2 * a2 / 720.0
-    else:
-        a = np.sqrt(a2)
-        s1, s2 = np.sin(a) / a, (1.0 - np.cos(a)) / a2
-    return np.eye(3) + s1 * k + s2 * (k @ k)
-
-
 def rotvec_to_dcm(phi: np.ndarray) -> np.ndarray:
     """Rodrigues' formula ``I + sin(a)/a [phi x] + (1 - cos a)/a^2 [phi x]^2``, ``a = |phi|``.
 
-    Series expansions below ``a = 1e-4`` keep it accurate to round-off for tiny angles.
+    Series expansions below ``a = 1e-4`` keep it accurate to round-off for tiny angles. A
+    single rotation vector takes a scalar path with the same formula and series.
     """
+    if np.ndim(phi) == 1:
+        k1 = skew(phi)
+        a2 = float(phi[0]) ** 2 + float(phi[1]) ** 2 + float(phi[2]) ** 2
+        if a2 < 1e-8:
+            s1, s2 = 1.0 - a2 / 6.0 + a2 * a2 / 120.0, 0.5 - a2 / 24.0 + a2 * a2 / 720.0
+        else:
+            a = np.sqrt(a2)
+            s1, s2 = np.sin(a) / a, (1.0 - np.cos(a)) / a2
+        return np.eye(3) + s1 * k1 + s2 * (k1 @ k1)
     phi = np.asarray(phi, dtype=float)
     a2 = np.sum(phi**2, axis=-1)
     a = np.sqrt(a2)

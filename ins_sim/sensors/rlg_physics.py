@@ -525,7 +525,7 @@ class RlgPhysics:
         for j, (wn, z) in enumerate(self._modes):
             phi, g0, g1 = foh_discretization(wn, z, h)
             self._disc[j] = np.column_stack([phi, g0, g1])
-        self._state = None  # (4, 2) filter states at the last grid point
+        self._state: np.ndarray | None = None  # (4, 2) filter states at the last grid point
         self._noise_sigma = drive_noise_sigma(
             p.dither_noise_fraction, p.dither_amplitude_rad, p.omega_n_rad_per_s, p.zeta, h
         )
