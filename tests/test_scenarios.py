@@ -1,15 +1,19 @@
 """Scenario files: every shipped scenario and variant loads; mistakes are refused clearly;
 the runner's amplification and free-inertial pieces against independent computations."""
 
+import json
 import math
 import tomllib
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
+from compensation.measurements import MODELS
 from ins_sim.app import scenario as S
 from ins_sim.app.runner import amplify, free_inertial_metrics, navigate
 from ins_sim.core.imu_data import ImuData
+from ins_sim.sensors.config import preset_path
 
 SCENARIOS_MD = (
     "static",
@@ -64,6 +68,27 @@ def _base() -> dict:
         ),
         (lambda d: d["calibration"].update(duration_s=float("nan")), "calibration.duration_s = nan"),
         (
+            lambda d: d["calibration"]["aiding"][0].update(sigma_m=float("nan")),
+            "calibration.aiding[0].sigma_m = nan is not allowed: must be finite (no NaN or inf); allowed range is (0",
+        ),
+        (
+            lambda d: d["calibration"]["aiding"][1].update(lever_arm_m=[0.0, 0.0, float("nan")]),
+            "calibration.aiding[1].lever_arm_m[2] = nan is not allowed: must be finite",
+        ),
+        (
+            lambda d: d["calibration"]["aiding"][0].update(offset_s=0.1),
+            "calibration.aiding[0].offset_s = 0.1 is not allowed: must be < 1/rate_hz = 0.1 s",
+        ),
+        (
+            lambda d: d["calibration"]["aiding"][0].update(rate_hz=0.01),
+            "calibration.aiding[0].rate_hz = 0.01 is not allowed: gives no gnss_position measurement in the 60 s",
+        ),
+        (lambda d: d.update(name="x-amplified"), "name = 'x-amplified' is not allowed: a non-empty string not ending"),
+        (
+            lambda d: (d.update(amplification=100.0), d["sensors"].update(mode="physics")),
+            "the amplified variant needs sensors.mode = 'model'",
+        ),
+        (
             lambda d: d["free_inertial"].update(duration_s=1000.0),
             "after the end of trajectory 'sculling-lever-arm' (120 s)",
         ),
@@ -91,6 +116,81 @@ def test_bad_scenarios_are_refused_naming_field_and_value(mutate, message):
     with pytest.raises(S.ScenarioError) as exc:
         S.scenario_from_dict(d, "bad.toml")
     assert message in str(exc.value) and "bad.toml" in str(exc.value)
+
+
+def _with_aiding(entry: dict) -> dict:
+    d = _base()
+    d["calibration"]["aiding"] = [entry]
+    return d
+
+
+def _refusal(d: dict) -> str:
+    with pytest.raises(S.ScenarioError) as exc:
+        S.scenario_from_dict(d, "bad.toml")
+    return str(exc.value)
+
+
+def test_aiding_tables_follow_the_measurement_registry():
+    """Each kind of ``compensation.measurements.MODELS`` takes its own sigma key (converted to
+    SI) and a lever arm only if its model has one; an unknown kind is refused listing them all."""
+    msg = _refusal(_with_aiding({"kind": "radar", "rate_hz": 1.0, "sigma_m": 1.0}))
+    assert msg.startswith("bad.toml: calibration.aiding[0].kind = 'radar' is not allowed: must be one of ")
+    assert "'barometer'" in msg and all(repr(kind) in msg for kind in MODELS)
+    for kind, model in MODELS.items():
+        entry = {"kind": kind, "rate_hz": 2.0, model.sigma_key: 3.0}
+        aiding = S.scenario_from_dict(_with_aiding(entry), "ok.toml").aiding[0]
+        assert aiding.sigma == pytest.approx(3.0 * model.sigma_to_si) and aiding.lever_arm_m == (0.0, 0.0, 0.0)
+        other = next(m.sigma_key for m in MODELS.values() if m.sigma_key != model.sigma_key)
+        msg = _refusal(_with_aiding({**entry, other: 1.0}))
+        assert f"bad.toml: calibration.aiding[0].{other} = 1.0 is not allowed: unknown key" in msg
+        lever = {**entry, "lever_arm_m": [0.0, 0.1, 0.0]}
+        if model.lever_arm:
+            assert S.scenario_from_dict(_with_aiding(lever), "ok.toml").aiding[0].lever_arm_m == (0.0, 0.1, 0.0)
+        else:
+            msg = _refusal(_with_aiding(lever))
+            assert "calibration.aiding[0].lever_arm_m = [0.0, 0.1, 0.0] is not allowed: unknown key" in msg
+
+
+@pytest.mark.parametrize("name", S.names())
+def test_a_record_gives_back_its_scenario(name):
+    """``scenario_from_record`` inverts ``Scenario.to_dict`` through JSON (as batch workers and
+    IMU files carry it), the variant's name and amplification included, a batch's ``_source``
+    key ignored; for the quick form too."""
+    for sc in (S.load_scenario(name), S.load_scenario(name, quick=True)):
+        record = json.loads(json.dumps({**sc.to_dict(), "_source": sc.source}))
+        assert S.scenario_from_record(record, sc.source) == sc
+
+
+def test_a_record_is_validated_and_keeps_its_variant_as_recorded():
+    """The record's table is checked as a file is (the record's source named); its variant is
+    the recorded one, also where the scenario was changed after loading (``bench
+    --sensor-mode physics`` on a variant), which a scenario file could not say."""
+    physics = replace(S.load_scenario("static-amplified"), sensor_mode="physics")
+    record = physics.to_dict()
+    assert S.scenario_from_record(record, "run.json") == replace(physics, source="run.json")
+    with pytest.raises(S.ScenarioError, match=r"^run\.json: the amplified variant needs sensors\.mode = 'model'"):
+        S.scenario_from_dict({**record, "name": "static"}, "run.json")
+    with pytest.raises(
+        S.ScenarioError, match=r"^run\.json: amplification = 0\.5 is not allowed: allowed range is \[1,"
+    ):
+        S.scenario_from_record({**record, "amplification": 0.5}, "run.json")
+    with pytest.raises(S.ScenarioError, match=r"^run\.json: missing required field free_inertial$"):
+        S.scenario_from_record({k: v for k, v in record.items() if k != "free_inertial"}, "run.json")
+
+
+def test_a_preset_path_is_relative_to_the_scenario_file(tmp_path):
+    """``sensors.preset = "units/mine.toml"`` is read beside the scenario file; a missing one
+    is a ScenarioError naming the scenario file."""
+    (tmp_path / "units").mkdir()
+    (tmp_path / "units" / "mine.toml").write_text(preset_path("navigation-grade").read_text())
+    text = (S._dir() / "static.toml").read_text().replace('preset = "navigation-grade"', 'preset = "units/mine.toml"')
+    (tmp_path / "s.toml").write_text(text)
+    sc = S.load_scenario(tmp_path / "s.toml")
+    assert sc.sensor_preset == str(tmp_path / "units" / "mine.toml")
+    assert sc.sensor_config() == S.load_scenario("static").sensor_config()
+    (tmp_path / "units" / "mine.toml").unlink()
+    with pytest.raises(S.ScenarioError, match=r"s\.toml: \[sensors\]: .*mine\.toml"):
+        S.load_scenario(tmp_path / "s.toml")
 
 
 def test_unknown_names_and_broken_files(tmp_path):

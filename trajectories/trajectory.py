@@ -51,12 +51,12 @@ from __future__ import annotations
 
 import itertools
 import math
-from typing import Any
 from collections.abc import Iterator
 from dataclasses import dataclass
 from fractions import Fraction
 from functools import lru_cache
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.integrate import solve_ivp

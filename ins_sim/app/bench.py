@@ -11,7 +11,7 @@ import json
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 from tqdm import tqdm
@@ -20,10 +20,10 @@ from ins_sim.core.earth import earth_from_name
 from ins_sim.strapdown.free_inertial import navigate_chunks
 from trajectories import Trajectory
 
-from .montecarlo import SPAWN, _strip, one_run
+from .montecarlo import SPAWN, one_run
 from .report import write_report
 from .runner import run_scenario
-from .scenario import Scenario, load_scenario, scenario_from_dict
+from .scenario import Scenario, load_scenario, scenario_from_record
 from .scenario import names as all_names
 
 #: Scenarios of ``ins-sim bench --quick`` (each shortened by its ``[quick]`` table).
@@ -91,9 +91,7 @@ def _safe(fn, sc: Scenario) -> dict:
 
 def _summary_only(spec: dict, source: str) -> dict:
     try:
-        sc = replace(
-            scenario_from_dict(_strip(spec), source), name=spec["name"], amplification=spec.get("amplification", 1.0)
-        )
+        sc = scenario_from_record(spec, source)
     except Exception as exc:
         return {"scenario": spec["name"], "seed": spec["seed"], "status": "failed", "message": str(exc)}
     return _safe(run_scenario, sc)

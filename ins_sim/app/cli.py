@@ -145,15 +145,12 @@ def _load_imu(path: str):
 
 
 def _file_scenario(imu, path: str):
-    from dataclasses import replace
-
-    from .montecarlo import _strip
-    from .scenario import scenario_from_dict
+    from .scenario import scenario_from_record
 
     d = imu.metadata.get("scenario")
     if d is None:
         raise BadInput(f"{path}: the file records no scenario (written by 'ins-sim simulate'?)")
-    return replace(scenario_from_dict(_strip(d), path), name=d["name"], amplification=d.get("amplification", 1.0))
+    return scenario_from_record(d, path)
 
 
 def _window(imu, start: float | None, end: float | None):

@@ -22,14 +22,14 @@ import multiprocessing
 import os
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .runner import atomic_write_text, dumps, run_scenario, write_run
-from .scenario import AMPLIFIED_SUFFIX, Scenario, scenario_from_dict
+from .scenario import Scenario, scenario_from_record
 
 #: Worker processes are spawned, not forked: forking a process whose OpenMP/TBB runtime
 #: (numba, gtsam) is already running is unsafe and aborts ("fork() called from a process
@@ -46,9 +46,7 @@ def one_run(scenario: dict, seed: int, out_dir: str, plots: bool = True) -> dict
     for a failing run: returns ``{"seed", "status", "message"?}`` and writes ``error.json``."""
     out = Path(out_dir)
     try:
-        sc = scenario_from_dict(_strip(scenario), scenario.get("_source", "<batch>"))
-        sc = sc.with_seed(seed)
-        sc = replace(sc, amplification=scenario.get("amplification", 1.0), name=scenario["name"])
+        sc = scenario_from_record(scenario, scenario.get("_source", "<batch>")).with_seed(seed)
         res = run_scenario(sc)
         write_run(res, out, plots=plots)
         if (out / "error.json").exists():
@@ -59,13 +57,6 @@ def one_run(scenario: dict, seed: int, out_dir: str, plots: bool = True) -> dict
         msg = f"{type(exc).__name__}: {exc}"
         atomic_write_text(out / "error.json", json.dumps({"seed": seed, "message": msg}))
         return {"seed": seed, "status": "failed", "message": msg}
-
-
-def _strip(d: dict) -> dict:
-    """The scenario table of a ``Scenario.to_dict`` without the variant bookkeeping."""
-    t = {k: v for k, v in d.items() if k not in ("amplification", "_source")}
-    t["name"] = d["name"].removesuffix(AMPLIFIED_SUFFIX)
-    return t
 
 
 @dataclass

@@ -56,8 +56,23 @@ measured output (the only honest ones) no longer converge; each file keeps
 of 38-52 Hz, below ``GYRO_RANGES['natural_frequency_hz']`` = [50, 5000] Hz and closer than
 ``MIN_DITHER_SEPARATION_HZ``.) ``quick=True`` applies ``[quick]``.
 
+Schema (:mod:`ins_sim.core.schema`). :class:`ScenarioTable` is the file's table: one model per
+sub-table, each range written once as a constrained type; an aiding source is one model per
+kind of :data:`compensation.measurements.MODELS` (its ``sigma_key`` in its unit, ``lever_arm_m``
+only where the kind takes one), a union discriminated on ``kind``. Rules between fields:
+``offset_s < 1/rate_hz``; the windows and ``allan_record_s`` inside the trajectory; each aiding
+source gives at least one measurement in the calibration window; ``[ekf]`` / ``[smoother]``
+accepted by ``EkfConfig`` / ``SmootherConfig.with_options`` (with the scenario's ``coning``);
+``name`` does not end in ``-amplified``; an amplified scenario needs ``sensors.mode = "model"``;
+the sensor part (preset, overrides, nav rate) is a valid sensor configuration. A preset path
+(``*.toml``) is relative to the scenario file.
+
+:meth:`Scenario.to_dict` writes the table plus ``amplification`` (the variant's factor, 1 for
+the base); :func:`scenario_from_record` reads it back, variant included.
+
 Every mistake (unknown key, wrong type, NaN, out of range, windows outside the trajectory)
-raises :class:`ScenarioError` naming the file, the field, the value and what is allowed.
+raises :class:`ScenarioError` naming the file, the field path (``calibration.aiding[0].sigma_m``),
+the value and what is allowed.
 """
 
 from __future__ import annotations
@@ -65,70 +80,264 @@ from __future__ import annotations
 import math
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any
+from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal, Self, Union
 
-# --- estimator side: the aiding kinds and the [ekf] / [smoother] options are the estimators'
-from compensation.config import EkfConfig, SmootherConfig
-from compensation.measurements import MODELS
+from pydantic import (
+    Field,
+    PlainValidator,
+    TypeAdapter,
+    ValidationError,
+    ValidationInfo,
+    create_model,
+    field_validator,
+    model_validator,
+)
+
+import trajectories as T
+from compensation.config import EkfConfig, EstimatorConfig, SmootherConfig
+from compensation.measurements import MODELS, MeasurementModel
 from compensation.priors import EstimatorPriors, OptionError
-
-# ---
+from ins_sim.core.schema import Choice, Loc, Range, Schema, SchemaError, Text, Vector, dotted, field_error, table_error
+from ins_sim.sensors.config import MODES, TRIAD_RANGES, TriadConfig, load_sensor_config, unit_draw
+from ins_sim.strapdown.mechanization import CONING_SAMPLES
 
 AMPLIFIED_SUFFIX = "-amplified"
 ESTIMATOR_NAMES = ("ekf", "smoother")
-CONING = ("none", "two-sample", "three-sample")
-MODES = ("model", "physics")
+#: The key a batch adds to a record (:meth:`Scenario.to_dict`): the file it came from.
+_SOURCE_KEY = "_source"
 
 
-class ScenarioError(ValueError):
-    """A scenario file or name is invalid (the CLI exits with code 2)."""
+class ScenarioError(SchemaError):
+    """A scenario file or name is invalid (the CLI exits with code 2); each line names the
+    file, the field path, the value and the rule."""
 
 
-def _fail(src: str, fld: str, value: Any, allowed: str) -> None:
-    raise ScenarioError(f"{src}: {fld} = {value!r} is not allowed: {allowed}")
+# --- constrained types: each range once --------------------------------------------------
+
+Duration = Annotated[float, Range(0.0, 1e7, lo_open=True)]
+StartTime = Annotated[float, Range(0.0, 1e7)]
+NavRate = Annotated[float, TRIAD_RANGES["nav_rate_hz"]]
+AidingRate = Annotated[float, Range(0.0, 1e4, lo_open=True)]
+#: A noise sigma in its key's unit (m, m/s, arcsec).
+Sigma = Annotated[float, Range(0.0, 1e6, lo_open=True)]
+Offset = Annotated[float, Range(0.0, 1e6)]
+LeverArm = Annotated[tuple[float, float, float], Vector(3, Range(-100.0, 100.0))]
+#: An amplification of the true dynamic error (module docstring, "Variants").
+Factor = Annotated[float, Range(1.0, 1e4)]
+Seed = Annotated[int, Range(0, math.inf)]
+_SEED = TypeAdapter(Seed)  # Scenario.with_seed
 
 
-def _number(src: str, fld: str, v: Any, lo: float, hi: float, lo_open: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        _fail(src, fld, v, f"expected a number in {'(' if lo_open else '['}{lo:g}, {hi:g}]")
-    x = float(v)
-    if not (math.isfinite(x) and (x > lo if lo_open else x >= lo) and x <= hi):
-        _fail(src, fld, v, f"allowed range is {'(' if lo_open else '['}{lo:g}, {hi:g}]")
-    return x
+def _base_name(value: Any) -> str:
+    """A scenario's own name: the suffix names its variant."""
+    if not isinstance(value, str) or not value or value.endswith(AMPLIFIED_SUFFIX):
+        raise field_error(f"a non-empty string not ending in {AMPLIFIED_SUFFIX!r} (reserved for variants)")
+    return value
 
 
-def _keys(src: str, where: str, table: Any, allowed: set[str], required: set[str] = frozenset()) -> Mapping:
-    if not isinstance(table, Mapping):
-        _fail(src, where or "top level", table, "expected a table")
-    for k in table:
-        if k not in allowed:
-            _fail(
-                src, f"{where + '.' if where else ''}{k}", table[k], f"unknown key; allowed keys are {sorted(allowed)}"
-            )
-    for k in required:
-        if k not in table:
-            raise ScenarioError(f"{src}: missing required field {where + '.' if where else ''}{k}")
-    return table
+def _catalogue_trajectory(value: Any) -> str:
+    """A trajectory of the catalogue (``trajectories/catalogue/*.toml``)."""
+    catalogue = T.names()
+    if not isinstance(value, str) or value not in catalogue:
+        raise field_error(f"a catalogue trajectory: {', '.join(catalogue)}")
+    return value
 
 
-@dataclass(frozen=True)
-class AidingSpec:
-    """One aiding source of the calibration window (SI: sigma in m, m/s or rad)."""
+def _estimators(value: Any) -> tuple[str, ...]:
+    """Distinct stages of :data:`ESTIMATOR_NAMES`, in the order given."""
+    known = isinstance(value, list | tuple) and all(e in ESTIMATOR_NAMES for e in value)
+    if not known or len(set(value)) != len(value):
+        raise field_error(f"a list of distinct names from {ESTIMATOR_NAMES}")
+    return tuple(value)
+
+
+class _Table(Schema):
+    """A table of a scenario file: errors are :class:`ScenarioError` naming the file (the
+    ``source`` of the validation context)."""
+
+    error = ScenarioError
+
+    @classmethod
+    def _locate(cls, loc: Loc, context: Mapping[str, Any]) -> tuple[str, str]:
+        """``("calibration", "aiding", 0, "attitude", "sigma_arcsec")`` -> ``(source,
+        "calibration.aiding[0].sigma_arcsec")``: the union's kind tag after an index dropped."""
+        path = tuple(p for i, p in enumerate(loc) if not (i and isinstance(loc[i - 1], int) and p in MODELS))
+        return str(context.get("source", "<dict>")), dotted(path)
+
+
+# --- aiding: one model per registered kind ------------------------------------------------
+
+
+class AidingSpec(_Table):
+    """One aiding source of the calibration window: ``kind`` (:data:`MODELS`), ``rate_hz``,
+    the first measurement ``offset_s`` after the window start (``< 1/rate_hz``), the noise
+    sigma under the kind's ``sigma_key`` in that key's unit (:attr:`sigma` in SI) and, for the
+    kinds that take one, ``lever_arm_m`` (body axes)."""
 
     kind: str
-    rate_hz: float
-    sigma: float
-    lever_arm_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    offset_s: float = 0.0
+    rate_hz: AidingRate
+    offset_s: Offset = 0.0
+
+    @property
+    def sigma(self) -> float:
+        """The noise sigma in SI: m, m/s or rad."""
+        model = MODELS[self.kind]
+        return float(getattr(self, model.sigma_key)) * model.sigma_to_si
+
+    @model_validator(mode="after")
+    def _offset_within_one_period(self) -> Self:
+        """``offset_s < 1/rate_hz``: the first measurement is within one period of the start."""
+        if self.offset_s >= 1.0 / self.rate_hz:
+            raise field_error(f"must be < 1/rate_hz = {1.0 / self.rate_hz:g} s", loc=("offset_s",), value=self.offset_s)
+        return self
+
+
+class _LeverArmAiding(AidingSpec):
+    """A kind with a lever arm (antenna position in body axes, m; default zero)."""
+
+    lever_arm_m: LeverArm = (0.0, 0.0, 0.0)
+
+
+class _NoLeverArmAiding(AidingSpec):
+    """A kind without a lever arm (the key is refused; the arm is zero)."""
+
+    lever_arm_m: ClassVar[tuple[float, float, float]] = (0.0, 0.0, 0.0)
+
+
+def _aiding_model(model: type[MeasurementModel]) -> type[AidingSpec]:
+    """The aiding model of one kind: ``kind`` its tag, its ``sigma_key`` required."""
+    base: type[AidingSpec] = _LeverArmAiding if model.lever_arm else _NoLeverArmAiding
+    fields: dict[str, Any] = {"kind": (Literal[model.kind], ...), model.sigma_key: (Sigma, ...)}
+    return create_model(f"{model.__name__}Aiding", __base__=base, __doc__=AidingSpec.__doc__, **fields)
+
+
+if TYPE_CHECKING:
+    Aiding = _LeverArmAiding | _NoLeverArmAiding
+else:
+    # the union of the models made from the registry (built at run time, hence Union[...])
+    _KINDS = tuple(_aiding_model(m) for m in MODELS.values())
+    Aiding = Annotated[Union[_KINDS], Field(discriminator="kind")]  # noqa: UP007
+
+
+# --- the tables ---------------------------------------------------------------------------
+
+
+class SensorsTable(_Table):
+    """``[sensors]``: a preset name or a sensor TOML path, the mode, the navigation rate and
+    dotted overrides of the sensor configuration (:mod:`ins_sim.sensors.config`)."""
+
+    preset: Text
+    mode: Annotated[str, Choice(MODES)] = "model"
+    nav_rate_hz: NavRate = 200.0
+    overrides: dict[str, Any] = Field(default_factory=dict)
+
+
+class CalibrationTable(_Table):
+    """``[calibration]``: the window ``[start_s, start_s + duration_s]`` and its aiding."""
+
+    start_s: StartTime = 0.0
+    duration_s: Duration
+    aiding: tuple[Aiding, ...] = ()
+
+
+class FreeInertialTable(_Table):
+    """``[free_inertial]``: the window after the calibration."""
+
+    duration_s: Duration
+
+
+class AmplifiedTable(_Table):
+    """``[amplified]``: the factor of the ``NAME-amplified`` variant."""
+
+    factor: Factor = 100.0
+
+
+class QuickTable(_Table):
+    """``[quick]``: what ``bench --quick`` shortens; an absent key keeps the scenario's value."""
+
+    calibration_duration_s: Duration | None = None
+    free_inertial_duration_s: Duration | None = None
+    nav_rate_hz: NavRate | None = None
+    aiding_rate_hz: AidingRate | None = None
+
+
+_ESTIMATOR_CONFIGS: dict[str, type[EstimatorConfig]] = {"ekf": EkfConfig, "smoother": SmootherConfig}
+
+
+class ScenarioTable(_Table):
+    """A scenario file (module docstring); validate with ``ScenarioTable.parse(d, {"source": file})``."""
+
+    name: Annotated[str, PlainValidator(_base_name)]
+    description: Text = ""
+    trajectory: Annotated[str, PlainValidator(_catalogue_trajectory)]
+    seed: Seed = 0
+    coning: Annotated[str, Choice(tuple(CONING_SAMPLES))] = "two-sample"
+    estimators: Annotated[tuple[str, ...], PlainValidator(_estimators)] = ("ekf",)
+    sensors: SensorsTable
+    calibration: CalibrationTable
+    free_inertial: FreeInertialTable
+    ekf: dict[str, Any] = Field(default_factory=dict)
+    smoother: dict[str, Any] = Field(default_factory=dict)
+    amplified: AmplifiedTable = AmplifiedTable()
+    amplification: Factor = 1.0
+    allan_record_s: Duration | None = None
+    quick: QuickTable = QuickTable()
+
+    @field_validator("ekf", "smoother")
+    @classmethod
+    def _estimator_options(cls, options: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
+        """The estimator's config class accepts the table (``with_options`` on default priors)."""
+        coning = info.data.get("coning")
+        if coning is None:  # its own error is reported
+            return options
+        try:
+            _ESTIMATOR_CONFIGS[str(info.field_name)].with_options(EstimatorPriors(), options, coning=coning)
+        except OptionError as exc:
+            raise field_error(exc.allowed, loc=(exc.field,), value=exc.value) from None
+        return options
+
+    @model_validator(mode="after")
+    def _windows_inside_the_trajectory(self) -> Self:
+        """Both windows and ``allan_record_s`` end by the trajectory's end; each aiding source
+        gives at least one measurement in the calibration window."""
+        duration = T.load_spec(T.catalogue_path(self.trajectory)).duration_s
+        if self.allan_record_s is not None and self.allan_record_s > duration + 1e-9:
+            raise field_error(
+                f"must not exceed the trajectory's {duration:g} s", loc=("allan_record_s",), value=self.allan_record_s
+            )
+        cal = self.calibration
+        end = cal.start_s + cal.duration_s + self.free_inertial.duration_s
+        if end > duration + 1e-9:
+            raise table_error(
+                f"calibration [{cal.start_s:g}, {cal.start_s + cal.duration_s:g}] s + free_inertial "
+                f"{self.free_inertial.duration_s:g} s ends at {end:g} s, after the end of trajectory "
+                f"{self.trajectory!r} ({duration:g} s)"
+            )
+        for i, a in enumerate(cal.aiding):
+            if a.rate_hz * cal.duration_s < 1.0:
+                raise field_error(
+                    f"gives no {a.kind} measurement in the {cal.duration_s:g} s calibration window "
+                    "(rate_hz * calibration.duration_s must be >= 1)",
+                    loc=("calibration", "aiding", i, "rate_hz"),
+                    value=a.rate_hz,
+                )
+        return self
+
+
+# --- the scenario -------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
 class Scenario:
-    """A validated scenario (module docstring). Times in s, rates in Hz."""
+    """A validated scenario (module docstring), flat: the table's values with the preset path
+    resolved and the variant applied. Times in s, rates in Hz; aiding sigmas in SI
+    (:attr:`AidingSpec.sigma`). Build it with :func:`load_scenario`, :func:`scenario_from_dict`
+    or :func:`scenario_from_record`; ``dataclasses.replace`` gives a changed copy (not
+    re-validated)."""
 
     name: str
     description: str
@@ -142,15 +351,15 @@ class Scenario:
     sensor_overrides: Mapping[str, Any]
     calibration_start_s: float
     calibration_duration_s: float
-    aiding: tuple[AidingSpec, ...]
+    aiding: tuple[Aiding, ...]
     free_inertial_duration_s: float
-    ekf_options: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
-    smoother_options: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
-    amplification: float = 1.0
-    amplified_factor: float = 100.0
-    quick: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
-    allan_record_s: float | None = None
-    source: str = "<dict>"
+    ekf_options: Mapping[str, Any]
+    smoother_options: Mapping[str, Any]
+    amplification: float
+    amplified_factor: float
+    quick: Mapping[str, float]
+    allan_record_s: float | None
+    source: str
 
     @property
     def calibration_end_s(self) -> float:
@@ -164,34 +373,34 @@ class Scenario:
     def amplified(self) -> bool:
         return self.amplification != 1.0
 
-    def sensor_config(self):
-        """The validated :class:`~ins_sim.sensors.config.TriadConfig` of this scenario."""
-        from ins_sim.sensors.config import load_sensor_config
-
+    def sensor_config(self) -> TriadConfig:
+        """The validated :class:`~ins_sim.sensors.config.TriadConfig` of this scenario (a
+        missing preset file is a :class:`ScenarioError` too)."""
         ov = {**dict(self.sensor_overrides), "triad.mode": self.sensor_mode, "triad.nav_rate_hz": self.nav_rate_hz}
         try:
             return load_sensor_config(self.sensor_preset, ov)
-        except ValueError as exc:
+        except (ValueError, OSError) as exc:
             raise ScenarioError(f"{self.source}: [sensors]: {exc}") from None
 
     def with_unit_draw(self, rng) -> Scenario:
         """This scenario with another unit of its sensor preset's population
         (:func:`ins_sim.sensors.config.unit_draw`); the estimators should still be tuned from
         the nominal scenario, whose specification they know."""
-        from ins_sim.sensors.config import unit_draw
-
         return replace(
             self,
             sensor_overrides=MappingProxyType({**dict(self.sensor_overrides), **unit_draw(self.sensor_config(), rng)}),
         )
 
     def with_seed(self, seed: int) -> Scenario:
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            raise ScenarioError(f"seed = {seed!r}: must be an integer >= 0")
-        return replace(self, seed=seed)
+        """This scenario with ``seed`` (an integer >= 0, as the file's ``seed``)."""
+        try:
+            return replace(self, seed=_SEED.validate_python(seed))
+        except ValidationError as exc:
+            raise ScenarioError.from_validation_error(exc, lambda loc: ("", "seed")) from None
 
     def to_dict(self) -> dict:
-        """Plain dict (JSON friendly), enough to rebuild the scenario with :func:`scenario_from_dict`."""
+        """Plain dict (JSON friendly): the scenario table plus ``amplification``; the inverse
+        is :func:`scenario_from_record`."""
         return {
             "name": self.name,
             "description": self.description,
@@ -208,7 +417,7 @@ class Scenario:
             "calibration": {
                 "start_s": self.calibration_start_s,
                 "duration_s": self.calibration_duration_s,
-                "aiding": [_aiding_dict(a) for a in self.aiding],
+                "aiding": [a.model_dump(mode="json") for a in self.aiding],
             },
             "free_inertial": {"duration_s": self.free_inertial_duration_s},
             "ekf": dict(self.ekf_options),
@@ -220,183 +429,87 @@ class Scenario:
         }
 
 
-def _aiding_dict(a: AidingSpec) -> dict:
-    model = MODELS[a.kind]
-    d = {"kind": a.kind, "rate_hz": a.rate_hz, model.sigma_key: a.sigma / model.sigma_to_si, "offset_s": a.offset_s}
-    if model.lever_arm:
-        d["lever_arm_m"] = list(a.lever_arm_m)
-    return d
-
-
-def _aiding(src: str, i: int, d: Any) -> AidingSpec:
-    where = f"calibration.aiding[{i}]"
-    if not isinstance(d, Mapping) or d.get("kind") not in MODELS:
-        _fail(src, f"{where}.kind", d.get("kind") if isinstance(d, Mapping) else d, f"must be one of {tuple(MODELS)}")
-    kind = d["kind"]
-    model = MODELS[kind]
-    sk = model.sigma_key
-    allowed = {"kind", "rate_hz", sk, "offset_s"} | ({"lever_arm_m"} if model.lever_arm else set())
-    _keys(src, where, d, allowed, {"rate_hz", sk})
-    rate = _number(src, f"{where}.rate_hz", d["rate_hz"], 0.0, 1e4, lo_open=True)
-    sig = _number(src, f"{where}.{sk}", d[sk], 0.0, 1e6, lo_open=True) * model.sigma_to_si
-    off = _number(src, f"{where}.offset_s", d.get("offset_s", 0.0), 0.0, 1e6)
-    if off >= 1.0 / rate:
-        _fail(src, f"{where}.offset_s", off, f"must be < 1/rate_hz = {1.0 / rate:g} s")
-    lev = d.get("lever_arm_m", [0.0, 0.0, 0.0])
-    if not isinstance(lev, (list, tuple)) or len(lev) != 3:
-        _fail(src, f"{where}.lever_arm_m", lev, "expected a list of 3 numbers (m, body axes)")
-    lev = tuple(_number(src, f"{where}.lever_arm_m[{k}]", v, -100.0, 100.0) for k, v in enumerate(lev))
-    return AidingSpec(kind, rate, sig, lev, off)
-
-
-_TOP = {
-    "name",
-    "description",
-    "trajectory",
-    "seed",
-    "coning",
-    "estimators",
-    "sensors",
-    "calibration",
-    "free_inertial",
-    "ekf",
-    "smoother",
-    "amplified",
-    "quick",
-    "amplification",
-    "allan_record_s",
-}
-_QUICK = {"calibration_duration_s", "free_inertial_duration_s", "nav_rate_hz", "aiding_rate_hz"}
-
-
-def scenario_from_dict(d: Mapping[str, Any], source: str = "<dict>") -> Scenario:
-    """Validate a parsed scenario table (module docstring) into a :class:`Scenario`."""
-    import trajectories as T
-
-    src = source
-    _keys(src, "", d, _TOP, {"name", "trajectory", "sensors", "calibration", "free_inertial"})
-    name = d["name"]
-    if not isinstance(name, str) or not name or name.endswith(AMPLIFIED_SUFFIX):
-        _fail(src, "name", name, f"a non-empty string not ending in {AMPLIFIED_SUFFIX!r} (reserved for variants)")
-    desc = d.get("description", "")
-    if not isinstance(desc, str):
-        _fail(src, "description", desc, "expected a string")
-    traj = d["trajectory"]
-    if not isinstance(traj, str) or traj not in T.names():
-        _fail(src, "trajectory", traj, f"a catalogue trajectory: {', '.join(T.names())}")
-    seed = d.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        _fail(src, "seed", seed, "an integer >= 0")
-    coning = d.get("coning", "two-sample")
-    if coning not in CONING:
-        _fail(src, "coning", coning, f"one of {CONING}")
-    est = d.get("estimators", ["ekf"])
-    if not isinstance(est, list) or any(e not in ESTIMATOR_NAMES for e in est) or len(set(est)) != len(est):
-        _fail(src, "estimators", est, f"a list of distinct names from {ESTIMATOR_NAMES}")
-    sens = _keys(src, "sensors", d["sensors"], {"preset", "mode", "nav_rate_hz", "overrides"}, {"preset"})
-    preset = sens["preset"]
-    if not isinstance(preset, str):
-        _fail(src, "sensors.preset", preset, "a preset name or a path to a sensor TOML")
-    if preset.endswith(".toml") and not Path(preset).is_absolute():
-        preset = str((Path(source).parent / preset).resolve()) if source != "<dict>" else preset
-    mode = sens.get("mode", "model")
-    if mode not in MODES:
-        _fail(src, "sensors.mode", mode, f"one of {MODES}")
-    rate = _number(src, "sensors.nav_rate_hz", sens.get("nav_rate_hz", 200.0), 1.0, 1e4)
-    ov = sens.get("overrides", {})
-    if not isinstance(ov, Mapping):
-        _fail(src, "sensors.overrides", ov, "a table of dotted sensor-config keys")
-    cal = _keys(src, "calibration", d["calibration"], {"start_s", "duration_s", "aiding"}, {"duration_s"})
-    c0 = _number(src, "calibration.start_s", cal.get("start_s", 0.0), 0.0, 1e7)
-    cd = _number(src, "calibration.duration_s", cal["duration_s"], 0.0, 1e7, lo_open=True)
-    aid = cal.get("aiding", [])
-    if not isinstance(aid, list):
-        _fail(src, "calibration.aiding", aid, "an array of tables [[calibration.aiding]]")
-    aiding = tuple(_aiding(src, i, a) for i, a in enumerate(aid))
-    fi = _keys(src, "free_inertial", d["free_inertial"], {"duration_s"}, {"duration_s"})
-    fd = _number(src, "free_inertial.duration_s", fi["duration_s"], 0.0, 1e7, lo_open=True)
-    # --- estimator options: validated now by the estimators' config classes
-    for key, config in (("ekf", EkfConfig), ("smoother", SmootherConfig)):
-        if not isinstance(d.get(key, {}), Mapping):
-            _fail(src, key, d.get(key), "a table of options")
-        try:
-            config.with_options(EstimatorPriors(), d.get(key, {}), coning=coning)
-        except OptionError as exc:
-            _fail(src, f"{key}.{exc.field}", exc.value, exc.allowed)
-    ekf = dict(d.get("ekf", {}))
-    # ---
-    amp = _keys(src, "amplified", d.get("amplified", {}), {"factor"})
-    factor = _number(src, "amplified.factor", amp.get("factor", 100.0), 1.0, 1e4)
-    amplification = _number(src, "amplification", d.get("amplification", 1.0), 1.0, 1e4)
-    allan = d.get("allan_record_s")
-    if allan is not None:
-        allan = _number(src, "allan_record_s", allan, 0.0, 1e7, lo_open=True)
-    quick = dict(_keys(src, "quick", d.get("quick", {}), _QUICK))
-    for k, v in quick.items():
-        quick[k] = _number(src, f"quick.{k}", v, 0.0, 1e7, lo_open=True)
-    sc = Scenario(
-        name=name,
-        description=desc,
-        trajectory=traj,
-        seed=seed,
-        coning=coning,
-        estimators=tuple(est),
+def _scenario(table: ScenarioTable, source: str) -> Scenario:
+    """The flat scenario of a validated table; a relative preset path is taken from the file's directory."""
+    preset = table.sensors.preset
+    if preset.endswith(".toml") and not Path(preset).is_absolute() and source != "<dict>":
+        preset = str((Path(source).parent / preset).resolve())
+    return Scenario(
+        name=table.name,
+        description=table.description,
+        trajectory=table.trajectory,
+        seed=table.seed,
+        coning=table.coning,
+        estimators=table.estimators,
         sensor_preset=preset,
-        sensor_mode=mode,
-        nav_rate_hz=rate,
-        sensor_overrides=MappingProxyType(dict(ov)),
-        calibration_start_s=c0,
-        calibration_duration_s=cd,
-        aiding=aiding,
-        free_inertial_duration_s=fd,
-        ekf_options=MappingProxyType(ekf),
-        smoother_options=MappingProxyType(dict(d.get("smoother", {}))),
-        amplification=amplification,
-        amplified_factor=factor,
-        quick=MappingProxyType(quick),
-        allan_record_s=allan,
-        source=src,
+        sensor_mode=table.sensors.mode,
+        nav_rate_hz=table.sensors.nav_rate_hz,
+        sensor_overrides=MappingProxyType(table.sensors.overrides),
+        calibration_start_s=table.calibration.start_s,
+        calibration_duration_s=table.calibration.duration_s,
+        aiding=table.calibration.aiding,
+        free_inertial_duration_s=table.free_inertial.duration_s,
+        ekf_options=MappingProxyType(table.ekf),
+        smoother_options=MappingProxyType(table.smoother),
+        amplification=table.amplification,
+        amplified_factor=table.amplified.factor,
+        quick=MappingProxyType(table.quick.model_dump(exclude_none=True)),
+        allan_record_s=table.allan_record_s,
+        source=source,
     )
-    _check_windows(sc, T.load_spec(T.catalogue_path(traj)).duration_s)
+
+
+def _validated(d: Any, source: str) -> Scenario:
+    """The table ``d`` validated (fields, rules between them, the sensor part) as a scenario."""
+    sc = _scenario(ScenarioTable.parse(d, context={"source": source}), source)
     sc.sensor_config()  # validates the sensor part (preset, overrides, rate) now, with the file named
     return sc
 
 
-def _check_windows(sc: Scenario, duration_s: float) -> None:
-    if sc.allan_record_s is not None and sc.allan_record_s > duration_s + 1e-9:
-        _fail(sc.source, "allan_record_s", sc.allan_record_s, f"must not exceed the trajectory's {duration_s:g} s")
-    if sc.end_s > duration_s + 1e-9:
-        raise ScenarioError(
-            f"{sc.source}: calibration [{sc.calibration_start_s:g}, {sc.calibration_end_s:g}] s + free_inertial "
-            f"{sc.free_inertial_duration_s:g} s ends at {sc.end_s:g} s, after the end of trajectory "
-            f"{sc.trajectory!r} ({duration_s:g} s)"
-        )
-    for a in sc.aiding:
-        if a.rate_hz * sc.calibration_duration_s < 1.0:
-            raise ScenarioError(
-                f"{sc.source}: aiding {a.kind} at {a.rate_hz:g} Hz gives no measurement in the "
-                f"{sc.calibration_duration_s:g} s calibration window"
-            )
-    if sc.amplification != 1.0 and sc.sensor_mode != "model":
+def _check_variant(sc: Scenario) -> None:
+    """An amplified scenario scales the analytic dynamic error: it needs model mode."""
+    if sc.amplified and sc.sensor_mode != "model":
         raise ScenarioError(
             f"{sc.source}: the amplified variant needs sensors.mode = 'model' (it scales the "
             f"analytic dynamic error); got {sc.sensor_mode!r}"
         )
 
 
+def scenario_from_dict(d: Mapping[str, Any], source: str = "<dict>") -> Scenario:
+    """Validate a parsed scenario table (module docstring) into a :class:`Scenario`."""
+    sc = _validated(d, source)
+    _check_variant(sc)
+    return sc
+
+
+def scenario_from_record(record: Mapping[str, Any], source: str) -> Scenario:
+    """The scenario of a record (:meth:`Scenario.to_dict`, as the IMU files and the batch
+    workers carry it), variant included: the table is validated as a file is (``amplification``
+    in its range too) under the name without ``-amplified``, then the recorded name is
+    restored. The variant's need for model mode is the loader's rule and is not applied again:
+    a record may be of a scenario changed after loading (``bench --sensor-mode physics`` on a
+    variant). A ``_source`` key (the file a batch read) is ignored; ``source`` names the
+    record in messages."""
+    if not isinstance(record, Mapping):
+        raise ScenarioError.at("expected a table", where=source, value=record)
+    name = record.get("name")
+    table = {k: v for k, v in record.items() if k != _SOURCE_KEY}
+    if isinstance(name, str):
+        table["name"] = name.removesuffix(AMPLIFIED_SUFFIX)
+    sc = _validated(table, source)
+    return replace(sc, name=record["name"])
+
+
 def apply_quick(sc: Scenario) -> Scenario:
     """The shortened scenario of ``[quick]`` (windows, nav rate, aiding rates capped)."""
     q = sc.quick
     cap = q.get("aiding_rate_hz", math.inf)
-    aid = tuple(
-        replace(a, rate_hz=min(a.rate_hz, cap), offset_s=a.offset_s if a.rate_hz <= cap else 0.0) for a in sc.aiding
-    )
     out = replace(
         sc,
         calibration_duration_s=q.get("calibration_duration_s", sc.calibration_duration_s),
         free_inertial_duration_s=q.get("free_inertial_duration_s", sc.free_inertial_duration_s),
         nav_rate_hz=q.get("nav_rate_hz", sc.nav_rate_hz),
-        aiding=aid,
+        aiding=tuple(a if a.rate_hz <= cap else a.replace(rate_hz=cap, offset_s=0.0) for a in sc.aiding),
         allan_record_s=None,
     )
     out.sensor_config()
@@ -437,5 +550,5 @@ def load_scenario(name_or_path: str | Path, quick: bool = False) -> Scenario:
     sc = scenario_from_dict(d, str(p))
     if amplified:
         sc = replace(sc, name=sc.name + AMPLIFIED_SUFFIX, amplification=sc.amplified_factor)
-        _check_windows(sc, float("inf"))
+        _check_variant(sc)
     return apply_quick(sc) if quick else sc

@@ -59,13 +59,13 @@ def rotvec_to_dcm(phi: np.ndarray) -> np.ndarray:
     """
     if np.ndim(phi) == 1:
         k1 = skew(phi)
-        a2 = float(phi[0]) ** 2 + float(phi[1]) ** 2 + float(phi[2]) ** 2
-        if a2 < 1e-8:
-            s1, s2 = 1.0 - a2 / 6.0 + a2 * a2 / 120.0, 0.5 - a2 / 24.0 + a2 * a2 / 720.0
+        b2 = float(phi[0]) ** 2 + float(phi[1]) ** 2 + float(phi[2]) ** 2
+        if b2 < 1e-8:
+            c1, c2 = 1.0 - b2 / 6.0 + b2 * b2 / 120.0, 0.5 - b2 / 24.0 + b2 * b2 / 720.0
         else:
-            a = np.sqrt(a2)
-            s1, s2 = np.sin(a) / a, (1.0 - np.cos(a)) / a2
-        return np.eye(3) + s1 * k1 + s2 * (k1 @ k1)
+            b = np.sqrt(b2)
+            c1, c2 = np.sin(b) / b, (1.0 - np.cos(b)) / b2
+        return np.eye(3) + c1 * k1 + c2 * (k1 @ k1)
     phi = np.asarray(phi, dtype=float)
     a2 = np.sum(phi**2, axis=-1)
     a = np.sqrt(a2)
