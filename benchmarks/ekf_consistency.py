@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 from ins_sim.app.consistency import report, run
-from ins_sim.app.runner import atomic_write_text
+from ins_sim.core.atomic import atomic_write_text
 
 
 def main() -> None:

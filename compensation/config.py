@@ -37,6 +37,14 @@ GYRO_ERRORS: dict[str, tuple[tuple[int, int], ...]] = {
 }
 
 
+#: Shared design keys a scenario's option tables may not set, and where they come from: the
+#: estimators model the sensors' dynamic error and navigate with the strapdown's algorithm.
+SET_BY_SCENARIO: dict[str, str] = {
+    "dynamic_error": "set by the sensors' dynamic_error_model, not by an option table",
+    "coning": "set by the scenario's top-level coning (the free-inertial strapdown uses it too)",
+}
+
+
 @dataclass(frozen=True)
 class EstimatorConfig:
     """The design both estimators share (module docstring) and their priors."""
@@ -63,16 +71,18 @@ class EstimatorConfig:
     @classmethod
     def shared_options(cls, options: Mapping[str, Any]) -> dict[str, Any]:
         """The part of an option table that concerns both estimators: the shared design and the priors."""
-        keys = EstimatorConfig.own_options() | EstimatorPriors.names()
+        keys = (EstimatorConfig.own_options() - SET_BY_SCENARIO.keys()) | EstimatorPriors.names()
         return {k: v for k, v in options.items() if k in keys}
 
     @classmethod
     def with_options(cls, priors: EstimatorPriors, options: Mapping[str, Any], **design: Any) -> Self:
         """This design from the fields ``design`` and ``priors``, then ``options`` (a scenario table:
-        this design's fields and overrides of the priors' fields) on top. An unknown key or an
-        invalid value raises :class:`~compensation.priors.OptionError`."""
-        own, prior_keys = cls.own_options(), EstimatorPriors.names()
+        this design's fields and overrides of the priors' fields) on top. An unknown key, a key of
+        :data:`SET_BY_SCENARIO` or an invalid value raises :class:`~compensation.priors.OptionError`."""
+        own, prior_keys = cls.own_options() - SET_BY_SCENARIO.keys(), EstimatorPriors.names()
         for k, v in options.items():
+            if k in SET_BY_SCENARIO:
+                raise OptionError(cls.__name__, k, v, SET_BY_SCENARIO[k])
             if k not in own | prior_keys:
                 raise OptionError(cls.__name__, k, v, f"unknown key; allowed keys are {sorted(own | prior_keys)}")
         overrides = {k: v for k, v in options.items() if k in prior_keys}

@@ -534,7 +534,7 @@ class AugmentedEkf:
     def _update(self, run: _Run, m: Measurement) -> np.ndarray | None:
         """Gate, update, feed back (module docstring); the K correction applied (None if gated)."""
         c, kf = self.config, run.kf
-        st = NavState(run.imu.t[0] + run.k * run.sd.dt, run.pos[-1], run.v[-1], run.C[-1])  # the last recorded epoch
+        st = NavState.unchecked(run.imu.t[0] + run.k * run.sd.dt, run.pos[-1], run.v[-1], run.C[-1])  # the last epoch
         model = MODELS[m.kind]
         tau = m.t - st.t
         if model.mean_rate:  # carried from the epoch by the mean rate over tau

@@ -44,7 +44,7 @@ def test_simulate_navigate_calibrate(tmp_path, capsys):
     f = tmp_path / "imu.npz"
     assert main(["simulate", str(sc), "--out", str(f), "--json", "--quiet"]) == EXIT_OK
     info = json.loads(capsys.readouterr().out)
-    from ins_sim.app.runner import MARGIN_INTERVALS
+    from ins_sim.app.simulation import MARGIN_INTERVALS
 
     n = 600 + MARGIN_INTERVALS  # 3 s at 200 Hz and the margin past the free-inertial window
     assert info["n_intervals"] == n and info["rate_hz"] == pytest.approx(200.0)

@@ -188,14 +188,14 @@ def test_flexible_coefficient_priors_have_the_physical_scale():
     within 3 sigma of the zero-mean prior, and no sigma is more than 100x the largest true
     magnitude of its coefficient. (sigma_K1, 2.4e-7 s^2, on K5, K6 of order 1e-20 makes the
     filter's attitude sigma tens of radians within 0.1 s.)"""
-    from ins_sim.app import runner as rn
+    from ins_sim.app import estimation
     from ins_sim.app.scenario import load_scenario
 
     sc = load_scenario("missile")
     cfg = sc.sensor_config()
     kind = cfg.gyros[0].dynamic_error_model
     assert kind == "flexible_corrected"
-    sig = rn.estimator_priors(sc).k_sigma(kind)
+    sig = estimation.estimator_priors(sc).k_sigma(kind)
     K_true = np.abs(SensorTriad(cfg, np.random.default_rng(0)).K_true)  # (3 gyros, 4)
     assert np.all(K_true <= 3.0 * sig), (K_true, sig)
     assert np.all(sig <= 100.0 * K_true.max(axis=0)), (K_true, sig)
@@ -207,12 +207,12 @@ def test_runner_k_prior_of_the_rigid_cross_terms_scales_with_dither_axis_misalig
     3 sigma of the zero-mean prior, and their sigma is at most 10x the largest of them (a prior
     of 1e-3 of K1's sigma is 31x, and lets the EKF's heading sigma grow from 110 to 210 urad in
     60 s against errors of 15-75 urad)."""
-    from ins_sim.app import runner as rn
+    from ins_sim.app import estimation
     from ins_sim.app.scenario import load_scenario
 
     sc = load_scenario("sculling-lever-arm-amplified")
     cfg = sc.sensor_config()
-    sig = rn.estimator_priors(sc).k_sigma("rigid")
+    sig = estimation.estimator_priors(sc).k_sigma("rigid")
     K_true = np.abs(SensorTriad(cfg, np.random.default_rng(0)).K_true) * sc.amplification  # (3 gyros, 3)
     assert np.all(K_true[:, 1:] > 0.0)
     assert np.all(K_true <= 3.0 * sig), (K_true, sig)
@@ -443,15 +443,15 @@ def test_gnss_aided_amplified_sculling_recovers_K1_of_the_excited_gyro():
     from scipy.stats import chi2
 
     from compensation.measurements import MODELS
-    from ins_sim.app import runner as rn
+    from ins_sim.app import estimation, simulation
     from ins_sim.app.scenario import load_scenario
 
     sc = load_scenario("sculling-lever-arm-amplified")
-    traj = rn.trajectory_of(sc)
-    imu, _ = rn.simulate(sc, False, traj)
-    ms = rn.simulate_aiding(sc, traj, traj.earth)
-    cal, k0 = rn.calibration_window(sc, imu)
-    res = rn.run_ekf(sc, cal, ms, rn.true_state(imu, k0), traj.earth)
+    traj = simulation.trajectory_of(sc)
+    imu, _ = simulation.simulate(sc, False, traj)
+    ms = simulation.simulate_aiding(sc, traj, traj.earth)
+    cal, k0 = simulation.calibration_window(sc, imu)
+    res = estimation.run_ekf(sc, cal, ms, simulation.true_state(imu, k0), traj.earth)
     k, k_true, sig = res.K_hat[0, 0], res.K_true[0, 0], res.K_sigma[0, 0]
     assert abs(k - k_true) < 0.02 * abs(k_true) and abs(k - k_true) < 3 * sig, (k, k_true, sig)
     assert sig < 0.02 * abs(k_true)
@@ -524,15 +524,15 @@ def test_record_start_dynamic_error_is_held_by_the_initial_attitude_covariance()
     stops itself at t = 0.6 s. The attitude error stays within 4 sigma at every epoch
     before the first update, and the excited gyros' K1 ends within 3 sigma."""
     from compensation.ekf import START_INTERVALS
-    from ins_sim.app import runner as rn
+    from ins_sim.app import estimation, simulation
     from ins_sim.app.scenario import load_scenario
 
     sc = load_scenario("quadrature-vibration-amplified", quick=True)
-    traj = rn.trajectory_of(sc)
-    imu, _ = rn.simulate(sc, False, traj)
-    ms = rn.simulate_aiding(sc, traj, traj.earth)
-    cal, _ = rn.calibration_window(sc, imu)
-    res = AugmentedEkf(rn.ekf_config(sc, cal), traj.earth).run(cal, ms, rn.true_state(cal, 0))
+    traj = simulation.trajectory_of(sc)
+    imu, _ = simulation.simulate(sc, False, traj)
+    ms = simulation.simulate_aiding(sc, traj, traj.earth)
+    cal, _ = simulation.calibration_window(sc, imu)
+    res = AugmentedEkf(estimation.ekf_config(sc, cal), traj.earth).run(cal, ms, simulation.true_state(cal, 0))
     t_start = cal.t[0] + START_INTERVALS * cal.dt
     early = [r for r in res.rejected if r[0] < t_start]
     assert len(early) == sum(m.t < t_start - 1e-9 for m in ms) > 0

@@ -11,9 +11,11 @@ import pytest
 
 from compensation.measurements import MODELS
 from ins_sim.app import scenario as S
-from ins_sim.app.runner import amplify, free_inertial_metrics, navigate
+from ins_sim.app.simulation import amplify
+from ins_sim.app.statistics import free_inertial_metrics
 from ins_sim.core.imu_data import ImuData
 from ins_sim.sensors.config import preset_path
+from ins_sim.strapdown.free_inertial import navigate_record as navigate
 
 SCENARIOS_MD = (
     "static",
@@ -272,7 +274,7 @@ def test_free_inertial_navigation_of_a_constant_gyro_bias_tilts_linearly():
 def test_allan_record_streams_on_with_the_same_sensor_streams(tmp_path):
     """Past the kept record only the gyro error is kept; its first part is bit-identical to
     the kept record's own error (same streams, chunks carried), amplified or not."""
-    from ins_sim.app.runner import MARGIN_INTERVALS, simulate
+    from ins_sim.app.simulation import MARGIN_INTERVALS, simulate
 
     p = tmp_path / "a.toml"
     p.write_text("""

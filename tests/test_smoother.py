@@ -425,13 +425,13 @@ def test_lab_calibration_misalignments_lower_chi2_far_beyond_their_dof():
     sigmas, what six parameters without signal would take) on every seed."""
     from dataclasses import replace
 
-    from ins_sim.app import runner
+    from ins_sim.app import estimation
 
     for sc, *rest in _scenario_cases("lab-calibration"):
         chi2 = {}
         for option in ("scale_factor", "full"):
             opts = MappingProxyType({"gyro_errors": option})
-            chi2[option] = runner.run_smoother(replace(sc, smoother_options=opts), *rest).chi2
+            chi2[option] = estimation.run_smoother(replace(sc, smoother_options=opts), *rest).chi2
         assert chi2["scale_factor"] - chi2["full"] > 6.0 + 5.0 * np.sqrt(12.0), chi2
 
 
@@ -497,7 +497,7 @@ SF_PRIOR = 5e-6  # gyro scale-factor prior, and the spread it is drawn with per 
 ATT0, VEL0, POS0 = 2e-5, 0.01, 0.3  # initial-state prior sigmas, and the error drawn per seed
 #: K prior: K1 far wider than the physics (1e-5 s^2 amplified); the rigid cross terms K2, K3
 #: (``theta K1``) the preset's largest dither-axis misalignment (20") times it, as the runner's
-#: tuning sets them (:func:`ins_sim.app.runner.tuning`)
+#: priors set them (:meth:`compensation.priors.EstimatorPriors.from_sensor_config`)
 K1_PRIOR = 1e-4
 K_CROSS_PRIOR = 20.0 * ARCSEC * K1_PRIOR
 
@@ -612,26 +612,30 @@ def test_lab_calibration_K_within_2_sigma():
 def test_runner_gives_both_estimators_one_priors_object():
     """The runner builds the priors once from the sensor specification and both estimators hold
     that object; the scenario's ``[ekf]`` sets the gyro error model and its priors for both
-    (lab-calibration: the full matrix), the EKF's own options only for the EKF; the smoother's
-    preintegration takes its coning/sculling terms unless the scenario's coning is "none"."""
+    (lab-calibration: the full matrix), the EKF's own options only for the EKF; the dynamic-error
+    model and the coning algorithm come from the sensors and the scenario, and an option table
+    that sets them is refused."""
     from dataclasses import replace
     from types import SimpleNamespace
 
     from compensation.priors import gyro_matrix_magnitude
-    from ins_sim.app import runner
+    from ins_sim.app import estimation
     from ins_sim.app.scenario import load_scenario
 
     sc = load_scenario("lab-calibration")
     imu = SimpleNamespace(metadata={"dynamic_error_model": "rigid"})
-    priors = runner.estimator_priors(sc)
-    ekf, sm = runner.ekf_config(sc, imu, priors), runner.smoother_config(sc, imu, priors)
+    priors = estimation.estimator_priors(sc)
+    ekf, sm = estimation.ekf_config(sc, imu, priors), estimation.smoother_config(sc, imu, priors)
     assert ekf.priors is not priors and ekf.priors == sm.priors  # [ekf] sigma_gyro_matrix0 on both
     assert ekf.priors.sigma_gyro_matrix0 == ((1e-4,) * 3,) * 3 and ekf.gyro_errors == sm.gyro_errors == "full"
     assert (ekf.dynamic_error, ekf.coning) == (sm.dynamic_error, sm.coning) == ("rigid", "two-sample")
     bare = replace(sc, ekf_options=MappingProxyType({"propagation_samples": 40}))
-    ekf, sm = runner.ekf_config(bare, imu, priors), runner.smoother_config(bare, imu, priors)
+    ekf, sm = estimation.ekf_config(bare, imu, priors), estimation.smoother_config(bare, imu, priors)
     assert ekf.priors is priors and sm.priors is priors and ekf.propagation_samples == 40
     assert priors.sigma_gyro_matrix0 == gyro_matrix_magnitude(sc.sensor_config().gyros)
+    for key, value in (("coning", "none"), ("dynamic_error", "flexible_printed")):
+        with pytest.raises(ValueError, match=f"{key} = .*set by"):
+            estimation.ekf_config(replace(sc, ekf_options=MappingProxyType({key: value})), imu, priors)
 
 
 def test_lab_calibration_K1_from_measured_regressors():
@@ -669,7 +673,7 @@ def _scenario_cases(name, unit_population=False, gyro_readout=None):
     ``gyro_readout``: the sensors' ``triad.gyro_readout`` in place of the scenario's."""
     from dataclasses import replace
 
-    from ins_sim.app import runner
+    from ins_sim.app import simulation
     from ins_sim.app.scenario import load_scenario
 
     base = load_scenario(name)
@@ -681,24 +685,25 @@ def _scenario_cases(name, unit_population=False, gyro_readout=None):
             sc = replace(
                 sc, sensor_overrides=MappingProxyType({**sc.sensor_overrides, "triad.gyro_readout": gyro_readout})
             )
-        traj = runner.trajectory_of(sc)
+        traj = simulation.trajectory_of(sc)
         unit = sc.with_unit_draw(np.random.default_rng([seed, 11])) if unit_population else sc
-        imu, _ = runner.simulate(unit, False, traj)
-        meas = runner.simulate_aiding(sc, traj, traj.earth)
-        cal, k0 = runner.calibration_window(sc, imu)
-        out.append((sc, cal, meas, runner.true_state(imu, k0), traj.earth))
+        imu, _ = simulation.simulate(unit, False, traj)
+        meas = simulation.simulate_aiding(sc, traj, traj.earth)
+        cal, k0 = simulation.calibration_window(sc, imu)
+        out.append((sc, cal, meas, simulation.true_state(imu, k0), traj.earth))
     return tuple(out)
 
 
 @functools.cache
 def _scenario_runs(name, estimator="smoother", unit_population=False, gyro_readout=None):
-    """``estimator`` as the runner runs it (:data:`ins_sim.app.runner.ESTIMATORS`: the priors
+    """``estimator`` as the runner runs it (:data:`ins_sim.app.estimation.ESTIMATORS`: the priors
     of the sensor specification, the scenario's ``[ekf]`` gyro error model for both estimators,
     measured regressors with the fixed-point pass) on :func:`_scenario_cases`."""
-    from ins_sim.app import runner
+    from ins_sim.app import estimation
 
     return tuple(
-        runner.ESTIMATORS[estimator](sc, *rest) for sc, *rest in _scenario_cases(name, unit_population, gyro_readout)
+        estimation.ESTIMATORS[estimator](sc, *rest)
+        for sc, *rest in _scenario_cases(name, unit_population, gyro_readout)
     )
 
 
@@ -810,7 +815,7 @@ def test_start_edge_rotation_and_end_cut():
     end ``FIR_HALF_LENGTH`` intervals before the record, and a measurement after that is
     rejected."""
     from compensation.regressors import FIR_HALF_LENGTH as L
-    from ins_sim.app import runner
+    from ins_sim.app import estimation
 
     name = "sculling-lever-arm-amplified"
     cases = _scenario_cases(name)
@@ -824,7 +829,7 @@ def test_start_edge_rotation_and_end_cut():
         assert abs(res.nav_errors.t[-1] - cal.t[cal.n_intervals - L]) < 1e-9
     sc, cal, meas, init, earth = cases[-1]
     late = Measurement("gnss_velocity", float(cal.t[-1]), cal.v_n[-1], np.eye(3) * 1e-4)
-    res = runner.run_smoother(sc, cal, list(meas) + [late], init, earth)
+    res = estimation.run_smoother(sc, cal, list(meas) + [late], init, earth)
     assert len(res.rejected) == 1 and res.rejected[0][:2] == (late.t, "gnss_velocity")
 
 

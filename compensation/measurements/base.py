@@ -20,6 +20,7 @@ lists the kinds.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from typing import ClassVar, Literal
 
@@ -149,9 +150,24 @@ def offset_residual(pos: np.ndarray, d_n: np.ndarray, z: np.ndarray) -> np.ndarr
     """``(pos moved by the NED vector d_n) - z`` in NED metres at ``z`` (lla on WGS-84; arrays
     ``(..., 3)``), exact through ECEF: ``C_en(z)^T (r_e(pos) + C_en(pos) d_n - r_e(z))``
     (:func:`ins_sim.core.earth.ned_to_lla` and :func:`ins_sim.core.metrics.position_error_n` in
-    one pass, without the inverse ``ecef_to_lla``)."""
+    one pass, without the inverse ``ecef_to_lla``). One measurement takes a scalar path with the
+    same formulas."""
+    if np.shape(pos) == (1, 3):
+        r_p, C_p = _ecef_frame(*np.asarray(pos, dtype=float)[0])
+        r_z, C_z = _ecef_frame(*np.asarray(z, dtype=float)[0])
+        return (C_z.T @ (r_p + C_p @ np.asarray(d_n, dtype=float)[0] - r_z))[None]
     both = np.stack([np.asarray(pos, dtype=float), np.asarray(z, dtype=float)])
     r_e = E.lla_to_ecef(both)
     C = E.C_en(both[..., 0], both[..., 1])
     d_e = r_e[0] + (C[0] @ np.asarray(d_n, dtype=float)[..., None])[..., 0] - r_e[1]
     return (np.swapaxes(C[1], -1, -2) @ d_e[..., None])[..., 0]
+
+
+def _ecef_frame(lat: float, lon: float, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(r_e, C_en)`` of one position: :func:`ins_sim.core.earth.lla_to_ecef` and
+    :func:`ins_sim.core.earth.C_en`, scalar."""
+    sl, cl, so, co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
+    r_n = E.A / math.sqrt(1.0 - E.E2 * sl * sl)
+    r_e = np.array([(r_n + h) * cl * co, (r_n + h) * cl * so, (r_n * (1.0 - E.E2) + h) * sl])
+    C = np.array([[-sl * co, -so, -cl * co], [-sl * so, co, -cl * so], [cl, 0.0, -sl]])
+    return r_e, C

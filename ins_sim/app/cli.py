@@ -21,7 +21,7 @@ class BadInput(Exception):
 
 
 def _print_json(obj) -> None:
-    from .runner import dumps
+    from .output import dumps
 
     print(dumps(obj))
 
@@ -112,7 +112,7 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
 # ------------------------------------------------------------------ simulate / navigate / calibrate
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from .runner import simulate_imu
+    from .simulation import simulate_imu
 
     sc = _scenario(args.scenario, args.quick, args.seed)
     imu = simulate_imu(sc, progress=not (args.quiet or args.json))
@@ -154,7 +154,7 @@ def _file_scenario(imu, path: str):
 
 
 def _window(imu, start: float | None, end: float | None):
-    from .runner import index_of
+    from .simulation import index_of
 
     k0 = index_of(imu, imu.t[0] if start is None else start)
     k1 = index_of(imu, imu.t[-1] if end is None else end)
@@ -215,21 +215,26 @@ def _cmd_navigate(args: argparse.Namespace) -> int:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from . import runner as R
+    from . import estimation, simulation, statistics
 
     imu = _load_imu(args.imu)
     sc = _file_scenario(imu, args.imu)
-    traj = R.trajectory_of(sc)
-    meas = R.simulate_aiding(sc, traj, traj.earth)
-    cal, k0 = R.calibration_window(sc, imu)
+    traj = simulation.trajectory_of(sc)
+    meas = simulation.simulate_aiding(sc, traj, traj.earth)
+    cal, k0 = simulation.calibration_window(sc, imu)
     out, failed = {}, False
-    priors = R.estimator_priors(sc)
+    priors = estimation.estimator_priors(sc)
     for name in args.estimator or list(sc.estimators):
-        if name not in R.ESTIMATORS:
-            raise BadInput(f"calibrate: unknown estimator {name!r}; known: {', '.join(R.ESTIMATORS)}")
+        if name not in estimation.ESTIMATORS:
+            raise BadInput(f"calibrate: unknown estimator {name!r}; known: {', '.join(estimation.ESTIMATORS)}")
         try:
-            res = R.ESTIMATORS[name](sc, cal, meas, R.true_state(imu, k0), traj.earth, priors)
-            out[name] = {"status": "ok", **R.estimator_metrics(res), "regime": R.regime(res), "wall_s": res.wall_s}
+            res = estimation.ESTIMATORS[name](sc, cal, meas, simulation.true_state(imu, k0), traj.earth, priors)
+            out[name] = {
+                "status": "ok",
+                **statistics.estimator_metrics(res),
+                "regime": statistics.regime(res),
+                "wall_s": res.wall_s,
+            }
         except Exception as exc:
             out[name], failed = {"status": "failed", "message": f"{type(exc).__name__}: {exc}"}, True
     if args.json:

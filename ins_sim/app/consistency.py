@@ -31,7 +31,6 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 
 import numpy as np
-from scipy.stats import chi2
 
 from compensation.ekf import FilterDivergence
 from compensation.measurements import MODELS
@@ -39,9 +38,10 @@ from ins_sim.core import earth as E
 from ins_sim.core.nav_state import NavState
 from ins_sim.core.rotations import rotvec_to_dcm
 
-from . import runner as rn
+from . import estimation, simulation
 from .montecarlo import SPAWN
 from .scenario import load_scenario
+from .statistics import chi2_band
 
 
 def perturbed_initial(true, cfg, earth, rng: np.random.Generator):
@@ -65,15 +65,15 @@ def run_seed(args: tuple[str, bool, int, bool, float | None]) -> dict:
     if calibration_s is not None:  # only the calibration window is simulated past its margin
         sc = replace(sc, calibration_duration_s=float(calibration_s), free_inertial_duration_s=1.0)
     unit = sc.with_unit_draw(np.random.default_rng([seed, 11])) if unit_population else sc
-    traj = rn.trajectory_of(sc)
-    imu, _ = rn.simulate(unit, False, traj)
-    ms = rn.simulate_aiding(sc, traj, traj.earth)
-    cal, k0 = rn.calibration_window(sc, imu)
-    cfg = rn.ekf_config(sc, cal)
+    traj = simulation.trajectory_of(sc)
+    imu, _ = simulation.simulate(unit, False, traj)
+    ms = simulation.simulate_aiding(sc, traj, traj.earth)
+    cal, k0 = simulation.calibration_window(sc, imu)
+    cfg = estimation.ekf_config(sc, cal)
     t0 = time.perf_counter()
     try:
-        initial = perturbed_initial(rn.true_state(imu, k0), cfg, traj.earth, np.random.default_rng([seed, 7]))
-        res = rn.run_ekf(sc, cal, ms, initial, traj.earth)
+        initial = perturbed_initial(simulation.true_state(imu, k0), cfg, traj.earth, np.random.default_rng([seed, 7]))
+        res = estimation.run_ekf(sc, cal, ms, initial, traj.earth)
     except FilterDivergence as exc:  # reported, the other seeds go on
         return {"seed": seed, "failed": str(exc)}
     wall = time.perf_counter() - t0
@@ -92,18 +92,13 @@ def run_seed(args: tuple[str, bool, int, bool, float | None]) -> dict:
     }  # gated (NaN: outside the usable record)
 
 
-def band(dof: int, n: int, p: float = 0.95) -> tuple[float, float]:
-    lo, hi = chi2.ppf([(1 - p) / 2, (1 + p) / 2], dof * n)
-    return float(lo / n), float(hi / n)
-
-
 def epoch_test(series: list[list[float]], dof: int) -> dict:
     """Average over seeds at each epoch (truncated to the shortest run), against the band."""
     m = min(len(s) for s in series)
     a = np.array([s[:m] for s in series])
     ok = np.isfinite(a).all(axis=0)
     avg = a[:, ok].mean(axis=0)
-    lo, hi = band(dof, len(series))
+    lo, hi = chi2_band(dof, len(series))
     return {
         "epochs": int(avg.size),
         "mean": float(avg.mean()),
@@ -141,7 +136,7 @@ def summarise(all_runs: list[dict]) -> dict:
         out["K"] = {
             "determined": [runs[0]["K_names"][i] for i in idx],
             "nees_determined_mean": float(np.mean(nees)) if idx.size else float("nan"),
-            "nees_band": list(band(int(idx.size), n)) if idx.size else [],
+            "nees_band": chi2_band(int(idx.size), n) if idx.size else [],
             "per_coefficient": [
                 {
                     "name": runs[0]["K_names"][i],

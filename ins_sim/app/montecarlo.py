@@ -28,7 +28,10 @@ from typing import Any
 
 import numpy as np
 
-from .runner import atomic_write_text, dumps, run_scenario, write_run
+from ins_sim.core.atomic import atomic_write_text
+
+from .output import dumps, write_run
+from .runner import run_scenario
 from .scenario import Scenario, scenario_from_record
 
 #: Worker processes are spawned, not forked: forking a process whose OpenMP/TBB runtime

@@ -13,6 +13,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from scipy.stats import chi2
 
+from ins_sim.core.atomic import atomic_open
+
 _STYLE = {
     "raw": ("k", "-"),
     "true_K": ("g", "--"),
@@ -26,7 +28,8 @@ _STYLE = {
 
 def _save(fig, path: Path) -> Path:
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    with atomic_open(path, "wb") as fh:
+        fig.savefig(fh, format="png", dpi=90)
     plt.close(fig)
     return path
 

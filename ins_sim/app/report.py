@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .runner import atomic_write_text
+from ins_sim.core.atomic import atomic_write_text
 
 VARIANTS = ("raw", "ekf_K", "smoother_K", "true_K", "true_dyn")
 

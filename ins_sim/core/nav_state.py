@@ -25,6 +25,15 @@ class NavState:
     v_n: np.ndarray
     C_nb: np.ndarray
 
+    @classmethod
+    def unchecked(cls, t: float, pos: np.ndarray, v_n: np.ndarray, C_nb: np.ndarray) -> NavState:
+        """A state of arrays the strapdown itself produced (finite, orthonormal ``C_nb``), taken as
+        they are: no checks and no copies (the estimators' per-update reads of their own state)."""
+        state = object.__new__(cls)
+        for name, value in (("t", float(t)), ("pos", pos), ("v_n", v_n), ("C_nb", C_nb)):
+            object.__setattr__(state, name, value)
+        return state
+
     def __post_init__(self) -> None:
         t = float(self.t)
         if not math.isfinite(t):

@@ -110,7 +110,18 @@ def dcm_to_euler(C_nb: np.ndarray) -> np.ndarray:
 
 
 def quat_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Hamilton product ``p * q`` of scalar-first quaternions."""
+    """Hamilton product ``p * q`` of scalar-first quaternions (two single quaternions take a
+    scalar path with the same products)."""
+    if np.ndim(p) == 1 and np.ndim(q) == 1:
+        (pw, px, py, pz), (qw, qx, qy, qz) = np.asarray(p, dtype=float).tolist(), np.asarray(q, dtype=float).tolist()
+        return np.array(
+            [
+                pw * qw - px * qx - py * qy - pz * qz,
+                pw * qx + px * qw + py * qz - pz * qy,
+                pw * qy - px * qz + py * qw + pz * qx,
+                pw * qz + px * qy - py * qx + pz * qw,
+            ]
+        )
     p = np.asarray(p, dtype=float)
     q = np.asarray(q, dtype=float)
     pw, px, py, pz = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
@@ -127,8 +138,17 @@ def quat_multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 
 def rotvec_to_quat(phi: np.ndarray) -> np.ndarray:
-    """Quaternion ``(cos(a/2), sin(a/2) phi/a)`` with a series for small ``a``."""
+    """Quaternion ``(cos(a/2), sin(a/2) phi/a)`` with a series for small ``a`` (one rotation
+    vector takes a scalar path with the same formula and series)."""
     phi = np.asarray(phi, dtype=float)
+    if phi.ndim == 1:
+        b2 = float(phi[0]) ** 2 + float(phi[1]) ** 2 + float(phi[2]) ** 2
+        if b2 < 1e-8:
+            c1, s1 = 1.0 - b2 / 8.0 + b2 * b2 / 384.0, 0.5 - b2 / 48.0 + b2 * b2 / 3840.0
+        else:
+            b = np.sqrt(b2)
+            c1, s1 = np.cos(0.5 * b), np.sin(0.5 * b) / b
+        return np.array([c1, s1 * phi[0], s1 * phi[1], s1 * phi[2]])
     a2 = np.sum(phi**2, axis=-1)
     a = np.sqrt(a2)
     small = a < 1e-4

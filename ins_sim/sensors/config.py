@@ -353,7 +353,7 @@ def unit_draw(cfg: TriadConfig, rng) -> dict[str, Any]:
     """Dotted overrides (for :func:`load_sensor_config`) that make ``cfg`` another unit of its
     population: each per-unit constant of each gyro and accelerometer (:data:`UNIT_CONSTANTS`)
     replaced by a normal draw of zero mean with the magnitude of ``cfg``'s value as its sigma,
-    the spread the estimators' priors give these constants (``runner.tuning``). A Monte Carlo
+    the spread the estimators' priors give these constants (``EstimatorPriors.from_sensor_config``). A Monte Carlo
     over seeds of a single unit samples noise and turn-on draws only, so a constant the data
     cannot separate from a state (an accelerometer scale factor under gravity looks like a
     bias) is the same deterministic offset in every seed; over units the truth is a draw from
