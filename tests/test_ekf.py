@@ -451,7 +451,7 @@ def test_gnss_aided_amplified_sculling_recovers_K1_of_the_excited_gyro():
     imu, _ = simulation.simulate(sc, False, traj)
     ms = simulation.simulate_aiding(sc, traj, traj.earth)
     cal, k0 = simulation.calibration_window(sc, imu)
-    res = estimation.run_ekf(sc, cal, ms, simulation.true_state(imu, k0), traj.earth)
+    res = estimation.run_estimator("ekf", sc, cal, ms, simulation.true_state(imu, k0), traj.earth)
     k, k_true, sig = res.K_hat[0, 0], res.K_true[0, 0], res.K_sigma[0, 0]
     assert abs(k - k_true) < 0.02 * abs(k_true) and abs(k - k_true) < 3 * sig, (k, k_true, sig)
     assert sig < 0.02 * abs(k_true)

@@ -431,7 +431,7 @@ def test_lab_calibration_misalignments_lower_chi2_far_beyond_their_dof():
         chi2 = {}
         for option in ("scale_factor", "full"):
             opts = MappingProxyType({"gyro_errors": option})
-            chi2[option] = estimation.run_smoother(replace(sc, smoother_options=opts), *rest).chi2
+            chi2[option] = estimation.run_estimator("smoother", replace(sc, smoother_options=opts), *rest).chi2
         assert chi2["scale_factor"] - chi2["full"] > 6.0 + 5.0 * np.sqrt(12.0), chi2
 
 
@@ -696,13 +696,13 @@ def _scenario_cases(name, unit_population=False, gyro_readout=None):
 
 @functools.cache
 def _scenario_runs(name, estimator="smoother", unit_population=False, gyro_readout=None):
-    """``estimator`` as the runner runs it (:data:`ins_sim.app.estimation.ESTIMATORS`: the priors
+    """``estimator`` as the runner runs it (:func:`ins_sim.app.estimation.run_estimator`: the priors
     of the sensor specification, the scenario's ``[ekf]`` gyro error model for both estimators,
     measured regressors with the fixed-point pass) on :func:`_scenario_cases`."""
     from ins_sim.app import estimation
 
     return tuple(
-        estimation.ESTIMATORS[estimator](sc, *rest)
+        estimation.run_estimator(estimator, sc, *rest)
         for sc, *rest in _scenario_cases(name, unit_population, gyro_readout)
     )
 
@@ -829,7 +829,7 @@ def test_start_edge_rotation_and_end_cut():
         assert abs(res.nav_errors.t[-1] - cal.t[cal.n_intervals - L]) < 1e-9
     sc, cal, meas, init, earth = cases[-1]
     late = Measurement("gnss_velocity", float(cal.t[-1]), cal.v_n[-1], np.eye(3) * 1e-4)
-    res = estimation.run_smoother(sc, cal, list(meas) + [late], init, earth)
+    res = estimation.run_estimator("smoother", sc, cal, list(meas) + [late], init, earth)
     assert len(res.rejected) == 1 and res.rejected[0][:2] == (late.t, "gnss_velocity")
 
 

@@ -216,6 +216,7 @@ def _cmd_navigate(args: argparse.Namespace) -> int:
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     from . import estimation, simulation, statistics
+    from .scenario import ESTIMATOR_NAMES
 
     imu = _load_imu(args.imu)
     sc = _file_scenario(imu, args.imu)
@@ -225,10 +226,10 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     out, failed = {}, False
     priors = estimation.estimator_priors(sc)
     for name in args.estimator or list(sc.estimators):
-        if name not in estimation.ESTIMATORS:
-            raise BadInput(f"calibrate: unknown estimator {name!r}; known: {', '.join(estimation.ESTIMATORS)}")
+        if name not in ESTIMATOR_NAMES:
+            raise BadInput(f"calibrate: unknown estimator {name!r}; known: {', '.join(ESTIMATOR_NAMES)}")
         try:
-            res = estimation.ESTIMATORS[name](sc, cal, meas, simulation.true_state(imu, k0), traj.earth, priors)
+            res = estimation.run_estimator(name, sc, cal, meas, simulation.true_state(imu, k0), traj.earth, priors)
             out[name] = {
                 "status": "ok",
                 **statistics.estimator_metrics(res),

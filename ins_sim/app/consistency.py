@@ -73,7 +73,7 @@ def run_seed(args: tuple[str, bool, int, bool, float | None]) -> dict:
     t0 = time.perf_counter()
     try:
         initial = perturbed_initial(simulation.true_state(imu, k0), cfg, traj.earth, np.random.default_rng([seed, 7]))
-        res = estimation.run_ekf(sc, cal, ms, initial, traj.earth)
+        res = estimation.run_estimator("ekf", sc, cal, ms, initial, traj.earth)
     except FilterDivergence as exc:  # reported, the other seeds go on
         return {"seed": seed, "failed": str(exc)}
     wall = time.perf_counter() - t0

@@ -1,6 +1,6 @@
 """The estimators of a scenario: their designs from the sensor specification and the
-scenario's option tables, and one call each (``ESTIMATORS``: ``"ekf"``, ``"smoother"``),
-``fn(scenario, record, measurements, initial_state, earth, priors) -> EstimationResult``.
+scenario's option tables, and :func:`run_estimator` (``"ekf"`` or ``"smoother"`` on a record,
+from an initial state, with the priors).
 
 Both take the priors built once from the sensor specification (:func:`estimator_priors`,
 :meth:`compensation.priors.EstimatorPriors.from_sensor_config`), the sensors' dynamic-error
@@ -9,8 +9,6 @@ own options, ``[smoother]`` the smoother's (docs/scenarios.md §1).
 """
 
 from __future__ import annotations
-
-from collections.abc import Callable
 
 from compensation.config import EkfConfig, EstimatorConfig, SmootherConfig
 from compensation.ekf import AugmentedEkf
@@ -22,7 +20,7 @@ from ins_sim.core.earth import EarthModel
 from ins_sim.core.imu_data import ImuData
 from ins_sim.core.nav_state import NavState
 
-from .scenario import Scenario, ScenarioError
+from .scenario import ESTIMATOR_NAMES, Scenario, ScenarioError
 
 
 def estimator_priors(sc: Scenario) -> EstimatorPriors:
@@ -61,7 +59,8 @@ def smoother_config(sc: Scenario, imu: ImuData, priors: EstimatorPriors | None =
     return _configured(sc, "smoother", SmootherConfig, priors, options, **_design(sc, imu))
 
 
-def run_ekf(
+def run_estimator(
+    name: str,
     sc: Scenario,
     imu: ImuData,
     measurements: list[Measurement],
@@ -69,23 +68,11 @@ def run_ekf(
     earth: EarthModel,
     priors: EstimatorPriors | None = None,
 ) -> EstimationResult:
-    """The EKF (``compensation.ekf``) with :func:`ekf_config`."""
-    return AugmentedEkf(ekf_config(sc, imu, priors), earth).run(imu, measurements, initial)
-
-
-def run_smoother(
-    sc: Scenario,
-    imu: ImuData,
-    measurements: list[Measurement],
-    initial: NavState,
-    earth: EarthModel,
-    priors: EstimatorPriors | None = None,
-) -> EstimationResult:
-    """The gtsam batch smoother (``compensation.smoother``) with :func:`smoother_config`."""
-    return BatchSmoother(smoother_config(sc, imu, priors), earth).run(imu, measurements, initial)
-
-
-Estimator = Callable[[Scenario, ImuData, list, NavState, EarthModel, EstimatorPriors], EstimationResult]
-
-
-ESTIMATORS: dict[str, Estimator] = {"ekf": run_ekf, "smoother": run_smoother}
+    """Estimator ``name`` (``"ekf"``: :mod:`compensation.ekf` with :func:`ekf_config`,
+    ``"smoother"``: :mod:`compensation.smoother` with :func:`smoother_config`) on the record
+    ``imu`` from ``initial``."""
+    if name == "ekf":
+        return AugmentedEkf(ekf_config(sc, imu, priors), earth).run(imu, measurements, initial)
+    if name == "smoother":
+        return BatchSmoother(smoother_config(sc, imu, priors), earth).run(imu, measurements, initial)
+    raise ValueError(f"estimator {name!r}: allowed {', '.join(ESTIMATOR_NAMES)}")

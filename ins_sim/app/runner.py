@@ -11,7 +11,7 @@ Stages (wall time of each recorded in ``summary["wall_s"]``):
    pulse-quantization pattern).
 2. ``aiding`` -- measurements of the calibration window (:func:`compensation.measurements.simulate`)
    from the trajectory's exact truth, with their own random stream.
-3. one stage per estimator (``ESTIMATORS``: ``"ekf"``, ``"smoother"``), each
+3. one stage per estimator (:func:`~ins_sim.app.estimation.run_estimator`: ``"ekf"``, ``"smoother"``), each
    ``fn(scenario, imu_calibration, measurements, initial_state, earth, priors) -> EstimationResult``
    on the calibration window (plus ``MARGIN_INTERVALS`` of IMU data without aiding, for the
    regressors' look-ahead) from the true initial state, with the priors built once from the
@@ -43,7 +43,7 @@ from compensation.compensator import compensate, output_regressors
 from ins_sim.core.imu_data import ImuData
 from ins_sim.strapdown.free_inertial import navigate_record
 
-from .estimation import ESTIMATORS, estimator_priors
+from .estimation import estimator_priors, run_estimator
 from .scenario import Scenario
 from .simulation import (
     MARGIN_INTERVALS,
@@ -151,7 +151,7 @@ def run_scenario(sc: Scenario, progress: bool = False, imu: ImuData | None = Non
     for name in sc.estimators:
         t0 = time.perf_counter()
         try:
-            res = ESTIMATORS[name](sc, cal, meas, true_state(imu, k0), earth, priors)
+            res = run_estimator(name, sc, cal, meas, true_state(imu, k0), earth, priors)
             estimates[name] = res
             est_summary[name] = {"status": "ok", **estimator_metrics(res), **{"regime": regime(res)}}
         except Exception as exc:  # recorded, the run goes on with the other stages

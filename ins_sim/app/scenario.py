@@ -10,7 +10,7 @@ Layout (every key carries its unit)::
     trajectory = "lab-calibration"      # catalogue name
     seed = 1
     coning = "two-sample"               # strapdown coning correction
-    estimators = ["ekf", "smoother"]    # stages, see runner.ESTIMATORS
+    estimators = ["ekf", "smoother"]    # stages, see estimation.run_estimator
 
     [sensors]
     preset = "navigation-grade"         # or a path to a sensor TOML

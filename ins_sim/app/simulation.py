@@ -14,6 +14,7 @@ truth (:func:`compensation.measurements.simulate`). Randomness:
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 from tqdm import tqdm
@@ -85,24 +86,7 @@ def simulate(sc: Scenario, progress: bool = False, traj=None) -> tuple[ImuData, 
     imu = ImuData.concatenate(kept)
     meta = dict(imu.metadata)
     meta["scenario"] = sc.to_dict()
-    imu = ImuData(
-        **{
-            k: getattr(imu, k)
-            for k in (
-                "t",
-                "dtheta_b",
-                "dv_b",
-                "pos",
-                "v_n",
-                "C_nb",
-                "dtheta_true_b",
-                "dv_true_b",
-                "dyn_error",
-                "K_true",
-            )
-        },
-        metadata=meta,
-    )
+    imu = replace(imu, metadata=meta)
     return (amplify(imu, sc.amplification) if sc.amplified else imu), np.concatenate(errors)
 
 
@@ -114,15 +98,9 @@ def amplify(imu: ImuData, factor: float) -> ImuData:
     truth["K_full"] = (np.asarray(truth["K_full"]) * factor).tolist()
     meta["sensor_truth"] = truth
     meta["amplification"] = factor
-    return ImuData(
-        t=imu.t,
+    return replace(
+        imu,
         dtheta_b=imu.dtheta_b + (factor - 1.0) * (1.0 + eps) * imu.dyn_error,
-        dv_b=imu.dv_b,
-        pos=imu.pos,
-        v_n=imu.v_n,
-        C_nb=imu.C_nb,
-        dtheta_true_b=imu.dtheta_true_b,
-        dv_true_b=imu.dv_true_b,
         dyn_error=imu.dyn_error * factor,
         K_true=imu.K_true * factor,
         metadata=meta,

@@ -78,6 +78,12 @@ def _versions() -> dict:
     return {"ins_sim": ins, "numpy": np.__version__}
 
 
+#: the gyro configuration's fields that the physics gyro takes as they are (same name and unit)
+_SHARED_GYRO_FIELDS = tuple(
+    sorted((set(GyroConfig.model_fields) & set(RlgPhysicsParams.model_fields)) - {"bias_deg_per_h"})
+)
+
+
 def physics_params(cfg: GyroConfig, counter_rate_hz: float, bias_deg_per_h: float) -> RlgPhysicsParams:
     """The physics gyro's parameters from a :class:`GyroConfig` (bias given: fixed + turn-on).
 
@@ -86,22 +92,11 @@ def physics_params(cfg: GyroConfig, counter_rate_hz: float, bias_deg_per_h: floa
     """
     th_o, th_s = (x * ARCSEC for x in cfg.dither_axis_misalignment_arcsec)
     return RlgPhysicsParams(
-        natural_frequency_hz=cfg.natural_frequency_hz,
-        q_factor=cfg.q_factor,
-        dither_amplitude_arcsec=cfg.dither_amplitude_arcsec,
-        dither_noise_fraction=cfg.dither_noise_fraction,
+        **{name: getattr(cfg, name) for name in _SHARED_GYRO_FIELDS},
         misalignment_o_rad=th_o,
         misalignment_s_rad=th_s,
         bending_enabled=cfg.dynamic_error_model.startswith("flexible"),
-        bending_natural_frequency_o_hz=cfg.bending_natural_frequency_o_hz,
-        bending_natural_frequency_s_hz=cfg.bending_natural_frequency_s_hz,
-        bending_damping_ratio_o=cfg.bending_damping_ratio_o,
-        bending_damping_ratio_s=cfg.bending_damping_ratio_s,
-        scale_factor_arcsec_per_pulse=cfg.scale_factor_arcsec_per_pulse,
-        scale_factor_error_ppm=cfg.scale_factor_error_ppm,
         bias_deg_per_h=bias_deg_per_h,
-        arw_deg_per_sqrt_h=cfg.arw_deg_per_sqrt_h,
-        lock_in_deg_per_s=cfg.lock_in_deg_per_s,
         counter_rate_hz=counter_rate_hz,
     )
 
