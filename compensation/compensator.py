@@ -19,6 +19,13 @@ from ins_sim.sensors.geometry import NOMINAL_GYRO_AXES
 from .fixed_point import compensated_regressors
 from .regressors import measured_regressors
 
+#: Intervals of output a compensated interval depends on after it (and before it): the
+#: regressors' differentiator reads ``FIR_HALF_LENGTH`` (16) increments either side and the
+#: rigid compensation kernel up to 64 more (K x100 at 400 Hz: 27), and at a record's ends both
+#: repeat the nearest interior value. A record must extend this far past every interval whose
+#: compensated output is scored.
+LOOK_AHEAD_INTERVALS = 64
+
 
 def compensate(
     dtheta: np.ndarray,

@@ -92,7 +92,7 @@ def _base() -> dict:
         ),
         (
             lambda d: d["free_inertial"].update(duration_s=1000.0),
-            "after the end of trajectory 'sculling-lever-arm' (120 s)",
+            "after the end of trajectory 'sculling-lever-arm' (121 s)",
         ),
         (lambda d: d["calibration"]["aiding"][0].update(kind="radar"), "calibration.aiding[0].kind = 'radar'"),
         (
@@ -318,3 +318,34 @@ def test_unit_draw_changes_only_the_per_unit_constants_and_round_trips():
         }
     assert S.scenario_from_dict(unit.to_dict()).sensor_config() == drawn
     assert unit.with_seed(5).sensor_config() == drawn
+
+
+@pytest.mark.parametrize("name", S.base_names())
+def test_every_scored_window_has_the_look_ahead_after_it(name):
+    """No scored window ends on a transient: for every shipped scenario, its amplified variant,
+    its quick form and the physics-mode sensors, the trajectory lasts past the free-inertial
+    window by the compensated output's look-ahead and the readout latency."""
+    from compensation.compensator import LOOK_AHEAD_INTERVALS
+    from trajectories import catalogue_path, load_spec
+
+    for variant in (name, name + S.AMPLIFIED_SUFFIX):
+        for quick in (False, True):
+            sc = S.load_scenario(variant, quick=quick)
+            modes = [sc] if sc.amplified else [sc, sc.with_sensor_mode("physics")]
+            for s in modes:
+                duration = load_spec(catalogue_path(s.trajectory)).duration_s
+                assert s.record_margin_s() >= LOOK_AHEAD_INTERVALS / s.nav_rate_hz
+                assert s.end_s + s.record_margin_s() <= duration + 1e-9, (variant, quick, s.sensor_mode)
+
+
+def test_a_record_is_simulated_past_its_window_and_a_window_without_the_margin_is_refused():
+    from compensation.compensator import LOOK_AHEAD_INTERVALS
+    from ins_sim.app.simulation import simulate_imu
+
+    sc = S.load_scenario("sculling-lever-arm", quick=True)
+    imu = simulate_imu(replace(sc, calibration_duration_s=1.0, free_inertial_duration_s=1.0))
+    assert imu.t[-1] >= 2.0 + LOOK_AHEAD_INTERVALS * imu.dt - 1e-9
+    d = tomllib.loads((S._dir() / "sculling-lever-arm.toml").read_text())
+    d["free_inertial"]["duration_s"] = 61.0  # ends at the trajectory's end (121 s): no look-ahead left
+    with pytest.raises(S.ScenarioError, match=r"free_inertial\.duration_s = 61 is not allowed: .*look-ahead"):
+        S.scenario_from_dict(d, "sculling.toml")

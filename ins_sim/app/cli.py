@@ -265,9 +265,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         chosen = () if args.estimator == ["none"] else tuple(e for e in args.estimator if e != "none")
         scenarios = [replace(sc, estimators=chosen) for sc in scenarios]
     if args.sensor_mode:
-        scenarios = [replace(sc, sensor_mode=args.sensor_mode) for sc in scenarios]
-        for sc in scenarios:
-            sc.sensor_config()  # a physics-mode configuration the scenario cannot support: bad input now
+        scenarios = [sc.with_sensor_mode(args.sensor_mode) for sc in scenarios]  # bad input now, not at run time
     bar = _bar(len(scenarios), "bench", args.quiet or args.json)
 
     def tick(r):

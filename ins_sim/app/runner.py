@@ -44,7 +44,7 @@ from ins_sim.core.imu_data import ImuData
 from ins_sim.strapdown.free_inertial import navigate_record
 
 from .estimation import estimator_priors, run_estimator
-from .scenario import Scenario
+from .scenario import Scenario, ScenarioError
 from .simulation import (
     MARGIN_INTERVALS,
     calibration_window,
@@ -141,10 +141,13 @@ def run_scenario(sc: Scenario, progress: bool = False, imu: ImuData | None = Non
     meas = simulate_aiding(sc, traj, earth)
     wall["aiding"] = time.perf_counter() - t0
 
-    # physics mode: a record whose trajectory ends within the strippers' latency of sc.end_s
-    # ends that much early (simulate); the free-inertial window then ends with the record
-    t_free_end = min(sc.end_s, float(imu.t[-1]))
-    k1, k2 = index_of(imu, sc.calibration_end_s), index_of(imu, t_free_end)
+    margin_end = sc.end_s + MARGIN_INTERVALS * imu.dt
+    if imu.t[-1] < margin_end - 1e-9 * imu.dt:
+        raise ScenarioError(
+            f"{sc.source}: the IMU record ends at {imu.t[-1]:g} s, before the free-inertial window's end "
+            f"{sc.end_s:g} s plus the compensated output's look-ahead ({MARGIN_INTERVALS} intervals): {margin_end:g} s"
+        )
+    k1, k2 = index_of(imu, sc.calibration_end_s), index_of(imu, sc.end_s)
     cal, k0 = calibration_window(sc, imu)
     estimates, est_summary = {}, {}
     priors = estimator_priors(sc)
@@ -182,7 +185,7 @@ def run_scenario(sc: Scenario, progress: bool = False, imu: ImuData | None = Non
             "observability": regime(ref) if ref is not None else {"regime": "no estimator result"},
             "n_measurements": {k: sum(m.kind == k for m in meas) for k in {m.kind for m in meas}},
             "n_samples": int(imu.n_intervals),
-            "free_inertial_end_s": t_free_end,
+            "free_inertial_end_s": sc.end_s,
         },
         "wall_s": wall,
     }

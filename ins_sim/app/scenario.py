@@ -98,11 +98,13 @@ from pydantic import (
 )
 
 import trajectories as T
+from compensation.compensator import LOOK_AHEAD_INTERVALS
 from compensation.config import EkfConfig, EstimatorConfig, SmootherConfig
 from compensation.measurements import MODELS, MeasurementModel
 from compensation.priors import EstimatorPriors, OptionError
 from ins_sim.core.schema import Choice, Loc, Range, Schema, SchemaError, Text, Vector, dotted, field_error, table_error
 from ins_sim.sensors.config import MODES, TRIAD_RANGES, TriadConfig, load_sensor_config, unit_draw
+from ins_sim.sensors.triad import readout_latency_s
 from ins_sim.strapdown.mechanization import CONING_SAMPLES
 
 AMPLIFIED_SUFFIX = "-amplified"
@@ -391,6 +393,21 @@ class Scenario:
             sensor_overrides=MappingProxyType({**dict(self.sensor_overrides), **unit_draw(self.sensor_config(), rng)}),
         )
 
+    def record_margin_s(self) -> float:
+        """How far the record must extend past the free-inertial window: the compensated output's
+        look-ahead (:data:`compensation.compensator.LOOK_AHEAD_INTERVALS`) plus the physics mode's
+        readout latency (:func:`ins_sim.sensors.triad.readout_latency_s`), s."""
+        return LOOK_AHEAD_INTERVALS / self.nav_rate_hz + readout_latency_s(self.sensor_config())
+
+    def with_sensor_mode(self, mode: str) -> Scenario:
+        """This scenario with the sensors in ``mode`` (``"model"`` or ``"physics"``), validated as a
+        file with that mode is (the sensor part, the variant, the record's margin)."""
+        out = replace(self, sensor_mode=mode)
+        out.sensor_config()
+        _check_variant(out)
+        _check_margin(out)
+        return out
+
     def with_seed(self, seed: int) -> Scenario:
         """This scenario with ``seed`` (an integer >= 0, as the file's ``seed``)."""
         try:
@@ -460,10 +477,25 @@ def _scenario(table: ScenarioTable, source: str) -> Scenario:
 
 
 def _validated(d: Any, source: str) -> Scenario:
-    """The table ``d`` validated (fields, rules between them, the sensor part) as a scenario."""
+    """The table ``d`` validated (fields, rules between them, the sensor part, the record's
+    margin) as a scenario."""
     sc = _scenario(ScenarioTable.parse(d, context={"source": source}), source)
     sc.sensor_config()  # validates the sensor part (preset, overrides, rate) now, with the file named
+    _check_margin(sc)
     return sc
+
+
+def _check_margin(sc: Scenario) -> None:
+    """The trajectory lasts past the free-inertial window by the record's margin
+    (:meth:`Scenario.record_margin_s`): no scored interval is compensated from edge values."""
+    duration = T.load_spec(T.catalogue_path(sc.trajectory)).duration_s
+    margin = sc.record_margin_s()
+    if sc.end_s + margin > duration + 1e-9:
+        raise ScenarioError(
+            f"{sc.source}: free_inertial.duration_s = {sc.free_inertial_duration_s:g} is not allowed: the scored "
+            f"window ends at {sc.end_s:g} s and the record must go on {1e3 * margin:.0f} ms past it (the compensated "
+            f"output's look-ahead and the readout latency), but trajectory {sc.trajectory!r} ends at {duration:g} s"
+        )
 
 
 def _check_variant(sc: Scenario) -> None:
@@ -513,6 +545,7 @@ def apply_quick(sc: Scenario) -> Scenario:
         allan_record_s=None,
     )
     out.sensor_config()
+    _check_margin(out)
     return out
 
 

@@ -19,6 +19,7 @@ from dataclasses import replace
 import numpy as np
 from tqdm import tqdm
 
+from compensation.compensator import LOOK_AHEAD_INTERVALS
 from compensation.measurements import AidingSource, Measurement
 from compensation.measurements import simulate as simulate_measurements
 from ins_sim.core.earth import EarthModel
@@ -29,11 +30,9 @@ from trajectories import Trajectory
 
 from .scenario import Scenario, ScenarioError
 
-#: intervals simulated past the free-inertial window (when the trajectory lasts long enough)
-#: and kept on both sides of it, so that its regressors are interior ones: the
-#: differentiator of compensation.regressors needs FIR_HALF_LENGTH samples either side and
-#: repeats the nearest interior value at a record's ends.
-MARGIN_INTERVALS = 64
+#: intervals simulated past the free-inertial window and kept on both sides of it, so that
+#: its compensated output is interior (:data:`compensation.compensator.LOOK_AHEAD_INTERVALS`)
+MARGIN_INTERVALS = LOOK_AHEAD_INTERVALS
 
 
 def _seeds(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
@@ -61,10 +60,10 @@ def simulate(sc: Scenario, progress: bool = False, traj=None) -> tuple[ImuData, 
     triad = SensorTriad(cfg, rng)
     grid = cfg.nav_rate_hz if cfg.mode == "model" else cfg.counter_rate_hz
     # physics mode: the strippers release each interval triad.latency_intervals late (their
-    # filters need later counts), so simulate that much further where the trajectory allows;
-    # where it ends first, the record ends that much before it (run_scenario clips the window)
+    # filters need later counts), so the motion runs that much further (the scenario's margin,
+    # Scenario.record_margin_s, guarantees the trajectory lasts that long)
     lag_s = triad.latency_intervals / cfg.nav_rate_hz
-    t_keep = min(traj.duration_s, sc.end_s + MARGIN_INTERVALS / cfg.nav_rate_hz + lag_s)
+    t_keep = sc.end_s + MARGIN_INTERVALS / cfg.nav_rate_hz + lag_s
     n_keep = math.floor(t_keep * cfg.nav_rate_hz + 1e-9)
     t_end = max(t_keep, min(traj.duration_s, (sc.allan_record_s or 0.0) + lag_s))
     chunks = traj.iter_motion(grid, chunk_s=10.0, t_end=t_end)

@@ -101,6 +101,15 @@ def physics_params(cfg: GyroConfig, counter_rate_hz: float, bias_deg_per_h: floa
     )
 
 
+def readout_latency_s(cfg: TriadConfig) -> float:
+    """The longest time after an output epoch at which its increment is released: the physics
+    mode's strippers' ``latency_s`` (:mod:`ins_sim.sensors.stripping`); 0 in model mode."""
+    if cfg.mode == "model":
+        return 0.0
+    params = [physics_params(g, cfg.counter_rate_hz, g.bias_deg_per_h) for g in cfg.gyros]
+    return max(make_stripper(cfg.stripping, p, cfg.nav_rate_hz).latency_s for p in params)
+
+
 class PhysicsGyro:
     """One physics-level gyro and its dither stripper: counter-grid motion in, nav-rate out.
 
@@ -296,10 +305,7 @@ class SensorTriad:
     def latency_intervals(self) -> int:
         """Physics mode: the most navigation intervals an output is held back (the strippers'
         ``latency_s`` rounded up to whole intervals); 0 in model mode."""
-        if self.config.mode == "model":
-            return 0
-        dt = 1.0 / self.config.nav_rate_hz
-        return max(int(np.ceil(g.stripper.latency_s / dt - 1e-9)) for g in self.gyros if isinstance(g, PhysicsGyro))
+        return int(np.ceil(readout_latency_s(self.config) * self.config.nav_rate_hz - 1e-9))
 
     def process(self, chunk: MotionChunk) -> ImuData:
         """Sensor output for one chunk (state carried to the next one). In physics mode the
