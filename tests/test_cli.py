@@ -35,7 +35,8 @@ def test_quick_bench_runs_end_to_end_and_prints_the_table(capsys):
     from ins_sim.app.report import format_table, table_rows
 
     text = format_table(table_rows(list(runs.values())))  # what the command prints without --json
-    assert "pos raw m" in text and all(n in text for n in QUICK)
+    assert "pos raw" in text and all(n in text for n in QUICK)
+    assert max(len(line) for line in text.splitlines()) <= 120  # the console table fits 120 columns
 
 
 def test_simulate_navigate_calibrate(tmp_path, capsys):
@@ -58,7 +59,7 @@ def test_simulate_navigate_calibrate(tmp_path, capsys):
     cal = json.loads(capsys.readouterr().out)
     assert set(cal) == {"ekf"}
     assert code == EXIT_OK and cal["ekf"]["status"] == "ok", cal["ekf"]
-    assert np.shape(cal["ekf"]["K_hat"]) == (3, 3) and cal["ekf"]["regime"]["regime"]
+    assert np.shape(cal["ekf"]["K_hat"]) == (3, 3) and cal["ekf"]["observability"]["regime"]
 
 
 def test_error_free_navigation_check(capsys):

@@ -268,7 +268,9 @@ def test_free_inertial_navigation_of_a_constant_gyro_bias_tilts_linearly():
     assert np.linalg.norm(e.dv_n[-1]) == pytest.approx(0.5 * 9.81 * b * T**2, rel=1e-4)
     assert np.linalg.norm(e.dpos_n[-1]) == pytest.approx(9.81 * b * T**3 / 6, rel=1e-3)
     m = free_inertial_metrics({"raw": e, "true_K": navigate(imu, 0 * imu.dtheta_b, imu.dv_b, earth, "two-sample")})
-    assert m["reduction_ratio_final"]["true_K"]["attitude_rad"] > 1e6
+    assert m["errors"]["true_K"]["attitude_rad_rms"] < 1e-12 < m["errors"]["raw"]["attitude_rad_rms"]
+    assert m["reduction_rms"]["true_K"]["attitude_rad"] == pytest.approx(1.0)
+    assert m["errors"]["raw"]["attitude_rad_max"] == pytest.approx(m["errors"]["raw"]["attitude_rad_final"])
 
 
 def test_allan_record_streams_on_with_the_same_sensor_streams(tmp_path):

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import textwrap
 from pathlib import Path
 
 EXIT_OK, EXIT_FAILURE, EXIT_BAD_INPUT = 0, 1, 2
@@ -233,7 +234,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
             out[name] = {
                 "status": "ok",
                 **statistics.estimator_metrics(res),
-                "regime": statistics.regime(res),
+                "observability": statistics.observability(res),
                 "wall_s": res.wall_s,
             }
         except Exception as exc:
@@ -249,7 +250,8 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
                         f"  gyro {'xyz'[j]}: "
                         + "  ".join(f"{a:+.4e} ± {b:.1e} (true {c:+.4e})" for a, b, c in zip(kh, ks, kt, strict=True))
                     )
-                print(f"  regime: {e['regime']['regime']} (sigma/|K1| = {e['regime']['sigma_over_K']:.3g})")
+                obs = e["observability"]
+                print(f"  regime: {obs['regime']} (gyro {obs['best_gyro']}: sigma/|K1| = {obs['sigma_over_K1']:.3g})")
     return EXIT_FAILURE if failed else EXIT_OK
 
 
@@ -258,7 +260,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from . import bench
-    from .report import format_table, table_rows
+    from .report import TABLE_LEGEND, format_table, table_rows
 
     scenarios = bench.resolve(args.scenario, args.quick)
     if args.estimator:
@@ -283,11 +285,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.json:
         _print_json({"runs": res, "table": table_rows(ok)})
     else:
-        print(
-            "Free-inertial errors at the end of the window after calibration (final values; K1 error: the "
-            "best-determined gyro; regime: median over the gyros of sigma(K1)/|K1|):"
-        )
         print(format_table(table_rows(ok)))
+        print(textwrap.fill(TABLE_LEGEND, 120))
         for r in ok:
             bad = {k: e.get("message") for k, e in r["metrics"]["estimators"].items() if e["status"] != "ok"}
             for k, m in bad.items():

@@ -9,11 +9,9 @@ import math
 import os
 from pathlib import Path
 
-import numpy as np
-
 from ins_sim.core.atomic import atomic_write_text
 
-VARIANTS = ("raw", "ekf_K", "smoother_K", "true_K", "true_dyn")
+VARIANTS = ("raw", "lab_K", "ekf_K", "smoother_K", "true_K", "true_dyn")
 
 
 def _g(x, fmt: str = ".3g") -> str:
@@ -28,9 +26,21 @@ def find_runs(root: str | Path) -> list[Path]:
     return sorted(root.rglob("summary.json")) if root.is_dir() else []
 
 
+def _observability_cell(obs: dict) -> str:
+    """``0.4/50/>100%``: sigma(K1)/|K1| of gyros x, y, z in percent (:func:`statistics.observability`),
+    ``>100`` where unobservable."""
+
+    def pct(r: float) -> str:
+        return ">100" if not r < 1.0 else f"{100 * r:.2g}" if r < 0.1 else f"{100 * r:.0f}"
+
+    per = obs.get("per_gyro") or []
+    return "/".join(pct(g["sigma_over_K"][0]) for g in per) + "%" if per else str(obs.get("regime"))
+
+
 def table_rows(summaries: list[dict]) -> list[dict]:
-    """One row per run: final free-inertial position/attitude error per variant, the EKF/smoother
-    K1 relative error of the best-determined gyro, the regime, the gap closed and the wall time."""
+    """One row per run: the free-inertial RMS position and attitude errors per variant, the
+    EKF/smoother K1 relative error of the best-determined gyro (smallest sigma(K1)/|K1|: a window
+    that excites one axis determines one gyro's K1), sigma(K1)/|K1| of each gyro, the wall time."""
     rows = []
     for s in summaries:
         m = s["metrics"]
@@ -39,46 +49,50 @@ def table_rows(summaries: list[dict]) -> list[dict]:
             "scenario": s["scenario"],
             "seed": s["seed"],
             "status": s["status"],
-            "regime": m["observability"].get("regime"),
+            "observability": _observability_cell(m["observability"]),
             "amplification": s["config"].get("amplification", 1.0),
             "wall_s": sum(s["wall_s"].values()),
         }
         for v in VARIANTS:
-            row[f"pos_final_m/{v}"] = fe[v]["position_m_final"] if v in fe else None
-            row[f"att_final_rad/{v}"] = fe[v]["attitude_rad_final"] if v in fe else None
+            row[f"pos_rms_m/{v}"] = fe[v]["position_m_rms"] if v in fe else None
+            row[f"att_rms_rad/{v}"] = fe[v]["attitude_rad_rms"] if v in fe else None
         for e in ("ekf", "smoother"):
             est = m["estimators"].get(e)
             if est and est["status"] == "ok" and est["K_relative_error"]:
-                # the best-determined gyro (smallest sigma(K1)/|K1|): a window that excites one
-                # axis determines one gyro's K1, and a median would report the others
-                rel_sig = [est["K_sigma"][j][0] / max(abs(est["K_true"][j][0]), 1e-30) for j in range(3)]
-                row[f"K1_rel_err/{e}"] = abs(est["K_relative_error"][int(np.argmin(rel_sig))][0])
+                best = "xyz".index(est["observability"]["best_gyro"])
+                row[f"K1_rel_err/{e}"] = abs(est["K_relative_error"][best][0])
             else:
                 row[f"K1_rel_err/{e}"] = None if not est else est["status"]
-        g = m["free_inertial"]["gap_closed_vs_true_K"].get("ekf_K", {})
-        row["gap_closed_pos/ekf"] = g.get("position_m")
         rows.append(row)
     return rows
 
 
+#: the columns of :func:`format_table`: heading, row key, format
+TABLE_COLUMNS = (
+    ("scenario", "scenario", "s"),
+    ("K x", "amplification", "g"),
+    ("σ(K1)/|K1| xyz", "observability", "s"),
+    ("K1 EKF", "K1_rel_err/ekf", ".1%"),
+    ("K1 sm.", "K1_rel_err/smoother", ".1%"),
+    ("pos raw", "pos_rms_m/raw", ".3g"),
+    ("pos EKF", "pos_rms_m/ekf_K", ".3g"),
+    ("pos true", "pos_rms_m/true_K", ".3g"),
+    ("att raw", "att_rms_rad/raw", "arcsec"),
+    ("att EKF", "att_rms_rad/ekf_K", "arcsec"),
+    ("att true", "att_rms_rad/true_K", "arcsec"),
+    ("wall s", "wall_s", ".0f"),
+)
+#: what the columns of :func:`format_table` mean
+TABLE_LEGEND = (
+    "RMS over the free-inertial window of the position error (m) and attitude error (arcsec), navigated "
+    "from the true state with raw increments, with the EKF's K (EKF) and with the true K (true); K1 EKF, "
+    "K1 sm.: |K1 estimate - truth| / |truth| of the best-determined gyro, EKF and smoother; σ(K1)/|K1| of gyros "
+    "x/y/z, the estimator's own uncertainty: below 10% the coefficient is determined, above 100% unobservable."
+)
+
+
 def format_table(rows: list[dict], markdown: bool = False) -> str:
-    """The comparison table (plain text or Markdown)."""
-    cols = [
-        ("scenario", "scenario", "s"),
-        ("K x", "amplification", "g"),
-        ("regime", "regime", "s"),
-        ("K1 err EKF", "K1_rel_err/ekf", ".2%"),
-        ("K1 err smoother", "K1_rel_err/smoother", ".2%"),
-        ("pos raw m", "pos_final_m/raw", ".3g"),
-        ("pos EKF-K m", "pos_final_m/ekf_K", ".3g"),
-        ("pos smoother-K m", "pos_final_m/smoother_K", ".3g"),
-        ("pos true-K m", "pos_final_m/true_K", ".3g"),
-        ('att raw "', "att_final_rad/raw", "arcsec"),
-        ('att EKF-K "', "att_final_rad/ekf_K", "arcsec"),
-        ('att true-K "', "att_final_rad/true_K", "arcsec"),
-        ("gap closed EKF", "gap_closed_pos/ekf", ".0%"),
-        ("wall s", "wall_s", ".1f"),
-    ]
+    """The comparison table (plain text, at most 120 columns for the catalogue's names, or Markdown)."""
 
     def cell(r, key, fmt):
         x = r.get(key)
@@ -88,25 +102,26 @@ def format_table(rows: list[dict], markdown: bool = False) -> str:
             return _g(None if x is None else x * 206264.806, ".3g")
         return _g(x, fmt) if fmt != "s" else str(x)
 
-    body = [[cell(r, k, f) for _, k, f in cols] for r in rows]
-    head = [c[0] for c in cols]
+    body = [[cell(r, k, f) for _, k, f in TABLE_COLUMNS] for r in rows]
+    head = [c[0] for c in TABLE_COLUMNS]
     if markdown:
         return "\n".join(
             ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + ["| " + " | ".join(b) + " |" for b in body]
         )
     w = [max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(head)]
-    lines = ["  ".join(h.rjust(w[i]) if i else h.ljust(w[i]) for i, h in enumerate(head))]
+    lines = [" ".join(h.rjust(w[i]) if i else h.ljust(w[i]) for i, h in enumerate(head))]
     lines.append("-" * len(lines[0]))
-    lines += ["  ".join(c.rjust(w[i]) if i else c.ljust(w[i]) for i, c in enumerate(b)) for b in body]
+    lines += [" ".join(c.rjust(w[i]) if i else c.ljust(w[i]) for i, c in enumerate(b)) for b in body]
     return "\n".join(lines)
 
 
 def _section(s: dict, run_dir: Path, report_dir: Path) -> str:
     m = s["metrics"]
     out = [f"## {s['scenario']} (seed {s['seed']}, {s['status']})", "", s["config"].get("description", ""), ""]
+    obs = m["observability"]
     out.append(
-        f"Observability regime: **{m['observability'].get('regime')}** "
-        f"(σ(K1)/|K1| = {_g(m['observability'].get('sigma_over_K'))}, from {m['observability'].get('source')})."
+        f"Observability: **{obs.get('regime')}** for the best-determined gyro's K1 "
+        f"(σ(K1)/|K1| per gyro: {_observability_cell(obs)}, from the {obs.get('source')})."
     )
     out.append("")
     names = m.get("K_names", [])
@@ -115,13 +130,19 @@ def _section(s: dict, run_dir: Path, report_dir: Path) -> str:
         if est["status"] != "ok":
             out += ["", f"> {est.get('message', '')}", ""]
             continue
-        out += ["", "| gyro | coef | K̂ | σ | truth | (K̂−K)/σ |", "|---|---|---|---|---|---|"]
+        out += [
+            "",
+            "| gyro | coef | K̂ | σ | truth | (K̂−K)/σ | σ/|K| | observability |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        per = est["observability"]["per_gyro"]
         for j in range(len(est["K_hat"])):
             for i in range(len(est["K_hat"][j])):
                 out.append(
                     f"| {'xyz'[j]} | {names[i] if i < len(names) else i} | {_g(est['K_hat'][j][i])} | "
                     f"{_g(est['K_sigma'][j][i])} | {_g(est['K_true'][j][i])} | "
-                    f"{_g(est['K_error_over_sigma'][j][i], '.2f')} |"
+                    f"{_g(est['K_error_over_sigma'][j][i], '.2f')} | {_g(per[j]['sigma_over_K'][i], '.2g')} | "
+                    f"{per[j]['label'][i]} |"
                 )
         out += [
             "",
@@ -137,26 +158,24 @@ def _section(s: dict, run_dir: Path, report_dir: Path) -> str:
     out += [
         "### free inertial",
         "",
-        "| variant | pos RMS m | pos final m | pos max m | vel final m/s | att final ″ | reduction (pos final) |",
-        "|---|---|---|---|---|---|---|",
+        "| variant | pos RMS m | pos max m | pos final m | vel RMS m/s | att RMS ″ | att max ″ | att final ″ | "
+        "RMS reduction pos / att |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     fi = m["free_inertial"]
     for v, e in fi["errors"].items():
-        red = fi["reduction_ratio_final"].get(v, {}).get("position_m")
+        red = fi["reduction_rms"].get(v, {})
         out.append(
-            f"| {v} | {_g(e['position_m_rms'])} | {_g(e['position_m_final'])} | {_g(e['position_m_max'])} | "
-            f"{_g(e['velocity_m_per_s_final'])} | {_g(e['attitude_rad_final'] * 206264.806)} | {_g(red)} |"
+            f"| {v} | {_g(e['position_m_rms'])} | {_g(e['position_m_max'])} | {_g(e['position_m_final'])} | "
+            f"{_g(e['velocity_m_per_s_rms'])} | {_g(e['attitude_rad_rms'] * 206264.806)} | "
+            f"{_g(e['attitude_rad_max'] * 206264.806)} | {_g(e['attitude_rad_final'] * 206264.806)} | "
+            f"{_g(red.get('position_m'), '.1%')} / {_g(red.get('attitude_rad'), '.1%')} |"
         )
-    gaps = fi["gap_closed_vs_true_K"]
-    if gaps:
-        out += [
-            "",
-            "Gap between raw and true-K closed: "
-            + "; ".join(
-                f"{k}: position {_g(g['position_m'], '.0%')}, attitude {_g(g['attitude_rad'], '.0%')}"
-                for k, g in gaps.items()
-            ),
-        ]
+    out += [
+        "",
+        "Over one seed the reductions are not a result: a reduction is significant only against the spread over "
+        "seeds and units (`ins-sim study`).",
+    ]
     out += ["", "Wall time: " + ", ".join(f"{k} {v:.2f} s" for k, v in s["wall_s"].items()), ""]
     rel = os.path.relpath(run_dir, report_dir)
     for p in s.get("plots", []):
@@ -172,7 +191,7 @@ def write_report(root: str | Path, out: str | Path | None = None, title: str = "
         raise FileNotFoundError(f"no run results (summary.json) under {root}")
     out = Path(out) if out else Path(root) / "report.md"
     summaries = [json.loads(p.read_text()) for p in runs]
-    parts = [f"# {title}", "", format_table(table_rows(summaries), markdown=True), ""]
+    parts = [f"# {title}", "", format_table(table_rows(summaries), markdown=True), "", TABLE_LEGEND, ""]
     parts += [
         _section(s, p.parent, out.parent.resolve() if out.parent.exists() else out.parent)
         for s, p in zip(summaries, [r.resolve() for r in runs], strict=True)

@@ -35,11 +35,13 @@ from __future__ import annotations
 import importlib.metadata
 import platform
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from compensation.compensator import compensate, output_regressors
+from compensation.priors import EstimatorPriors
 from ins_sim.core.imu_data import ImuData
 from ins_sim.strapdown.free_inertial import navigate_record
 
@@ -54,7 +56,7 @@ from .simulation import (
     trajectory_of,
     true_state,
 )
-from .statistics import estimator_metrics, free_inertial_metrics, regime
+from .statistics import estimator_metrics, free_inertial_metrics, observability
 
 
 def _gyro_matrix(sensor_hat: dict) -> np.ndarray:
@@ -63,10 +65,13 @@ def _gyro_matrix(sensor_hat: dict) -> np.ndarray:
     return np.diag(np.asarray(sensor_hat["gyro_scale_factor"], dtype=float))
 
 
-def free_inertial_variants(rec: ImuData, k1: int, k2: int, estimates: dict) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def free_inertial_variants(
+    rec: ImuData, k1: int, k2: int, estimates: dict, applied_K: Mapping[str, np.ndarray] | None = None
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """The increments of intervals ``k1 .. k2-1`` of ``rec`` navigated in stage 4 (module
-    docstring); ``R`` from :func:`compensation.compensator.output_regressors`, computed over the window widened by
-    ``MARGIN_INTERVALS`` where the record allows (interior estimates), then cut."""
+    docstring), and ``<name>_K`` for each coefficient set of ``applied_K`` (e.g. ``{"lab": K}``,
+    coefficients estimated elsewhere); ``R`` from :func:`compensation.compensator.output_regressors`,
+    computed over the window widened by ``MARGIN_INTERVALS`` (interior estimates), then cut."""
     a, b = max(0, k1 - MARGIN_INTERVALS), min(rec.n_intervals, k2 + MARGIN_INTERVALS)
     wide = rec.slice(a, b)
     imu = rec.slice(k1, k2)
@@ -81,6 +86,9 @@ def free_inertial_variants(rec: ImuData, k1: int, k2: int, estimates: dict) -> d
     if has_k:
         out["true_K"] = (imu.dtheta_b - np.einsum("njp,jp->nj", regressors(imu.K_true), imu.K_true), imu.dv_b)
     out["true_dyn"] = (imu.dtheta_b - imu.dyn_error, imu.dv_b)
+    for name, K in (applied_K or {}).items():
+        if has_k:
+            out[f"{name}_K"] = (imu.dtheta_b - np.einsum("njp,jp->nj", regressors(K), K), imu.dv_b)
     for name, res in estimates.items():
         use_k = has_k and res.K_hat.size > 0
         R = regressors(res.K_hat) if use_k else None
@@ -123,8 +131,17 @@ def versions() -> dict:
     return out
 
 
-def run_scenario(sc: Scenario, progress: bool = False, imu: ImuData | None = None) -> RunResult:
-    """Run every stage of ``sc`` (module docstring). A failing estimator is recorded in
+def run_scenario(
+    sc: Scenario,
+    progress: bool = False,
+    imu: ImuData | None = None,
+    priors: EstimatorPriors | None = None,
+    applied_K: Mapping[str, np.ndarray] | None = None,
+) -> RunResult:
+    """Run every stage of ``sc`` (module docstring). ``priors``: the estimators' priors (default:
+    from ``sc``'s own sensor specification; a unit drawn from a population keeps its nominal
+    scenario's); ``applied_K``: further coefficient sets compensated in the free-inertial window
+    (:func:`free_inertial_variants`). A failing estimator is recorded in
     ``summary["estimators"][name]["status"]`` and the other stages go on; ``status`` is
     ``"ok"`` only if every stage succeeded."""
     wall: dict[str, float] = {}
@@ -150,20 +167,20 @@ def run_scenario(sc: Scenario, progress: bool = False, imu: ImuData | None = Non
     k1, k2 = index_of(imu, sc.calibration_end_s), index_of(imu, sc.end_s)
     cal, k0 = calibration_window(sc, imu)
     estimates, est_summary = {}, {}
-    priors = estimator_priors(sc)
+    priors = priors or estimator_priors(sc)
     for name in sc.estimators:
         t0 = time.perf_counter()
         try:
             res = run_estimator(name, sc, cal, meas, true_state(imu, k0), earth, priors)
             estimates[name] = res
-            est_summary[name] = {"status": "ok", **estimator_metrics(res), **{"regime": regime(res)}}
+            est_summary[name] = {"status": "ok", **estimator_metrics(res), "observability": observability(res)}
         except Exception as exc:  # recorded, the run goes on with the other stages
             est_summary[name] = {"status": "failed", "message": f"{type(exc).__name__}: {exc}"}
         wall[name] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     free = imu.slice(k1, k2)
-    variants = free_inertial_variants(imu, k1, k2, estimates)
+    variants = free_inertial_variants(imu, k1, k2, estimates, applied_K)
     errs = {k: navigate_record(free, dth, dv, earth, sc.coning) for k, (dth, dv) in variants.items()}
     fi = free_inertial_metrics(errs)
     wall["free_inertial"] = time.perf_counter() - t0
@@ -182,7 +199,7 @@ def run_scenario(sc: Scenario, progress: bool = False, imu: ImuData | None = Non
             "K_names": imu.metadata.get("K_names", []),
             "estimators": est_summary,
             "free_inertial": fi,
-            "observability": regime(ref) if ref is not None else {"regime": "no estimator result"},
+            "observability": observability(ref) if ref is not None else {"regime": "no estimator result"},
             "n_measurements": {k: sum(m.kind == k for m in meas) for k in {m.kind for m in meas}},
             "n_samples": int(imu.n_intervals),
             "free_inertial_end_s": sc.end_s,

@@ -10,7 +10,7 @@ from scipy.stats import chi2
 from compensation.measurements import MODELS
 from ins_sim.core.metrics import NavErrors
 
-#: regime thresholds on the median over the three gyros of sigma(K1) / |K1_true|
+#: observability thresholds on sigma(K) / |K|
 REGIME_STRONG, REGIME_WEAK = 0.1, 1.0
 
 
@@ -57,47 +57,52 @@ def estimator_metrics(res) -> dict:
     return out
 
 
-def regime(res) -> dict:
-    """Observability regime from ``sigma(K1) / |K1_true|``: per gyro, and overall from the
-    median over the three gyros (strong < REGIME_STRONG <= weak < REGIME_WEAK <= unobservable)."""
+def observability(res) -> dict:
+    """Per gyro and coefficient: ``sigma / |K|`` (``K`` the truth where known, else the estimate)
+    and its label, ``strong`` below :data:`REGIME_STRONG`, ``weak`` below :data:`REGIME_WEAK`,
+    ``unobservable`` above; the run's regime is the best-determined gyro's K1 label (a window that
+    excites one axis determines one gyro's K1; the others' labels stand beside it)."""
     if not res.K_hat.size:
-        return {"regime": "no K states", "sigma_over_K": float("nan")}
-
-    def name(r):
-        return "strong" if r < REGIME_STRONG else "weak" if r < REGIME_WEAK else "unobservable"
-
-    per = res.K_sigma[:, 0] / np.abs(res.K_true[:, 0])
-    r = float(np.median(per))
+        return {"regime": "no K states", "source": res.method, "per_gyro": []}
+    ref = np.where(np.isfinite(res.K_true), res.K_true, res.K_hat)
+    ratio = res.K_sigma / np.maximum(np.abs(ref), 1e-300)
+    per = [
+        {
+            "gyro": "xyz"[j],
+            "sigma_over_K": [float(r) for r in ratio[j]],
+            "label": [regime_label(r) for r in ratio[j]],
+        }
+        for j in range(3)
+    ]
+    best = int(np.argmin(ratio[:, 0]))
     return {
-        "regime": name(r),
-        "sigma_over_K": r,
+        "regime": regime_label(ratio[best, 0]),
+        "best_gyro": "xyz"[best],
+        "sigma_over_K1": float(ratio[best, 0]),
         "source": res.method,
-        "per_gyro": [{"gyro": "xyz"[j], "sigma_over_K1": float(per[j]), "regime": name(per[j])} for j in range(3)],
+        "per_gyro": per,
     }
 
 
-def _gap(raw: float, comp: float, ref: float) -> float:
-    """Fraction of the raw-to-reference gap closed by ``comp`` (NaN when there is no gap)."""
-    return float((raw - comp) / (raw - ref)) if abs(raw - ref) > 1e-12 * max(abs(raw), 1e-300) else float("nan")
+def regime_label(sigma_over_K: float) -> str:
+    """``strong`` (< :data:`REGIME_STRONG`), ``weak`` (< :data:`REGIME_WEAK`) or ``unobservable``."""
+    return "strong" if sigma_over_K < REGIME_STRONG else "weak" if sigma_over_K < REGIME_WEAK else "unobservable"
+
+
+#: the free-inertial quantities scored, with the summary keys of :meth:`ins_sim.core.metrics.NavErrors.summary`
+QUANTITIES = ("position_m", "velocity_m_per_s", "attitude_rad")
 
 
 def free_inertial_metrics(errs: dict[str, NavErrors]) -> dict:
-    out = {"errors": {k: e.summary() for k, e in errs.items()}}
+    """Per variant the RMS, maximum and final (labelled as such) position, velocity and attitude
+    errors over the free-inertial window, and each compensated variant's RMS reduction against
+    raw, ``1 - comp / raw`` (the significance of a reduction is a matter of several seeds:
+    :mod:`ins_sim.app.study`)."""
+    out: dict = {"errors": {k: e.summary() for k, e in errs.items()}}
     raw = out["errors"]["raw"]
-    ratios, gaps = {}, {}
-    for k, s in out["errors"].items():
-        if k == "raw":
-            continue
-        ratios[k] = {
-            q: (raw[f"{q}_final"] / s[f"{q}_final"] if s[f"{q}_final"] > 0 else float("inf"))
-            for q in ("position_m", "velocity_m_per_s", "attitude_rad")
-        }
-        if "true_K" in out["errors"] and k.endswith("_K") and k != "true_K":
-            t = out["errors"]["true_K"]
-            gaps[k] = {
-                q: _gap(raw[f"{q}_final"], s[f"{q}_final"], t[f"{q}_final"])
-                for q in ("position_m", "velocity_m_per_s", "attitude_rad")
-            }
-    out["reduction_ratio_final"] = ratios
-    out["gap_closed_vs_true_K"] = gaps
+    out["reduction_rms"] = {
+        k: {q: 1.0 - s[f"{q}_rms"] / raw[f"{q}_rms"] if raw[f"{q}_rms"] > 0 else None for q in QUANTITIES}
+        for k, s in out["errors"].items()
+        if k != "raw"
+    }
     return out
