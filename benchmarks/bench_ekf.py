@@ -5,7 +5,10 @@
 
 Simulates ``field-isolator`` with the navigation-grade preset in model mode (not timed), then
 times the filter (rigid K: 27 states with scale factors, 33 with the full gyro matrix) for
-each propagation step length. Prints samples/s and the ratio to the 100 k/s target. With a
+each propagation step length. Prints samples/s, the ratio to the 100 k/s target and the ratio
+of the filter's wall time to that of the free-inertial strapdown alone on the same record (the
+in-run reference: the EKF's cost in units of the navigation it wraps, two-sample coning, numba,
+warm; best of 3). With a
 GNSS lever arm the updates also interpolate the compensated body rate and its Jacobian
 (:mod:`compensation.body_rate`).
 """
@@ -27,6 +30,7 @@ from ins_sim.core.nav_state import NavState
 from ins_sim.core.units import ARCSEC, DEG_PER_SQRT_H
 from ins_sim.sensors.config import load_sensor_config
 from ins_sim.sensors.triad import SensorTriad
+from ins_sim.strapdown.mechanization import Strapdown
 from trajectories import Trajectory
 
 
@@ -73,8 +77,17 @@ def main() -> None:
         gyro_quantum_rad=g.scale_factor_arcsec_per_pulse * ARCSEC,
     )
     init = NavState(0.0, imu.pos[0], imu.v_n[0], imu.C_nb[0])
+    Strapdown(init, imu.dt, E.WGS84, "two-sample").run(imu.dtheta_b[:2], imu.dv_b[:2])  # compiled
+    ref_walls = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        Strapdown(init, imu.dt, E.WGS84, "two-sample").run(imu.dtheta_b, imu.dv_b)
+        ref_walls.append(time.perf_counter() - t0)
+    ref = min(ref_walls)
     print(
-        f"record: {imu.n_intervals} IMU samples at {args.rate_hz:g} Hz, {len(ms)} GNSS measurements, lever arm {arm} m"
+        f"record: {imu.n_intervals} IMU samples at {args.rate_hz:g} Hz, {len(ms)} GNSS measurements, "
+        f"lever arm {arm} m; "
+        f"reference (strapdown alone): {ref:.3f} s, {imu.n_intervals / ref / 1e6:.2f} M samples/s"
     )
     for gyro_errors in ("scale_factor", "full"):
         for steps in args.steps:
@@ -88,7 +101,7 @@ def main() -> None:
             rate = imu.n_intervals / wall
             print(
                 f"{ekf.n:3d} states, step {steps:4d} samples: {wall:7.2f} s, {rate / 1e3:8.1f} k samples/s "
-                f"({rate / 1e5:.2f} x the 100 k/s target)"
+                f"({rate / 1e5:.2f} x the 100 k/s target; {wall / ref:.0f} x the strapdown alone)"
             )
 
 

@@ -8,11 +8,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
-from ins_sim.app.consistency import report, run
+from ins_sim.app.consistency import report, run_seeds, summarise
+from ins_sim.app.output import dumps
 from ins_sim.core.atomic import atomic_write_text
 
 
@@ -31,13 +31,19 @@ def main() -> None:
     ap.add_argument("--json", help="also write the summary here")
     args = ap.parse_args()
     t0 = time.perf_counter()
-    s = run(
-        args.scenario, range(args.first_seed, args.first_seed + args.seeds), args.quick, args.unit_population, args.jobs
+    s = summarise(
+        run_seeds(
+            args.scenario,
+            range(args.first_seed, args.first_seed + args.seeds),
+            args.quick,
+            args.unit_population,
+            args.jobs,
+        )
     )
     print(report(args.scenario + (" (unit population)" if args.unit_population else ""), s))
     print(f"  elapsed {time.perf_counter() - t0:.0f} s with {args.jobs} processes")
     if args.json:
-        atomic_write_text(Path(args.json), json.dumps(s, indent=1))
+        atomic_write_text(Path(args.json), dumps(s))
 
 
 if __name__ == "__main__":

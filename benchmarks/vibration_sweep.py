@@ -41,7 +41,6 @@ writes ``sweep.png``, ``sweep.json`` and the results section ``benchmarks/vibrat
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from dataclasses import dataclass
@@ -50,6 +49,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import brentq
 
+from ins_sim.app.output import dumps
 from ins_sim.core.atomic import atomic_write_text
 from ins_sim.sensors import dynamic_error as de
 from ins_sim.sensors.config import TriadConfig, load_sensor_config
@@ -543,7 +543,7 @@ def main(argv=None) -> int:
     a.out.mkdir(parents=True, exist_ok=True)
     plot(s, a.out / "sweep.png")
     a.out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(a.out / "sweep.json", json.dumps(_jsonable(s), indent=1))
+    atomic_write_text(a.out / "sweep.json", dumps(_jsonable(s)))
     command = "python benchmarks/vibration_sweep.py " + " ".join(argv if argv is not None else sys.argv[1:])
     md = markdown(cfg, s, command.strip())
     atomic_write_text(a.md, md + "\n")

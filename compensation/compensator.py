@@ -17,13 +17,15 @@ import numpy as np
 from ins_sim.sensors.geometry import NOMINAL_GYRO_AXES
 
 from .fixed_point import compensated_regressors
+from .readout import IDEAL, ReadoutModel
 from .regressors import measured_regressors
 
 #: Intervals of output a compensated interval depends on after it (and before it): the
 #: regressors' differentiator reads ``FIR_HALF_LENGTH`` (16) increments either side and the
-#: rigid compensation kernel up to 64 more (K x100 at 400 Hz: 27), and at a record's ends both
-#: repeat the nearest interior value. A record must extend this far past every interval whose
-#: compensated output is scored.
+#: rigid compensation kernel up to 64 more (K x100 at 400 Hz: 27); a physics readout adds its
+#: equaliser (24) to a kernel of a few taps (K x1)
+#: (:mod:`compensation.readout`); at a record's ends all repeat the nearest interior value. A
+#: record must extend this far past every interval whose compensated output is scored.
 LOOK_AHEAD_INTERVALS = 64
 
 
@@ -54,7 +56,9 @@ def compensate(
     return (dtheta - b_g * dt - dyn) @ np.linalg.inv(np.eye(3) + M).T, dv - b_a * dt
 
 
-def output_regressors(kind: str, dtheta: np.ndarray, dt: float, K: np.ndarray) -> np.ndarray:
+def output_regressors(
+    kind: str, dtheta: np.ndarray, dt: float, K: np.ndarray, readout: ReadoutModel = IDEAL
+) -> np.ndarray:
     """Regressors of the measured increments compensated for their own dynamic error ``K``
     (:func:`compensation.fixed_point.compensated_regressors`, nominal gyro axes), so that
     ``dtheta - R K`` is what a compensator with coefficients ``K`` outputs: the same function
@@ -62,17 +66,23 @@ def output_regressors(kind: str, dtheta: np.ndarray, dt: float, K: np.ndarray) -
     in K. Regressors from the raw output instead would carry the output's own dynamic error,
     ``a (f/f_n)^2`` of the motion (28% at 20 Hz with K x100), and compensating with the *true*
     K through them injects more error than it removes in several amplified scenarios. A rigid
-    K of the unphysical sign (an estimate) has no inverse: raw-output regressors then."""
+    K of the unphysical sign (an estimate) has no inverse: raw-output regressors then. With a
+    physics ``readout`` ``dtheta`` must be the equalised output
+    (:meth:`~compensation.readout.ReadoutModel.equalise`) and the regressors stop at its band."""
     axes = np.asarray(NOMINAL_GYRO_AXES)
     try:
-        return compensated_regressors(kind, axes, dtheta, dt, K)[0]
+        return compensated_regressors(kind, axes, dtheta, dt, K, readout)[0]
     except ValueError:
-        return measured_regressors(kind, axes, dtheta, dt)
+        return measured_regressors(kind, axes, dtheta, dt, readout.differentiators(dt))
 
 
-def compensate_dynamic_error(kind: str, dtheta_b: np.ndarray, dt: float, K: np.ndarray) -> np.ndarray:
-    """``dtheta_b - R(K) K`` (module docstring): the gyro output with the dynamic error of the
-    coefficients ``K`` (3, p) of model ``kind`` removed; a record's first and last
-    ``FIR_HALF_LENGTH`` intervals take the nearest interior regressors (give a record wider
-    than the part that is used)."""
-    return dtheta_b - np.einsum("njp,jp->nj", output_regressors(kind, dtheta_b, dt, K), K)
+def compensate_dynamic_error(
+    kind: str, dtheta_b: np.ndarray, dt: float, K: np.ndarray, readout: ReadoutModel = IDEAL
+) -> np.ndarray:
+    """``E dtheta_b - R(K) K`` (module docstring): the gyro output (equalised for a physics
+    ``readout``, :meth:`~compensation.readout.ReadoutModel.equalise`) with the dynamic error of
+    the coefficients ``K`` (3, p) of model ``kind`` removed within the readout's band; a
+    record's first and last ``FIR_HALF_LENGTH`` intervals take the nearest interior regressors
+    (give a record wider than the part that is used)."""
+    y = readout.equalise(dtheta_b, dt)
+    return y - np.einsum("njp,jp->nj", output_regressors(kind, y, dt, K, readout), K)

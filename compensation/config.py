@@ -98,7 +98,9 @@ class EkfConfig(EstimatorConfig):
     covariance propagation step (a multiple of the coning group; None: :data:`STEP_SAMPLES`
     rounded up to whole groups, :attr:`step_samples`); ``quantization_memory_s``, how
     long a gyro's output must stand still for its quantization remainder to leave the attitude
-    updates' ``R``; the innovation gate at the chi-square quantile ``gate_probability``, and
+    updates' ``R``; the innovation gate at the chi-square quantile ``gate_probability``,
+    ``inflate_after_rejections`` rejections in a row before the navigation covariance is
+    inflated to admit the next innovation (:mod:`compensation.ekf`), and
     ``max_consecutive_rejections`` before the run stops; the iterated update of a large K
     correction (``max_relinearizations`` at most, when the compensation kernel changes by more
     than ``relinearization_threshold``)."""
@@ -106,6 +108,7 @@ class EkfConfig(EstimatorConfig):
     propagation_samples: int | None = None
     quantization_memory_s: float = 1.0
     gate_probability: float = 0.999999
+    inflate_after_rejections: int = 10
     max_consecutive_rejections: int = 50
     max_relinearizations: int = 4
     relinearization_threshold: float = 1e-2
@@ -125,6 +128,7 @@ class EkfConfig(EstimatorConfig):
         check_number(own, "quantization_memory_s", self.quantization_memory_s, 0.0)
         check_number(own, "gate_probability", self.gate_probability, 0.5, 1.0 - 1e-15)
         check_integer(own, "max_consecutive_rejections", self.max_consecutive_rejections, 1, 10**9)
+        check_integer(own, "inflate_after_rejections", self.inflate_after_rejections, 1, 10**9)
         check_integer(own, "max_relinearizations", self.max_relinearizations, 0, 20)
         check_number(own, "relinearization_threshold", self.relinearization_threshold, 0.0)
 

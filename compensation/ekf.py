@@ -26,8 +26,13 @@ Measurements (:mod:`compensation.measurements`, any kind of the registry) are ap
 last coning-group epoch at or before their time and extrapolated over the remainder; those in
 the first ``START_INTERVALS`` or the last ``FIR_HALF_LENGTH`` samples are listed in ``rejected``
 (NIS NaN) and logged. Innovations are gated at the chi-square quantile ``gate_probability``
-with the measurement's dimension as degrees of freedom; a non-finite or non-positive
-covariance diagonal, or ``max_consecutive_rejections`` rejections in a row, raise
+with the measurement's dimension as degrees of freedom. After ``inflate_after_rejections``
+rejections in a row the navigation block of ``P`` is scaled by ``NIS / gate`` of the last one
+(a principal block scaled by ``>= 1`` keeps ``P`` positive semi-definite), so that an
+innovation outside the model (dynamic error beyond the regressors' band) is absorbed with a
+logged warning instead of locking the filter out; an innovation more than ``MAX_INFLATION``
+times the gate is a gross error (a wrong reference) and is not absorbed. A non-finite or non-positive covariance
+diagonal, or ``max_consecutive_rejections`` rejections in a row, raise
 :class:`FilterDivergence`.
 
 Measurements of an integrated gyro output (attitude) add to ``R``, and the reported attitude
@@ -66,12 +71,18 @@ from .fixed_point import compensated_regressors
 from .ins_error_model import N_NAV, retract_position
 from .measurements import MODELS, Measurement
 from .priors import n_coefficients
-from .regressors import FIR_HALF_LENGTH, FIR_PASS, gyro_regressors, rate_derivatives, w1_noise_variance
+from .readout import equalised, injected_noise_variance
+from .regressors import FIR_HALF_LENGTH, FIR_PASS, measured_regressors, rate_derivatives
 from .results import EstimationResult
 
 __all__ = ["AugmentedEkf", "EkfConfig", "FilterDivergence", "output_range"]
 
 log = logging.getLogger(__name__)
+
+#: Largest ``NIS / gate`` a run of rejections may inflate the navigation covariance by (module
+#: docstring): the dynamic error beyond the band gives 1.7-3.1 on accel-ramps x100; a reference
+#: 10 degrees off against a 0.1 arcsec sigma, ~4e9.
+MAX_INFLATION = 100.0
 
 #: The fixed-point regressors' linearisation point ``K_lin`` moves to K̂ once the remainder of
 #: the first-order expansion of :func:`~compensation.compensator.compensate` could reach this fraction of the output
@@ -202,7 +213,7 @@ class AugmentedEkf:
         self._gate = {d: float(chi2.ppf(config.gate_probability, d)) for d in {m.dim for m in MODELS.values()}}
         self.axes = np.asarray(config.priors.gyro_axes_b, dtype=float)
         self._axes2 = self.axes**2
-        self._w1_var = 0.0  # set per record (depends on its interval): w1_noise_variance
+        self._w1_var = np.zeros(3)  # per gyro, set per record (depends on its interval): injected_noise_variance
         #: ``(omega_b, D, var)`` of :meth:`_rate_at` for a prediction that does not use the rate
         self._no_rate = (np.zeros(3), np.zeros((3, self.n - N_NAV)), 0.0)
         self._Q: dict[float, np.ndarray] = {}
@@ -268,6 +279,7 @@ class AugmentedEkf:
         c, pr = self.config, self.config.priors
         dt = imu.dt
         N = imu.n_intervals
+        imu = equalised(imu, pr.readout)
         group = CONING_SAMPLES[c.coning]
         times = np.array([m.t for m in measurements])
         if len(times) and np.any(np.diff(times) < 0.0):
@@ -307,11 +319,14 @@ class AugmentedEkf:
             busy_code=busy @ (1 << np.arange(3)),
             moved_axes=np.stack([self._moved_axes(b) for b in patterns]),
         )
-        self._w1_var = w1_noise_variance(dt, pr.gyro_quantum_rad, pr.arw_rad_per_sqrt_s) if regressors is None else 0.0
+        self._w1_var = np.zeros(3)
         estimated = bool(self.p) and regressors is None  # regressors from the measured output
         if estimated:
+            self._w1_var = injected_noise_variance(pr.readout, dt, pr.gyro_quantum_rad, pr.arw_rad_per_sqrt_s)
             w = rate_derivatives(imu.dtheta_b, dt)
-            run.R_raw = gyro_regressors(self._dynamic_error(), self.axes, *w, dt)
+            run.R_raw = measured_regressors(
+                self._dynamic_error(), self.axes, imu.dtheta_b, dt, pr.readout.differentiators(dt)
+            )
             kf.P[0:3, 0:3] += self._start_attitude_cov(w[0][: START_INTERVALS + FIR_HALF_LENGTH + 1], initial.C_nb)
         self._record(run, initial.pos, initial.v_n, initial.C_nb)
         # the regressor estimate looks ahead FIR_HALF_LENGTH samples: the filter ends that early
@@ -468,7 +483,9 @@ class AugmentedEkf:
         end = min(imu.n_intervals, max(stop, start + REGRESSOR_BLOCK))
         lo, hi = max(0, start - pad), min(imu.n_intervals, end + pad)
         try:
-            R, R_eff = compensated_regressors(self._dynamic_error(), self.axes, imu.dtheta_b[lo:hi], dt, K)
+            R, R_eff = compensated_regressors(
+                self._dynamic_error(), self.axes, imu.dtheta_b[lo:hi], dt, K, self.config.priors.readout
+            )
         except ValueError as exc:  # a rigid K1 of the unphysical sign has no inverse: raw regressors
             log.warning("EKF: %s; regressors from the raw output", exc)
             R = run.R_raw[start:stop]
@@ -570,6 +587,19 @@ class AugmentedEkf:
             run.rejected.append((m.t, m.kind, q))
             log.info("EKF: rejected %s measurement at t = %.4f s (NIS %.1f > gate %.1f)", m.kind, m.t, q, gate)
             run.consecutive += 1
+            factor = q / gate
+            if run.consecutive % c.inflate_after_rejections == 0 and factor <= MAX_INFLATION:
+                kf.P[:N_NAV, :N_NAV] *= factor
+                log.warning(
+                    "EKF: %d %s measurements in a row rejected (last NIS %.3g > gate %.3g) at t = %.4f s: "
+                    "navigation covariance inflated %.3g times",
+                    run.consecutive,
+                    m.kind,
+                    q,
+                    gate,
+                    m.t,
+                    factor,
+                )
             if run.consecutive >= c.max_consecutive_rejections:
                 raise FilterDivergence(
                     f"EKF stopped at t = {m.t:.3f} s: {run.consecutive} consecutive measurements rejected by the "

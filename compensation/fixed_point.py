@@ -15,7 +15,15 @@ up to Nyquist (:func:`rigid_compensation_kernel`, with ``W^2`` in a smooth perio
 docs/physics.md §2.1) ``1 + |K1| (2 pi f)^2 >= 1``: a two-sided low-pass with corner ``f_n``, well
 conditioned. (Iterating ``R = r(dtheta - R K)`` diverges once ``|K| (2 pi f)^2 > 1`` inside
 the differentiator's band, K x100 at 400 Hz; one step leaves ``(K (2 pi f)^2)^2``, 8% at 20 Hz
-with K x100.) Flexible models (products of derivatives): one step from the raw output.
+with K x100.) Flexible models (products of derivatives): the exact inverse of their K1 term
+(linear, the same kernel), then their regressors from the compensated increments (one step
+from the raw output instead overstates every rate in the products by ``1 + |K1| w^2``: 13x at
+2 kHz for the tactical-grade missile).
+
+Readout (:mod:`compensation.readout`): with a physics-mode gyro the increments are first
+equalised for the stripping, each gyro's regressors come from its own differentiator (its
+flexure's response within its band, 0 beyond) and the kernel inverts that model, so the fixed
+point and the compensation stop at the band.
 
 Sensitivity form ``R_eff``: how the compensated increments move with K. Differentiating
 ``(I + L_K) dtheta_c = dtheta`` gives ``d(dtheta_c)/dK_jq = -G_K * (e_j R[:, j, q])``, so a
@@ -33,6 +41,7 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 
+from .readout import IDEAL, ReadoutModel
 from .regressors import _FIR, measured_regressors, rate_derivatives
 
 #: FFT lengths tried for the kernel design, and the tail left out when it is cut (sum of |g_m|
@@ -78,9 +87,15 @@ def _w2_grid(n: int) -> np.ndarray:
     return smooth_w2(2.0 * np.pi * np.fft.fftfreq(n))
 
 
-def rigid_compensation_kernel(K: np.ndarray, gyro_axes_b: np.ndarray, dt: float) -> np.ndarray:
+def rigid_compensation_kernel(
+    K: np.ndarray, gyro_axes_b: np.ndarray, dt: float, readout: ReadoutModel = IDEAL
+) -> np.ndarray:
     """Convolution kernel ``g (2 G + 1, 3, 3)`` with ``dtheta_c[k] = sum_m g_m dtheta_m[k - m]``
-    (module docstring), cut where the tail beyond ``G`` sums below ``KERNEL_TAIL``.
+    (module docstring), cut where the tail beyond ``G`` sums below ``KERNEL_TAIL``. With a
+    physics ``readout`` gyro ``j``'s error is shaped by its ``Q_j(W)``
+    (:meth:`~compensation.readout.ReadoutModel.flexure_polynomial`: the flexure's response as a
+    polynomial ``P_j`` in ``sin^2(W/2)``), ``G_K(W) = (I - (W/dt)^2 diag(P(W)) A)^-1``: the exact
+    inverse of the physical output within the band, smooth beyond it.
 
     Raises ValueError where ``I - (W/dt)^2 A`` comes near singular below Nyquist (an
     eigenvalue of ``A`` with ``(pi/dt)^2 Re(lambda) >= 1/2``: a K1 of the wrong sign, large
@@ -93,8 +108,13 @@ def rigid_compensation_kernel(K: np.ndarray, gyro_axes_b: np.ndarray, dt: float)
             f"rigid_compensation_kernel: K = {np.asarray(K).tolist()} makes I - (W/dt)^2 A near singular "
             f"below Nyquist ((pi/dt)^2 max Re eig(A) = {worst:.3g}, allowed < 0.5: K1 must be < 0)"
         )
+    P = readout.flexure_polynomial(dt)
     for n in _KERNEL_FFT:  # the shortest design whose kernel has decayed within half its length
-        g = np.fft.ifft(np.linalg.inv(np.eye(3)[None] - (_w2_grid(n) / dt**2)[:, None, None] * A[None]), axis=0).real
+        L = _w2_grid(n)[:, None, None] * A[None]
+        if P is not None:  # each gyro's row of A through its flexure
+            s = np.sin(np.pi * np.fft.fftfreq(n)) ** 2
+            L = L * (np.vander(s, P.shape[1], increasing=True) @ P.T)[:, :, None]
+        g = np.fft.ifft(np.linalg.inv(np.eye(3)[None] - L / dt**2), axis=0).real
         mag = np.abs(g).max(axis=(1, 2))
         two_sided = mag[1 : n // 2] + mag[n - 1 : n // 2 : -1]  # |m| = 1 .. n/2-1
         tail = np.cumsum(two_sided[::-1])[::-1]  # sum over |m| >= index + 1
@@ -139,30 +159,49 @@ def apply_diagonal(R, g):
 
 
 @lru_cache(maxsize=64)
-def _cached_kernel(K_bytes: bytes, axes_bytes: bytes, dt: float) -> np.ndarray:
+def _cached_kernel(K_bytes: bytes, axes_bytes: bytes, dt: float, readout: ReadoutModel) -> np.ndarray:
     """:func:`rigid_compensation_kernel` memoised on its arguments (a filter reuses one K for
     every propagation step between two updates)."""
-    g = rigid_compensation_kernel(np.frombuffer(K_bytes).reshape(3, -1), np.frombuffer(axes_bytes).reshape(3, 3, 3), dt)
+    K = np.frombuffer(K_bytes).reshape(3, -1)
+    g = rigid_compensation_kernel(K, np.frombuffer(axes_bytes).reshape(3, 3, 3), dt, readout)
     g.setflags(write=False)
     return g
 
 
 def compensated_regressors(
-    kind: str, gyro_axes_b: np.ndarray, dtheta: np.ndarray, dt: float, K: np.ndarray
+    kind: str, gyro_axes_b: np.ndarray, dtheta: np.ndarray, dt: float, K: np.ndarray, readout: ReadoutModel = IDEAL
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``(R, R_eff)``, both ``(N, 3, p)``: the fixed-point regressors of ``dtheta`` for the
-    coefficients ``K`` and their sensitivity form (module docstring). Record ends are padded
-    with their edge increments. Raises ValueError for a rigid ``K`` of the unphysical sign."""
+    """``(R, R_eff)``, both ``(N, 3, p)``: the fixed-point regressors of ``dtheta`` (the
+    equalised output, :meth:`~compensation.readout.ReadoutModel.equalise`) for the coefficients
+    ``K`` and their sensitivity form (module docstring), with the ``readout``'s differentiators
+    (:meth:`~compensation.readout.ReadoutModel.differentiators`). Flexible models: the increments
+    compensated by the exact inverse of their K1 term (the rigid kernel with K1 alone; the
+    bending terms are ~1e-9 of it), then their regressors. Record ends are padded with their
+    edge increments. Raises ValueError for a K1 of the unphysical sign."""
     dtheta = np.asarray(dtheta, dtype=float)
-    if kind != "rigid":
-        R0 = measured_regressors(kind, gyro_axes_b, dtheta, dt)
-        R = measured_regressors(kind, gyro_axes_b, dtheta - np.einsum("njp,jp->nj", R0, K), dt)
-        return R, R
     axes = np.asarray(gyro_axes_b, dtype=float)
-    g = _cached_kernel(np.asarray(K, dtype=float).tobytes(), axes.tobytes(), float(dt))
+    K = np.asarray(K, dtype=float)
+    if kind != "rigid":
+        K_kernel = np.zeros((3, 3))
+        K_kernel[:, 0] = K[:, 0]
+    else:
+        K_kernel = K
+    g = _cached_kernel(np.ascontiguousarray(K_kernel).tobytes(), axes.tobytes(), float(dt), readout)
     G = (len(g) - 1) // 2
     comp = apply_kernel(np.pad(dtheta, ((G, G), (0, 0)), mode="edge"), g)
-    w1 = rate_derivatives(comp, dt)[0]
-    # rigid identifiable regressors: gyro j's input/output/spin components of Delta w1
-    R = np.einsum("jab,nb->nja", axes, np.diff(w1, axis=0))
+    taps = readout.differentiators(dt)
+    if kind != "rigid":
+        R = measured_regressors(kind, axes, comp, dt, taps)
+    elif taps is None:
+        w1 = rate_derivatives(comp, dt)[0]
+        # rigid identifiable regressors: gyro j's input/output/spin components of Delta w1
+        R = np.einsum("jab,nb->nja", axes, np.diff(w1, axis=0))
+    else:  # each gyro's own differentiator
+        R = np.stack(
+            [
+                np.einsum("ab,nb->na", axes[j], np.diff(rate_derivatives(comp, dt, c)[0], axis=0))
+                for j, c in enumerate(taps)
+            ],
+            axis=1,
+        )
     return R, apply_diagonal(np.pad(R, ((G, G), (0, 0), (0, 0)), mode="edge"), g)

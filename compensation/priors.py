@@ -24,6 +24,8 @@ from ins_sim.sensors.config import AccelConfig, GyroConfig, TriadConfig
 from ins_sim.sensors.dynamic_error import IDENTIFIABLE_NAMES
 from ins_sim.sensors.geometry import NOMINAL_GYRO_AXES
 
+from .readout import IDEAL, ReadoutModel
+
 #: Flexible dynamic-error models (their coefficients after K1 scale with the bending, :meth:`EstimatorPriors.k_sigma`).
 FLEXIBLE_MODELS = ("flexible_corrected", "flexible_printed")
 
@@ -96,6 +98,8 @@ class EstimatorPriors:
     for K1, ``sigma_K0_cross_s2`` for the rigid cross terms K2, K3 (None: ``sigma_K0_s2``),
     ``flexible_bending = (compliance_s2, lag_s)`` for the flexible models' further coefficients
     (:meth:`k_sigma`). ``gyro_axes_b``: each gyro's input, output and spin axes (body frame).
+    ``readout``: the chain from the case motion to the output (:mod:`compensation.readout`),
+    set from the sensor configuration, not by an option table.
     """
 
     arw_rad_per_sqrt_s: float = 1e-6
@@ -114,6 +118,7 @@ class EstimatorPriors:
     sigma_K0_cross_s2: float | None = None
     flexible_bending: tuple[float, float] | None = None
     gyro_axes_b: tuple = NOMINAL_GYRO_AXES
+    readout: ReadoutModel = IDEAL
 
     def __post_init__(self) -> None:
         own = type(self).__name__
@@ -157,14 +162,17 @@ class EstimatorPriors:
                 own, "gyro_axes_b", self.gyro_axes_b, "must be 3 gyros x (input, output, spin) x 3 body components"
             )
         self._set("gyro_axes_b", tuple(tuple(tuple(row) for row in a) for a in axes.tolist()))
+        if not isinstance(self.readout, ReadoutModel):
+            raise OptionError(own, "readout", self.readout, "must be a ReadoutModel (from the sensor configuration)")
 
     def _set(self, name: str, value: Any) -> None:
         object.__setattr__(self, name, value)
 
     @classmethod
     def names(cls) -> frozenset[str]:
-        """The field names (the keys a scenario's ``[ekf]`` / ``[smoother]`` table may override)."""
-        return frozenset(f.name for f in fields(cls))
+        """The field names a scenario's ``[ekf]`` / ``[smoother]`` table may override (all but
+        ``readout``, which the sensor configuration sets)."""
+        return frozenset(f.name for f in fields(cls)) - {"readout"}
 
     def gyro_matrix_sigma(self, pairs) -> np.ndarray:
         """Prior sigmas of the gyro error matrix entries ``pairs`` (``(i, j)`` each)."""
@@ -207,6 +215,8 @@ class EstimatorPriors:
           bending scale: the largest compliance ``1/omega_b^2`` and lag ``2 xi_b / omega_b`` of
           the triad's bending modes.
 
+        - the readout chain (:meth:`compensation.readout.ReadoutModel.from_sensor_config`).
+
         The initial navigation sigmas and the gyro bias random walk keep their defaults, the
         accelerometer quantum stays 0. See docs/decisions.md D26-D29.
         """
@@ -233,6 +243,7 @@ class EstimatorPriors:
                 max(1.0 / (2.0 * math.pi * f) ** 2 for f, _ in modes),
                 max(2.0 * xi / (2.0 * math.pi * f) for f, xi in modes),
             ),
+            readout=ReadoutModel.from_sensor_config(cfg),
         )
 
 

@@ -19,7 +19,7 @@ Quantization: keyframes hold the integrated attitude and velocity, so each measu
 integrated output carries a white ``q^2/12`` per axis (``quantization_variance`` of its model:
 ``q_g`` for an attitude, ``q_a`` for a velocity) and an attitude reference, with estimated
 regressors, the injected regressor noise ``var(w1) sum_q K_jq^2`` per gyro axis
-(:func:`compensation.regressors.w1_noise_variance`; ``K`` held per Gauss-Newton run). The
+(:func:`compensation.readout.injected_noise_variance`; ``K`` held per Gauss-Newton run). The
 reported sigmas include the same terms.
 
 Solver: Gauss-Newton driven from Python (numba re-preintegration of the whole record, whitened
@@ -69,7 +69,8 @@ from .config import GYRO_ERRORS, SmootherConfig
 from .fixed_point import compensated_regressors
 from .ins_error_model import retract_position
 from .measurements import MODELS, Measurement
-from .regressors import FIR_HALF_LENGTH, measured_regressors, w1_noise_variance
+from .readout import equalised, injected_noise_variance
+from .regressors import FIR_HALF_LENGTH, measured_regressors
 from .results import EstimationResult
 
 #: Solve / recompute passes of the regressor fixed point (measured regressors).
@@ -367,6 +368,7 @@ class BatchSmoother:
         t_start = time.perf_counter()
         pr = self.config.priors
         dt, N = imu.dt, imu.n_intervals
+        imu = equalised(imu, pr.readout)
         times = np.array([m.t for m in measurements])
         if len(times) and (times.min() < imu.t[0] or times.max() > imu.t[-1]):
             raise ValueError(
@@ -378,7 +380,11 @@ class BatchSmoother:
         self._dtheta = np.ascontiguousarray(imu.dtheta_b, dtype=float)
         self._dv = np.ascontiguousarray(imu.dv_b, dtype=float)
         if self.kind is not None:
-            R = measured_regressors(self.kind, self.axes, imu.dtheta_b, dt) if regressors is None else regressors
+            R = (
+                measured_regressors(self.kind, self.axes, imu.dtheta_b, dt, pr.readout.differentiators(dt))
+                if regressors is None
+                else regressors
+            )
             if R.shape != (N, 3, self.p):
                 raise ValueError(f"regressors have shape {R.shape}, expected {(N, 3, self.p)}")
         else:
@@ -431,7 +437,11 @@ class BatchSmoother:
         self._ordering = ordering
 
         st = self._initial_state(initial, imu.t[self._kf])
-        self._w1_var = w1_noise_variance(dt, pr.gyro_quantum_rad, pr.arw_rad_per_sqrt_s) if self.n_edge else 0.0
+        self._w1_var = (
+            injected_noise_variance(pr.readout, dt, pr.gyro_quantum_rad, pr.arw_rad_per_sqrt_s)
+            if self.n_edge
+            else np.zeros(3)
+        )
         self._set_injected(st.K)
         st, lin, history = self._gauss_newton(st)
         if self.kind is not None and regressors is None:
@@ -444,7 +454,7 @@ class BatchSmoother:
                 K_use = np.where(det[:, None], K_now, 0.0)
                 if not np.any(K_use):
                     break
-                R_fix, R_eff = compensated_regressors(self.kind, self.axes, imu.dtheta_b, dt, K_use)
+                R_fix, R_eff = compensated_regressors(self.kind, self.axes, imu.dtheta_b, dt, K_use, pr.readout)
                 self._dtheta = np.ascontiguousarray(imu.dtheta_b - np.einsum("njp,jp->nj", R_fix - R_eff, K_use))
                 self._R = np.ascontiguousarray(np.concatenate([R_eff, R_edge], axis=2))
                 K_before = K_now.copy()

@@ -8,6 +8,7 @@ import pytest
 
 from ins_sim.app.bench import QUICK
 from ins_sim.app.cli import EXIT_BAD_INPUT, EXIT_OK, main
+from ins_sim.app.scenario import load_scenario
 
 from tiny_scenario import tiny_scenario
 
@@ -35,7 +36,8 @@ def test_quick_bench_runs_end_to_end_and_prints_the_table(capsys):
     from ins_sim.app.report import format_table, table_rows
 
     text = format_table(table_rows(list(runs.values())))  # what the command prints without --json
-    assert "pos raw" in text and all(n in text for n in QUICK)
+    labels = [n.replace("-amplified", f" ×{load_scenario(n).amplified_factor:g}") for n in QUICK]
+    assert "pos raw" in text and all(n in text for n in labels)
     assert max(len(line) for line in text.splitlines()) <= 120  # the console table fits 120 columns
 
 

@@ -12,7 +12,7 @@ import os
 
 import pytest
 
-from ins_sim.app.consistency import run
+from ins_sim.app.consistency import run_seeds, summarise
 
 FULL = os.environ.get("INS_SIM_FULL") == "1"
 
@@ -23,8 +23,12 @@ def _inside(stat: dict) -> bool:
 
 
 @functools.cache
-def _lab_summary() -> dict:
-    return run("lab-calibration", range(30) if FULL else range(4), quick=not FULL, jobs=2)
+def _lab_runs() -> tuple[dict, ...]:
+    return tuple(run_seeds("lab-calibration", range(30) if FULL else range(4), quick=not FULL, jobs=2))
+
+
+def _lab_summary(covariance_scale: float = 1.0) -> dict:
+    return summarise(list(_lab_runs()), covariance_scale)
 
 
 @pytest.mark.slow
@@ -38,6 +42,29 @@ def test_lab_calibration_is_consistent_over_seeds():
         assert _inside(stat), stat
     assert s["nis"]["attitude"]["fraction_in_band"] >= 0.9, s["nis"]["attitude"]
     _assert_k(s, "K1_x")
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    FULL,
+    strict=True,
+    reason="known limit: at full size (30 seeds, 180 s) the pooled attitude NEES is 2.77 against the band "
+    "[2.97, 3.03] of its 20277 effective samples: 8% conservative, the down axis (see the test below)",
+)
+def test_lab_calibration_pooled_attitude_nees_inside_its_band():
+    """The attitude NEES pooled over seeds and epochs (against the band of its effective samples)
+    inside its 95% band."""
+    stat = _lab_summary()["nees_attitude_pooled"]
+    assert _inside(stat), stat
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scale", [0.5, 2.0])
+def test_a_covariance_off_by_two_fails_the_reduced_nees_check(scale):
+    """The same seeds scored as if the filter had reported ``scale P``: the pooled attitude NEES
+    (mean over seeds and epochs against the band of its effective samples) leaves its band, so
+    the reduced check above can fail."""
+    assert not _inside(_lab_summary(scale)["nees_attitude_pooled"])
 
 
 @pytest.mark.slow
@@ -72,15 +99,18 @@ def test_gnss_aided_field_isolator_is_consistent_over_units():
     inside; all three K1 determined and their NEES inside its band. Full size: 30 seeds of
     30 min (``benchmarks/ekf_consistency.py field-isolator-amplified --unit-population``).
     Reduced: the first 300 s (its first minute is conservative: the widened start covariance)."""
-    s = run(
-        "field-isolator-amplified",
-        range(30) if FULL else range(4),
-        unit_population=True,
-        jobs=2,
-        calibration_s=None if FULL else 300.0,
+    s = summarise(
+        run_seeds(
+            "field-isolator-amplified",
+            range(30) if FULL else range(4),
+            unit_population=True,
+            jobs=2,
+            calibration_s=None if FULL else 300.0,
+        )
     )
     assert not s["failed"], s["failed"]
     for stat in (s["nees_attitude"], *s["nis"].values()):
         assert _inside(stat) and stat["fraction_in_band"] >= 0.9, stat
+    assert _inside(s["nees_attitude_pooled"]), s["nees_attitude_pooled"]
     assert set(s["nis"]) == {"gnss_position", "gnss_velocity"}
     _assert_k(s, "K1_x", "K1_y", "K1_z")

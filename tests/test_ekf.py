@@ -577,3 +577,33 @@ def test_scenario_estimator_options_are_checked_at_load():
             scenario_from_dict(d, "lab.toml")
     ok = scenario_from_dict({**base, "smoother": {"keyframe_interval_s": 0.5, "sigma_K0_s2": 1e-6}}, "lab.toml")
     assert ok.smoother_options["keyframe_interval_s"] == 0.5
+
+
+@pytest.mark.parametrize("inflate", [True, False])
+def test_accel_ramps_amplified_runs_to_the_end_by_inflating_with_a_logged_reason(inflate, caplog):
+    """accel-ramps x100: the jerk ramps' kinks put dynamic error beyond the regressors' band, the
+    attitude innovations leave the model and are rejected; after ``inflate_after_rejections``
+    in a row the navigation covariance is inflated (logged) and the filter reaches the end of
+    the record. Without the inflation the same record stops with FilterDivergence."""
+    import dataclasses
+    import logging
+
+    from compensation.ekf import FilterDivergence
+    from ins_sim.app import estimation, simulation
+    from ins_sim.app.scenario import load_scenario
+
+    sc = load_scenario("accel-ramps-amplified")
+    if not inflate:
+        sc = dataclasses.replace(sc, ekf_options={**sc.ekf_options, "inflate_after_rejections": 10**9})
+    traj = simulation.trajectory_of(sc)
+    imu, _ = simulation.simulate(sc, False, traj)
+    ms = simulation.simulate_aiding(sc, traj, traj.earth)
+    cal, k0 = simulation.calibration_window(sc, imu)
+    with caplog.at_level(logging.WARNING, logger="compensation.ekf"):
+        if not inflate:
+            with pytest.raises(FilterDivergence, match="consecutive measurements rejected"):
+                estimation.run_estimator("ekf", sc, cal, ms, simulation.true_state(imu, k0), traj.earth)
+            return
+        res = estimation.run_estimator("ekf", sc, cal, ms, simulation.true_state(imu, k0), traj.earth)
+    assert "navigation covariance inflated" in caplog.text
+    assert res.K_history_t[-1] > cal.t[-1] - 0.1  # the estimate reaches the end of the calibration window

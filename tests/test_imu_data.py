@@ -130,3 +130,114 @@ def test_shape_validation(imu):
                 "dv_b": imu.dv_b[:-1],
             }
         )
+
+
+# ---------------------------------------------------------------------------- bad files and values
+KEYS = ("t", "dtheta_b", "dv_b", "pos", "v_n", "C_nb", "dtheta_true_b", "dv_true_b", "dyn_error", "K_true")
+
+
+def _arrays(imu: ImuData) -> dict:
+    return {k: np.asarray(getattr(imu, k)) for k in KEYS}
+
+
+def _write(path, arrays, meta=None):
+    meta = {"format": FORMAT, "format_version": FORMAT_VERSION} if meta is None else meta
+    np.savez(path, metadata_json=np.array(json.dumps(meta)), **arrays)
+    return path
+
+
+def _mutated(imu, key, fn):
+    a = _arrays(imu)
+    a[key] = fn(a[key].copy())
+    return a
+
+
+def _nan_row(x):
+    x[7, 1] = np.nan
+    return x
+
+
+def _swap(x):
+    x[[3, 4]] = x[[4, 3]]
+    return x
+
+
+def _stretch(x):
+    x[500:] += 1e-4
+    return x
+
+
+BAD_ARRAYS = {
+    "string dtheta_b": ("dtheta_b", lambda x: x.astype(str), "dtheta_b"),
+    "int64 dtheta_b": ("dtheta_b", lambda x: (x * 1e9).astype(np.int64), "int64"),
+    "complex dtheta_b": ("dtheta_b", lambda x: x.astype(complex), "complex"),
+    "NaN increment": ("dtheta_b", _nan_row, "not finite"),
+    "NaN velocity increment": ("dv_b", _nan_row, "dv_b"),
+    "non-monotonic t": ("t", _swap, "increasing"),
+    "non-uniform t": ("t", _stretch, "uniform"),
+    "wrong shape dv_b": ("dv_b", lambda x: x[:, :2], "dv_b"),
+    "2-D t": ("t", lambda x: x[:, None], "t"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_ARRAYS))
+def test_load_refuses_bad_arrays_naming_the_file_and_the_array(imu, tmp_path, case):
+    key, fn, words = BAD_ARRAYS[case]
+    p = _write(tmp_path / "bad.npz", _mutated(imu, key, fn))
+    with pytest.raises(ValueError) as exc:
+        ImuData.load(p)
+    msg = str(exc.value)
+    assert str(p) in msg and key in msg and words in msg, msg
+
+
+def _npy(p):
+    with open(p, "wb") as fh:  # a plain .npy array under an .npz name
+        np.save(fh, np.zeros(3))
+
+
+def _truncated(p):
+    data = p.read_bytes()
+    p.write_bytes(data[: len(data) // 2])
+
+
+BAD_FILES = {
+    "empty": lambda p: p.write_bytes(b""),
+    "truncated": _truncated,
+    "text": lambda p: p.write_text("time,gx,gy,gz\n0.0,1,2,3\n"),
+    "npy renamed": _npy,
+    "metadata not JSON": lambda p: np.savez(p, metadata_json=np.array("{not json"), t=np.zeros(2)),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_FILES))
+def test_load_refuses_unreadable_files_naming_the_file(imu, tmp_path, case):
+    p = tmp_path / "bad.npz"
+    imu.save(p)
+    BAD_FILES[case](p)
+    with pytest.raises(ValueError) as exc:
+        ImuData.load(p)
+    assert str(p) in str(exc.value) and "allow_pickle" not in str(exc.value), str(exc.value)
+
+
+@pytest.mark.parametrize("case", ["NaN increment", "int64 dtheta_b", "non-uniform t", "non-monotonic t"])
+def test_the_record_itself_refuses_bad_values(imu, case):
+    key, fn, words = BAD_ARRAYS[case]
+    with pytest.raises(ValueError, match=words):
+        ImuData(**_mutated(imu, key, fn))
+
+
+def test_a_record_without_truth_round_trips_and_says_so(imu, tmp_path):
+    bare = ImuData.from_increments(imu.t, imu.dtheta_b, imu.dv_b, {"source": "test"})
+    assert not bare.has_truth and imu.has_truth
+    assert bare.pos.shape == imu.pos.shape and np.isnan(bare.C_nb).all() and bare.K_true.shape == (3, 0)
+    p = bare.save(tmp_path / "bare.npz")
+    with np.load(p, allow_pickle=False) as z:
+        assert "pos" not in z.files and "dyn_error" not in z.files  # truth is absent, not NaN-filled
+    back = ImuData.load(p)
+    assert not back.has_truth and back.metadata["source"] == "test"
+    np.testing.assert_array_equal(back.dtheta_b, imu.dtheta_b)
+    assert back.slice(10, 20).n_intervals == 10 and not back.slice(10, 20).has_truth
+    partial = _arrays(imu)
+    del partial["v_n"]
+    with pytest.raises(ValueError, match="v_n"):
+        ImuData.load(_write(tmp_path / "partial.npz", partial))

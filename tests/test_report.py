@@ -42,3 +42,25 @@ def test_bench_writes_runs_and_a_report_with_embedded_plots(tmp_path):
     again = write_report(out, tmp_path / "elsewhere.md")  # links stay valid from another folder
     for link in re.findall(r"!\[[^]]*\]\(([^)]+)\)", again.read_text()):
         assert (tmp_path / link).is_file()
+
+
+def test_monte_carlo_report_has_a_seed_column_and_the_aggregate(tmp_path):
+    """A batch's report: one row per seed (the seed in its own column) and, per scenario, the
+    median RMS over the seeds with its interval, the median equal to that of the rows."""
+    from ins_sim.app.montecarlo import run_batch
+    from ins_sim.app.report import aggregate_rows, table_rows
+
+    p = tmp_path / "tiny-mc.toml"
+    p.write_text(tiny_scenario("tiny-mc", 0, ("ekf",), ("gnss_position",)))
+    out = tmp_path / "mc"
+    run_batch(load_scenario(p), range(3), out, workers=1, plots=False)
+    md = write_report(out).read_text()
+    head = next(line for line in md.splitlines() if line.startswith("| scenario |"))
+    assert "| seed |" in head
+    rows = table_rows([json.loads(x.read_text()) for x in sorted(out.rglob("summary.json"))])
+    assert sorted(r["seed"] for r in rows) == [0, 1, 2]
+    agg = aggregate_rows(rows)
+    assert len(agg) == 1 and agg[0][:3] == ["tiny-mc", "1", "3"]
+    median_raw_pos = float(np.median([r["pos_rms_m/raw"] for r in rows]))
+    assert agg[0][3].startswith(f"{median_raw_pos:.3g} [")
+    assert "## Aggregate over seeds" in md

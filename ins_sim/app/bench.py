@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,7 +19,8 @@ from ins_sim.core.earth import earth_from_name
 from ins_sim.strapdown.free_inertial import navigate_chunks
 from trajectories import Trajectory
 
-from .montecarlo import SPAWN, one_run
+from .montecarlo import in_pool, one_run, store_run
+from .output import sweep_stale_temp
 from .report import write_report
 from .runner import run_scenario
 from .scenario import Scenario, load_scenario, scenario_from_record
@@ -50,27 +50,28 @@ def run_bench(
     # longest first, so that the pool does not end on one long run (the results keep the order given)
     order = sorted(range(len(scenarios)), key=lambda i: -expected_cost(scenarios[i]))
     if out_dir is not None:
-        out = Path(out_dir)
+        started = time.time()
+        out = Path(out_dir).resolve()
         out.mkdir(parents=True, exist_ok=True)
-        specs = [({**sc.to_dict(), "_source": sc.source}, sc.seed, str(out / sc.name), True) for sc in scenarios]
+        sweep_stale_temp(out, started)
+        specs = [({**sc.to_dict(), "_source": sc.source}, sc.seed) for sc in scenarios]
+
+        def store(i: int, rec: dict) -> None:
+            name = scenarios[i].name
+            done(i, _load(out / name, store_run(rec, out / name, plots=True), name))
+
         if jobs > 1:
-            with ProcessPoolExecutor(max_workers=jobs, mp_context=SPAWN) as pool:
-                futs = {pool.submit(one_run, *specs[i]): i for i in order}
-                for f in as_completed(futs):
-                    done(futs[f], _load(out / scenarios[futs[f]].name, f.result(), scenarios[futs[f]].name))
+            in_pool(jobs, [(one_run, *specs[i]) for i in order], lambda k, f: store(order[k], f.result()))
         else:
             for i, a in enumerate(specs):
-                done(i, _load(out / scenarios[i].name, one_run(*a), scenarios[i].name))
+                store(i, one_run(*a))
         write_report(out)
+    elif jobs > 1:
+        calls = [(_summary_only, scenarios[i].to_dict(), scenarios[i].source) for i in order]
+        in_pool(jobs, calls, lambda k, f: done(order[k], f.result()))
     else:
-        if jobs > 1:
-            with ProcessPoolExecutor(max_workers=jobs, mp_context=SPAWN) as pool:
-                futs = {pool.submit(_summary_only, scenarios[i].to_dict(), scenarios[i].source): i for i in order}
-                for f in as_completed(futs):
-                    done(futs[f], f.result())
-        else:
-            for i, sc in enumerate(scenarios):
-                done(i, _safe(run_scenario, sc))
+        for i, sc in enumerate(scenarios):
+            done(i, _safe(run_scenario, sc))
     return [results[i] for i in range(len(scenarios))]
 
 
@@ -125,8 +126,10 @@ class NavRun:
 def run_ideal(
     name: str, rate_hz: float, t_end: float | None, coning: str = "two-sample", progress: bool = False
 ) -> NavRun:
-    """Error-free IMU on a catalogue trajectory -> strapdown -> errors against truth."""
-    traj = Trajectory.from_catalogue(name)
+    """Error-free IMU on a trajectory (a catalogue name or a motion spec file ``*.toml``) ->
+    strapdown -> errors against truth; the run is labelled with the spec's name."""
+    traj = Trajectory.from_toml(name) if name.endswith(".toml") else Trajectory.from_catalogue(name)
+    name = traj.name
     earth = earth_from_name(traj.spec.earth, traj.spec.gravity_m_per_s2)
     t_end = traj.duration_s if t_end is None else min(t_end, traj.duration_s)
     t0 = time.perf_counter()

@@ -14,6 +14,13 @@ prior, set them; the true coefficients are not draws from the prior, so undeterm
 no test) against the band of the mean of N ``chi2(d)``; and per coefficient the mean and spread
 of ``(K_hat - K_true)/sigma`` over seeds (0 and 1 when consistent) and the relative error.
 
+The per-epoch band is wide for a few seeds (4 seeds: a seed-averaged NEES of 3 may be off by a
+factor 2 either way and still sit inside it), so the attitude NEES is also pooled
+(:func:`pooled_test`): its mean over seeds and epochs against the band of ``chi2(3 n)/n`` for
+``n`` the effective number of independent samples, the epochs over their integrated
+autocorrelation time. ``covariance_scale`` (:func:`summarise`)
+scores the same runs as if the filter had reported ``c P``: the NEES divided by ``c``.
+
 By default every seed simulates the same unit (the preset's per-unit constants: scale factors,
 axis misalignments) and draws only noise and turn-on errors. ``unit_population`` draws the unit
 per seed as well (:meth:`Scenario.with_unit_draw`, seeded ``[seed, 11]``), the EKF still tuned
@@ -27,10 +34,10 @@ fixed-unit statistics measure that conditional bias.
 from __future__ import annotations
 
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 
 import numpy as np
+from scipy.stats import chi2
 
 from compensation.ekf import FilterDivergence
 from compensation.measurements import MODELS
@@ -39,7 +46,7 @@ from ins_sim.core.nav_state import NavState
 from ins_sim.core.rotations import rotvec_to_dcm
 
 from . import estimation, simulation
-from .montecarlo import SPAWN
+from .montecarlo import in_pool
 from .scenario import load_scenario
 from .statistics import chi2_band
 
@@ -107,22 +114,61 @@ def epoch_test(series: list[list[float]], dof: int) -> dict:
     }
 
 
-def summarise(all_runs: list[dict]) -> dict:
+def correlation_time(a: np.ndarray) -> float:
+    """Integrated autocorrelation time (epochs) of the rows of ``a`` (seeds x epochs, finite),
+    autocorrelation pooled over seeds: ``tau = 1 + 2 sum_(l >= 1) rho(l)``, summed while
+    ``rho(l)`` is positive (Geyer's initial positive sequence, 1992), so that ``n / tau`` of ``n``
+    epochs count as independent samples of their mean."""
+    x = a - a.mean()
+    var = float(np.mean(x * x))
+    tau = 1.0
+    for lag in range(1, a.shape[1]):
+        rho = float(np.mean(x[:, lag:] * x[:, :-lag])) / var if var > 0.0 else 0.0
+        if rho <= 0.0:
+            break
+        tau += 2.0 * rho
+    return tau
+
+
+def pooled_test(series: list[list[float]], dof: int) -> dict:
+    """The NEES pooled over seeds and epochs (module docstring): its ``mean``, the
+    ``correlation_epochs`` (:func:`correlation_time`), the ``effective_samples`` ``n / tau`` and
+    the 95% ``band`` of ``chi2(dof n_eff)/n_eff``."""
+    m = min(len(s) for s in series)
+    a = np.array([s[:m] for s in series], dtype=float)
+    a = a[:, np.isfinite(a).all(axis=0)]
+    tau = correlation_time(a)
+    n_eff = a.size / tau
+    lo, hi = chi2.ppf([0.025, 0.975], dof * n_eff) / n_eff
+    return {
+        "correlation_epochs": tau,
+        "effective_samples": n_eff,
+        "mean": float(a.mean()),
+        "band": [float(lo), float(hi)],
+    }
+
+
+def summarise(all_runs: list[dict], covariance_scale: float = 1.0) -> dict:
+    """The statistics of the seeds ``all_runs`` (:func:`run_seed`; module docstring), the NEES
+    of attitude and K as if the filter had reported ``covariance_scale`` times its covariance."""
     failed = [{"seed": r["seed"], "message": r["failed"]} for r in all_runs if "failed" in r]
     runs = [r for r in all_runs if "failed" not in r]
     n = len(runs)
+    c = float(covariance_scale)
+    nees = [(np.asarray(r["nees_attitude"], dtype=float) / c).tolist() for r in runs]
     out = {
         "seeds": n,
         "failed": failed,
         "wall_s_mean": float(np.mean([r["wall_s"] for r in runs])),
         "samples_per_s": float(np.sum([r["n_samples"] for r in runs]) / np.sum([r["wall_s"] for r in runs])),
         "rejected_total": int(sum(r["rejected"] for r in runs)),
-        "nees_attitude": epoch_test([r["nees_attitude"] for r in runs], 3),
+        "nees_attitude": epoch_test(nees, 3),
+        "nees_attitude_pooled": pooled_test(nees, 3),
         "nis": {k: epoch_test([r["nis"][k] for r in runs], MODELS[k].dim) for k in runs[0]["nis"]},
     }
     K_hat = np.array([np.ravel(r["K_hat"]) for r in runs])
     K_true = np.array([np.ravel(r["K_true"]) for r in runs])
-    cov = np.array([r["K_cov"] for r in runs])
+    cov = c * np.array([r["K_cov"] for r in runs])
     sig = np.sqrt(np.einsum("nii->ni", cov))
     if K_hat.size:
         det = np.all(sig < 0.1 * np.array(runs[0]["sigma_K0"]), axis=0)  # determined in every seed
@@ -165,6 +211,12 @@ def report(name: str, s: dict) -> str:
         f"  attitude NEES (seed average per epoch): mean {a['mean']:.2f}, 95% band "
         f"[{a['band'][0]:.2f}, {a['band'][1]:.2f}], {100 * a['fraction_in_band']:.0f}% of {a['epochs']} epochs inside"
     )
+    p = s["nees_attitude_pooled"]
+    lines.append(
+        f"  attitude NEES pooled over seeds and epochs: mean {p['mean']:.2f}, {p['effective_samples']:.0f} "
+        f"effective samples (correlation {p['correlation_epochs']:.1f} epochs), 95% band "
+        f"[{p['band'][0]:.2f}, {p['band'][1]:.2f}]"
+    )
     for k, v in s["nis"].items():
         lines.append(
             f"  NIS {k}: mean {v['mean']:.2f}, band [{v['band'][0]:.2f}, {v['band'][1]:.2f}], "
@@ -187,18 +239,23 @@ def report(name: str, s: dict) -> str:
     return "\n".join(lines)
 
 
-def run(
+def run_seeds(
     name: str,
     seeds,
     quick: bool = False,
     unit_population: bool = False,
     jobs: int = 1,
     calibration_s: float | None = None,
-) -> dict:
-    """:func:`summarise` of :func:`run_seed` over ``seeds`` (``jobs`` worker processes,
-    spawned: see :data:`ins_sim.app.montecarlo.SPAWN`)."""
+) -> list[dict]:
+    """:func:`run_seed` over ``seeds``, in seed order (``jobs`` worker processes:
+    :func:`ins_sim.app.montecarlo.in_pool`)."""
     args = [(name, quick, int(s), unit_population, calibration_s) for s in seeds]
     if jobs <= 1:
-        return summarise([run_seed(a) for a in args])
-    with ProcessPoolExecutor(jobs, mp_context=SPAWN) as ex:
-        return summarise(list(ex.map(run_seed, args)))
+        return [run_seed(a) for a in args]
+    out: list[dict] = [{} for _ in args]
+
+    def done(i: int, fut) -> None:
+        out[i] = fut.result()
+
+    in_pool(jobs, [(run_seed, a) for a in args], done)
+    return out

@@ -23,21 +23,28 @@ band.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
+import matplotlib
 import numpy as np
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+from matplotlib.colors import LogNorm
 
 from compensation.compensator import compensate_dynamic_error
 from compensation.regressors import FIR_PASS
+from ins_sim.core.atomic import atomic_open
 from ins_sim.core.imu_data import ImuData
 from ins_sim.sensors.config import TriadConfig
 from ins_sim.sensors.triad import SensorTriad
 from ins_sim.strapdown.free_inertial import navigate_record
 from trajectories import Trajectory, parse_spec
 
-from .montecarlo import SPAWN
+from .montecarlo import in_pool
+from .statistics import SCORES
 
 KINDS = ("single_axis", "coning", "sculling")
 #: vibration fade-in/out and the steady margin kept clear of it, s
@@ -143,8 +150,9 @@ def coning_drift_closed_form(K1_s2: Sequence[float], f_hz: float, half_angle_rad
 
 @dataclass(frozen=True)
 class PointResult:
-    """One grid point: per variant the free-inertial errors (RMS and final of position, m, and
-    attitude, rad) and the attitude drift rate vector (rad/s, NED) over the steady window."""
+    """One grid point: per variant the free-inertial errors (:meth:`ins_sim.core.metrics.NavErrors.summary`)
+    and the attitude drift rate vector (rad/s, NED: the least-squares slope of ``phi_n`` over the
+    steady window)."""
 
     f_hz: float
     accel_rad_per_s2: float
@@ -172,7 +180,7 @@ def run_point(
     for name, dtheta in variants.items():
         e = navigate_record(free, dtheta[k0 : k0 + n], free.dv_b, traj.earth, "three-sample")
         errors[name] = e.summary()
-        drift[name] = (e.phi_n[-1] - e.phi_n[0]) / (e.t[-1] - e.t[0])
+        drift[name] = np.polyfit(e.t - e.t[0], e.phi_n, 1)[0]  # least-squares slope: the bounded part averages out
     return PointResult(f_hz, accel, errors, drift)
 
 
@@ -190,17 +198,129 @@ def run_map(
     if abs(cfg.nav_rate_hz - grid.nav_rate_hz) > 1e-9 * grid.nav_rate_hz:
         raise MapError(f"triad.nav_rate_hz = {cfg.nav_rate_hz:g} Hz must equal the grid's {grid.nav_rate_hz:g} Hz")
     points = [(f, a) for f in grid.frequencies_hz for a in grid.amplitudes_rad_per_s2]
-    out: list[PointResult] = []
+    results: dict[int, PointResult] = {}
+
+    def record(i: int, r: PointResult) -> None:
+        results[i] = r
+        if on_done:
+            on_done(r)
+
     if jobs <= 1:
-        for f, a in points:
-            out.append(run_point(grid, cfg, f, a, K_lab, seed))
-            if on_done:
-                on_done(out[-1])
-        return out
-    with ProcessPoolExecutor(jobs, mp_context=SPAWN) as pool:
-        futs = [pool.submit(run_point, grid, cfg, f, a, K_lab, seed) for f, a in points]
-        for fut in futs:
-            out.append(fut.result())
-            if on_done:
-                on_done(out[-1])
+        for i, (f, a) in enumerate(points):
+            record(i, run_point(grid, cfg, f, a, K_lab, seed))
+    else:
+        calls = [(run_point, grid, cfg, f, a, K_lab, seed) for f, a in points]
+        in_pool(jobs, calls, lambda i, fut: record(i, fut.result()))
+    return [results[i] for i in range(len(points))]
+
+
+def map_arrays(grid: MapGrid, points: Sequence[PointResult]) -> dict[str, np.ndarray]:
+    """Per variant and quantity the (frequencies x amplitudes) array of RMS errors
+    (``"<variant>/att_rms_arcsec"``, ``"<variant>/pos_rms_m"``) and the cone-axis attitude drift
+    difference raw minus true K (``"drift_raw_minus_true_K_rad_per_s"``, body x in NED: the cone
+    axis is level along north)."""
+    shape = (len(grid.frequencies_hz), len(grid.amplitudes_rad_per_s2))
+    index = {(p.f_hz, p.accel_rad_per_s2): p for p in points}
+    out: dict[str, np.ndarray] = {}
+    for v in sorted({v for p in points for v in p.errors}):
+        for q, (key, f, _) in SCORES.items():
+            a = np.full(shape, np.nan)
+            for i, fr in enumerate(grid.frequencies_hz):
+                for j, am in enumerate(grid.amplitudes_rad_per_s2):
+                    e = index[(fr, am)].errors.get(v)
+                    a[i, j] = e[key] * f if e else np.nan
+            out[f"{v}/{q}"] = a
+    d = np.full(shape, np.nan)
+    for i, fr in enumerate(grid.frequencies_hz):
+        for j, am in enumerate(grid.amplitudes_rad_per_s2):
+            p = index[(fr, am)]
+            if "true_K" in p.drift_n:
+                d[i, j] = float(np.linalg.norm(p.drift_n["raw"] - p.drift_n["true_K"]))
+    out["drift_raw_minus_true_K_rad_per_s"] = d
     return out
+
+
+def map_entry(grid: MapGrid, arrays: Mapping[str, np.ndarray]) -> dict:
+    """The JSON entry of one map: the grid, which frequencies are in the regressors' band and
+    every array of :func:`map_arrays` (``null`` where undefined)."""
+    return {
+        "kind": grid.kind,
+        "frequencies_hz": list(grid.frequencies_hz),
+        "amplitudes_rad_per_s2": list(grid.amplitudes_rad_per_s2),
+        "duration_s": grid.duration_s,
+        "nav_rate_hz": grid.nav_rate_hz,
+        "in_band": [grid.in_band(x) for x in grid.frequencies_hz],
+        **{k: v.tolist() for k, v in arrays.items()},
+    }
+
+
+#: the study report's overview map: coning, 5-150 Hz x 5-100 rad/s^2, 5 s per point
+OVERVIEW_FREQUENCIES_HZ = (5.0, 10.0, 20.0, 40.0, 80.0, 150.0)
+OVERVIEW_AMPLITUDES = (5.0, 20.0, 50.0, 100.0)
+OVERVIEW_DURATION_S = 5.0
+
+
+def overview_map(cfg: TriadConfig, K_lab: np.ndarray | None, jobs: int = 1) -> tuple[MapGrid, dict[str, np.ndarray]]:
+    """The coarse coning map (:data:`OVERVIEW_FREQUENCIES_HZ` x :data:`OVERVIEW_AMPLITUDES`) the
+    study report shows for its unit."""
+    grid = MapGrid("coning", OVERVIEW_FREQUENCIES_HZ, OVERVIEW_AMPLITUDES, OVERVIEW_DURATION_S, cfg.nav_rate_hz)
+    return grid, map_arrays(grid, run_map(grid, cfg, K_lab, jobs=jobs))
+
+
+def plot_map(grid: MapGrid, arrays: Mapping[str, np.ndarray], path: Path) -> Path:
+    """Heat maps over frequency x amplitude (log-log axes): per quantity (attitude, position) the
+    raw RMS error and what the dynamic error adds to it, ``1 - RMS(true K)/RMS(raw)`` (the share
+    the true coefficients remove), and the share a lab calibration's K removes; points above the
+    regressors' band are hatched."""
+    f = np.asarray(grid.frequencies_hz)
+    a = np.asarray(grid.amplitudes_rad_per_s2)
+    has_lab = "lab_K/att_rms_arcsec" in arrays
+    cols = 3 if has_lab else 2
+    fig, axes = plt.subplots(2, cols, figsize=(4.6 * cols, 7.5), squeeze=False)
+    for r, (q, label) in enumerate((("att_rms_arcsec", "attitude RMS, arcsec"), ("pos_rms_m", "position RMS, m"))):
+        raw = arrays[f"raw/{q}"]
+        panels = [(raw, f"raw {label}", "log")]
+        panels.append((1.0 - arrays[f"true_K/{q}"] / raw, "share of it the true K removes", "share"))
+        if has_lab:
+            panels.append((1.0 - arrays[f"lab_K/{q}"] / raw, "share a lab-calibrated K removes", "share"))
+        for c, (z, title, kind) in enumerate(panels):
+            ax = axes[r, c]
+            if kind == "log":
+                m = ax.pcolormesh(f, a, z.T, shading="nearest", norm=LogNorm(vmin=np.nanmin(z), vmax=np.nanmax(z)))
+            else:
+                m = ax.pcolormesh(f, a, z.T, shading="nearest", cmap="RdBu", vmin=-1.0, vmax=1.0)
+            fig.colorbar(m, ax=ax)
+            out_band = f > FIR_PASS * grid.nav_rate_hz
+            if out_band.any():
+                ax.axvspan(FIR_PASS * grid.nav_rate_hz, f.max(), facecolor="none", hatch="//", edgecolor="0.5")
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.set_xlabel("vibration frequency, Hz")
+            ax.set_ylabel("angular acceleration amplitude, rad/s²")
+            ax.set_title(title, fontsize=9)
+    fig.suptitle(f"{grid.kind} vibration, {grid.duration_s:g} s free inertial at {grid.nav_rate_hz:g} Hz (one unit)")
+    fig.tight_layout()
+    with atomic_open(path, "wb") as fh:
+        fig.savefig(fh, format="png", dpi=100)
+    plt.close(fig)
+    return path
+
+
+def map_table(grid: MapGrid, arrays: Mapping[str, np.ndarray], quantity: str = "att_rms_arcsec") -> str:
+    """Fixed-width table (120 columns for the default 8 amplitudes): per frequency (rows) and
+    amplitude (columns) ``raw/true K[/lab K]`` of ``quantity``, two significant digits; a
+    frequency beyond the regressors' band is starred."""
+    variants = [v for v in ("raw", "true_K", "lab_K") if f"{v}/{quantity}" in arrays]
+    rows = [["f Hz \\ A rad/s²"] + [f"{x:.3g}" for x in grid.amplitudes_rad_per_s2]]
+    for i, fr in enumerate(grid.frequencies_hz):
+        cells = [
+            "/".join(f"{arrays[f'{v}/{quantity}'][i, j]:.2g}" for v in variants)
+            for j in range(len(grid.amplitudes_rad_per_s2))
+        ]
+        rows.append([f"{fr:.3g}{'' if grid.in_band(fr) else ' *'}", *cells])
+    w = [max(len(r[c]) for r in rows) for c in range(len(rows[0]))]
+    lines = [" ".join(c.rjust(w[k]) if k else c.ljust(w[k]) for k, c in enumerate(r)) for r in rows]
+    note = f"{grid.kind}, {quantity}: {' / '.join(variants)}"
+    if not all(grid.in_band(f) for f in grid.frequencies_hz):
+        note += " (* beyond the regressors' band)"
+    return "\n".join([note, lines[0], "-" * len(lines[0]), *lines[1:]])

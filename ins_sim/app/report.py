@@ -11,6 +11,8 @@ from pathlib import Path
 
 from ins_sim.core.atomic import atomic_write_text
 
+from .statistics import ARCSEC_PER_RAD, median_ci
+
 VARIANTS = ("raw", "lab_K", "ekf_K", "smoother_K", "true_K", "true_dyn")
 
 
@@ -18,6 +20,11 @@ def _g(x, fmt: str = ".3g") -> str:
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return "—"
     return format(x, fmt)
+
+
+def _arcsec(x: float | None) -> float | None:
+    """Radians to arcsec; None (null in a summary: undefined) stays None."""
+    return None if x is None else x * ARCSEC_PER_RAD
 
 
 def find_runs(root: str | Path) -> list[Path]:
@@ -30,11 +37,18 @@ def _observability_cell(obs: dict) -> str:
     """``0.4/50/>100%``: sigma(K1)/|K1| of gyros x, y, z in percent (:func:`statistics.observability`),
     ``>100`` where unobservable."""
 
-    def pct(r: float) -> str:
+    def pct(r: float | None) -> str:
+        if r is None:  # undefined (a zero true K), null in the summary
+            return "—"
         return ">100" if not r < 1.0 else f"{100 * r:.2g}" if r < 0.1 else f"{100 * r:.0f}"
 
     per = obs.get("per_gyro") or []
     return "/".join(pct(g["sigma_over_K"][0]) for g in per) + "%" if per else str(obs.get("regime"))
+
+
+def scenario_label(name: str, amplification: float) -> str:
+    """A scenario's name in tables: an amplified variant as its base name and factor (``sculling-lever-arm ×100``)."""
+    return name if amplification == 1.0 else f"{name.removesuffix('-amplified')} ×{amplification:g}"
 
 
 def table_rows(summaries: list[dict]) -> list[dict]:
@@ -47,6 +61,7 @@ def table_rows(summaries: list[dict]) -> list[dict]:
         fe = m["free_inertial"]["errors"]
         row = {
             "scenario": s["scenario"],
+            "label": scenario_label(s["scenario"], s["config"].get("amplification", 1.0)),
             "seed": s["seed"],
             "status": s["status"],
             "observability": _observability_cell(m["observability"]),
@@ -60,7 +75,8 @@ def table_rows(summaries: list[dict]) -> list[dict]:
             est = m["estimators"].get(e)
             if est and est["status"] == "ok" and est["K_relative_error"]:
                 best = "xyz".index(est["observability"]["best_gyro"])
-                row[f"K1_rel_err/{e}"] = abs(est["K_relative_error"][best][0])
+                rel = est["K_relative_error"][best][0]
+                row[f"K1_rel_err/{e}"] = None if rel is None else abs(rel)
             else:
                 row[f"K1_rel_err/{e}"] = None if not est else est["status"]
         rows.append(row)
@@ -69,9 +85,9 @@ def table_rows(summaries: list[dict]) -> list[dict]:
 
 #: the columns of :func:`format_table`: heading, row key, format
 TABLE_COLUMNS = (
-    ("scenario", "scenario", "s"),
-    ("K x", "amplification", "g"),
-    ("σ(K1)/|K1| xyz", "observability", "s"),
+    ("scenario", "label", "s"),
+    ("seed", "seed", "s"),
+    ("σ/|K1| xyz", "observability", "s"),
     ("K1 EKF", "K1_rel_err/ekf", ".1%"),
     ("K1 sm.", "K1_rel_err/smoother", ".1%"),
     ("pos raw", "pos_rms_m/raw", ".3g"),
@@ -84,10 +100,12 @@ TABLE_COLUMNS = (
 )
 #: what the columns of :func:`format_table` mean
 TABLE_LEGEND = (
+    "Scenario: an amplified variant (K times the factor: an estimator stress test) as ×factor. "
     "RMS over the free-inertial window of the position error (m) and attitude error (arcsec), navigated "
     "from the true state with raw increments, with the EKF's K (EKF) and with the true K (true); K1 EKF, "
-    "K1 sm.: |K1 estimate - truth| / |truth| of the best-determined gyro, EKF and smoother; σ(K1)/|K1| of gyros "
-    "x/y/z, the estimator's own uncertainty: below 10% the coefficient is determined, above 100% unobservable."
+    "K1 sm.: |K1 estimate - truth| / |truth| of the best-determined gyro, EKF and smoother; "
+    "σ/|K1| xyz: σ(K1)/|K1| of gyros x/y/z, the estimator's own uncertainty: below 10% the coefficient is "
+    "determined, above 100% unobservable."
 )
 
 
@@ -99,7 +117,7 @@ def format_table(rows: list[dict], markdown: bool = False) -> str:
         if isinstance(x, str):
             return x
         if fmt == "arcsec":
-            return _g(None if x is None else x * 206264.806, ".3g")
+            return _g(_arcsec(x), ".3g")
         return _g(x, fmt) if fmt != "s" else str(x)
 
     body = [[cell(r, k, f) for _, k, f in TABLE_COLUMNS] for r in rows]
@@ -113,6 +131,36 @@ def format_table(rows: list[dict], markdown: bool = False) -> str:
     lines.append("-" * len(lines[0]))
     lines += [" ".join(c.rjust(w[i]) if i else c.ljust(w[i]) for i, c in enumerate(b)) for b in body]
     return "\n".join(lines)
+
+
+#: the variants and quantities of the aggregate over seeds
+AGGREGATE_VARIANTS = ("raw", "ekf_K", "smoother_K", "true_K")
+
+
+def aggregate_rows(rows: list[dict]) -> list[list[str]]:
+    """Per scenario run over two seeds or more: the number of seeds, and per variant the median
+    RMS position and attitude errors with their 95% bootstrap interval
+    (:func:`ins_sim.app.statistics.median_ci`)."""
+    groups: dict[tuple[str, float], list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["scenario"], r["amplification"]), []).append(r)
+    out = []
+    for (name, amp), rs in groups.items():
+        if len(rs) < 2:
+            continue
+        line = [name, f"{amp:g}", str(len(rs))]
+        for v in AGGREGATE_VARIANTS:
+            for key, scale in ((f"pos_rms_m/{v}", 1.0), (f"att_rms_rad/{v}", ARCSEC_PER_RAD)):
+                r = median_ci([x[key] * scale for x in rs if isinstance(x.get(key), float)])
+                line.append(_interval(r))
+        out.append(line)
+    return out
+
+
+def _interval(r: dict) -> str:
+    if r["median"] is None:
+        return "—"
+    return _g(r["median"]) + (f" [{_g(r['ci95'][0])}, {_g(r['ci95'][1])}]" if r["ci95"] else "")
 
 
 def _section(s: dict, run_dir: Path, report_dir: Path) -> str:
@@ -167,8 +215,8 @@ def _section(s: dict, run_dir: Path, report_dir: Path) -> str:
         red = fi["reduction_rms"].get(v, {})
         out.append(
             f"| {v} | {_g(e['position_m_rms'])} | {_g(e['position_m_max'])} | {_g(e['position_m_final'])} | "
-            f"{_g(e['velocity_m_per_s_rms'])} | {_g(e['attitude_rad_rms'] * 206264.806)} | "
-            f"{_g(e['attitude_rad_max'] * 206264.806)} | {_g(e['attitude_rad_final'] * 206264.806)} | "
+            f"{_g(e['velocity_m_per_s_rms'])} | {_g(_arcsec(e['attitude_rad_rms']))} | "
+            f"{_g(_arcsec(e['attitude_rad_max']))} | {_g(_arcsec(e['attitude_rad_final']))} | "
             f"{_g(red.get('position_m'), '.1%')} / {_g(red.get('attitude_rad'), '.1%')} |"
         )
     out += [
@@ -191,7 +239,22 @@ def write_report(root: str | Path, out: str | Path | None = None, title: str = "
         raise FileNotFoundError(f"no run results (summary.json) under {root}")
     out = Path(out) if out else Path(root) / "report.md"
     summaries = [json.loads(p.read_text()) for p in runs]
-    parts = [f"# {title}", "", format_table(table_rows(summaries), markdown=True), "", TABLE_LEGEND, ""]
+    rows = table_rows(summaries)
+    parts = [f"# {title}", "", format_table(rows, markdown=True), "", TABLE_LEGEND, ""]
+    agg = aggregate_rows(rows)
+    if agg:
+        quantities = ("pos RMS m", "att RMS ″")
+        head = ["scenario", "K x", "seeds"] + [f"{q} {v}" for v in AGGREGATE_VARIANTS for q in quantities]
+        parts += [
+            "## Aggregate over seeds",
+            "",
+            "| " + " | ".join(head) + " |",
+            "|" + "---|" * len(head),
+            *("| " + " | ".join(r) + " |" for r in agg),
+            "",
+            "Median over the seeds of the free-inertial RMS error, with its 95% bootstrap interval in brackets.",
+            "",
+        ]
     parts += [
         _section(s, p.parent, out.parent.resolve() if out.parent.exists() else out.parent)
         for s, p in zip(summaries, [r.resolve() for r in runs], strict=True)

@@ -42,6 +42,7 @@ import numpy as np
 
 from compensation.compensator import compensate, output_regressors
 from compensation.priors import EstimatorPriors
+from compensation.readout import IDEAL, ReadoutModel
 from ins_sim.core.imu_data import ImuData
 from ins_sim.strapdown.free_inertial import navigate_record
 
@@ -58,6 +59,18 @@ from .simulation import (
 )
 from .statistics import estimator_metrics, free_inertial_metrics, observability
 
+#: an estimated coefficient is applied where it stands this many sigmas from zero
+APPLY_N_SIGMA = 3.0
+
+
+def determined_K(K_hat: np.ndarray, K_sigma: np.ndarray) -> np.ndarray:
+    """The coefficients a deployed compensator applies: each estimate that stands more than
+    :data:`APPLY_N_SIGMA` of its own sigma from zero, zero for the others (an undetermined
+    coefficient is the estimator's noise: applied, it adds error; a unit's calibration report
+    gives the same rule with its sigmas). See docs/decisions.md D45."""
+    K_hat = np.asarray(K_hat, dtype=float)
+    return np.where(np.abs(K_hat) > APPLY_N_SIGMA * np.asarray(K_sigma, dtype=float), K_hat, 0.0)
+
 
 def _gyro_matrix(sensor_hat: dict) -> np.ndarray:
     if "gyro_matrix" in sensor_hat:
@@ -66,43 +79,54 @@ def _gyro_matrix(sensor_hat: dict) -> np.ndarray:
 
 
 def free_inertial_variants(
-    rec: ImuData, k1: int, k2: int, estimates: dict, applied_K: Mapping[str, np.ndarray] | None = None
+    rec: ImuData,
+    k1: int,
+    k2: int,
+    estimates: dict,
+    applied_K: Mapping[str, np.ndarray] | None = None,
+    readout: ReadoutModel = IDEAL,
 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """The increments of intervals ``k1 .. k2-1`` of ``rec`` navigated in stage 4 (module
     docstring), and ``<name>_K`` for each coefficient set of ``applied_K`` (e.g. ``{"lab": K}``,
     coefficients estimated elsewhere); ``R`` from :func:`compensation.compensator.output_regressors`,
-    computed over the window widened by ``MARGIN_INTERVALS`` (interior estimates), then cut."""
+    computed over the window widened by ``MARGIN_INTERVALS`` (interior estimates), then cut. With a
+    physics ``readout`` (the estimators', :mod:`compensation.readout`) the K-compensated
+    variants are the equalised output minus ``R K`` of its own regressors, as the estimators
+    model it; ``raw`` stays the output as it is."""
     a, b = max(0, k1 - MARGIN_INTERVALS), min(rec.n_intervals, k2 + MARGIN_INTERVALS)
     wide = rec.slice(a, b)
     imu = rec.slice(k1, k2)
+    y_wide = readout.equalise(wide.dtheta_b, wide.dt)
+    y = y_wide[k1 - a : k2 - a]
 
     kind = imu.metadata.get("dynamic_error_model", "none")
     has_k = kind != "none" and imu.K_true.size > 0
     out = {"raw": (imu.dtheta_b, imu.dv_b)}
 
     def regressors(K):
-        return output_regressors(kind, wide.dtheta_b, wide.dt, K)[k1 - a : k2 - a]
+        return output_regressors(kind, y_wide, wide.dt, K, readout)[k1 - a : k2 - a]
 
     if has_k:
-        out["true_K"] = (imu.dtheta_b - np.einsum("njp,jp->nj", regressors(imu.K_true), imu.K_true), imu.dv_b)
+        out["true_K"] = (y - np.einsum("njp,jp->nj", regressors(imu.K_true), imu.K_true), imu.dv_b)
     out["true_dyn"] = (imu.dtheta_b - imu.dyn_error, imu.dv_b)
     for name, K in (applied_K or {}).items():
         if has_k:
-            out[f"{name}_K"] = (imu.dtheta_b - np.einsum("njp,jp->nj", regressors(K), K), imu.dv_b)
+            out[f"{name}_K"] = (y - np.einsum("njp,jp->nj", regressors(K), K), imu.dv_b)
     for name, res in estimates.items():
         use_k = has_k and res.K_hat.size > 0
-        R = regressors(res.K_hat) if use_k else None
+        K = determined_K(res.K_hat, res.K_sigma) if use_k else res.K_hat
+        R = regressors(K) if use_k else None
         if R is not None:
-            out[f"{name}_K"] = (imu.dtheta_b - np.einsum("njp,jp->nj", R, res.K_hat), imu.dv_b)
+            out[f"{name}_K"] = (y - np.einsum("njp,jp->nj", R, K), imu.dv_b)
         s = res.sensor_hat
         out[f"{name}_full"] = compensate(
-            imu.dtheta_b,
+            y,
             imu.dv_b,
             imu.dt,
             np.asarray(s["gyro_bias_rad_per_s"]),
             np.asarray(s["accel_bias_m_per_s2"]),
             _gyro_matrix(s),
-            res.K_hat if use_k else np.zeros((3, 0)),
+            K if use_k else np.zeros((3, 0)),
             R,
         )
     return out
@@ -180,7 +204,7 @@ def run_scenario(
 
     t0 = time.perf_counter()
     free = imu.slice(k1, k2)
-    variants = free_inertial_variants(imu, k1, k2, estimates, applied_K)
+    variants = free_inertial_variants(imu, k1, k2, estimates, applied_K, priors.readout)
     errs = {k: navigate_record(free, dth, dv, earth, sc.coning) for k, (dth, dv) in variants.items()}
     fi = free_inertial_metrics(errs)
     wall["free_inertial"] = time.perf_counter() - t0

@@ -1,13 +1,13 @@
 """Benchmark scenarios: TOML -> frozen, validated :class:`Scenario`.
 
-A scenario is a trajectory of the catalogue, a sensor configuration (preset + dotted
+A scenario is a trajectory (of the catalogue, or a motion spec file), a sensor configuration (preset + dotted
 overrides, model or physics mode, navigation rate), an aiding plan (a calibration window
 with aiding sources, then a free-inertial window), the estimators to run and a seed.
 Layout (every key carries its unit)::
 
     name = "lab-calibration"
     description = "..."
-    trajectory = "lab-calibration"      # catalogue name
+    trajectory = "lab-calibration"      # catalogue name, or a motion spec file "my-motion.toml"
     seed = 1
     coning = "two-sample"               # strapdown coning correction
     estimators = ["ekf", "smoother"]    # stages, see estimation.run_estimator
@@ -64,8 +64,9 @@ only where the kind takes one), a union discriminated on ``kind``. Rules between
 source gives at least one measurement in the calibration window; ``[ekf]`` / ``[smoother]``
 accepted by ``EkfConfig`` / ``SmootherConfig.with_options`` (with the scenario's ``coning``);
 ``name`` does not end in ``-amplified``; an amplified scenario needs ``sensors.mode = "model"``;
-the sensor part (preset, overrides, nav rate) is a valid sensor configuration. A preset path
-(``*.toml``) is relative to the scenario file.
+the sensor part (preset, overrides, nav rate) is a valid sensor configuration; the navigation
+rate is at least twice the motion's highest frequency (:data:`NAV_RATE_FRACTION`). A preset path
+and a trajectory path (``*.toml``) are relative to the scenario file.
 
 :meth:`Scenario.to_dict` writes the table plus ``amplification`` (the variant's factor, 1 for
 the base); :func:`scenario_from_record` reads it back, variant included.
@@ -106,6 +107,7 @@ from ins_sim.core.schema import Choice, Loc, Range, Schema, SchemaError, Text, V
 from ins_sim.sensors.config import MODES, TRIAD_RANGES, TriadConfig, load_sensor_config, unit_draw
 from ins_sim.sensors.triad import readout_latency_s
 from ins_sim.strapdown.mechanization import CONING_SAMPLES
+from trajectories.program import compile_spec
 
 AMPLIFIED_SUFFIX = "-amplified"
 ESTIMATOR_NAMES = ("ekf", "smoother")
@@ -141,12 +143,30 @@ def _base_name(value: Any) -> str:
     return value
 
 
-def _catalogue_trajectory(value: Any) -> str:
-    """A trajectory of the catalogue (``trajectories/catalogue/*.toml``)."""
+def trajectory_path(name_or_path: str) -> Path:
+    """The motion spec of a scenario's ``trajectory``: a catalogue name or a ``*.toml`` path."""
+    return Path(name_or_path) if name_or_path.endswith(".toml") else T.catalogue_path(name_or_path)
+
+
+def _trajectory(value: Any, info: ValidationInfo) -> str:
+    """A trajectory of the catalogue (``trajectories/catalogue/*.toml``), or a motion spec file
+    (``*.toml``, relative to the scenario file) that is valid; a file becomes its absolute path."""
     catalogue = T.names()
-    if not isinstance(value, str) or value not in catalogue:
-        raise field_error(f"a catalogue trajectory: {', '.join(catalogue)}")
-    return value
+    if isinstance(value, str) and value in catalogue:
+        return value
+    if not isinstance(value, str) or not value.endswith(".toml"):
+        raise field_error(f"a catalogue trajectory ({', '.join(catalogue)}) or a motion spec file *.toml")
+    source = str((info.context or {}).get("source", "<dict>"))
+    p = Path(value)
+    if not p.is_absolute() and source != "<dict>":
+        p = Path(source).parent / p
+    if not p.is_file():
+        raise field_error(f"an existing motion spec file (not found: {str(p)!r})")
+    try:
+        T.load_spec(p)
+    except (T.SpecError, OSError) as exc:
+        raise field_error(f"a valid motion spec file: {exc}") from None
+    return str(p.resolve())
 
 
 def _estimators(value: Any) -> tuple[str, ...]:
@@ -275,7 +295,7 @@ class ScenarioTable(_Table):
 
     name: Annotated[str, PlainValidator(_base_name)]
     description: Text = ""
-    trajectory: Annotated[str, PlainValidator(_catalogue_trajectory)]
+    trajectory: Annotated[str, PlainValidator(_trajectory)]
     seed: Seed = 0
     coning: Annotated[str, Choice(tuple(CONING_SAMPLES))] = "two-sample"
     estimators: Annotated[tuple[str, ...], PlainValidator(_estimators)] = ("ekf",)
@@ -306,7 +326,7 @@ class ScenarioTable(_Table):
     def _windows_inside_the_trajectory(self) -> Self:
         """Both windows and ``allan_record_s`` end by the trajectory's end; each aiding source
         gives at least one measurement in the calibration window."""
-        duration = T.load_spec(T.catalogue_path(self.trajectory)).duration_s
+        duration = T.load_spec(trajectory_path(self.trajectory)).duration_s
         if self.allan_record_s is not None and self.allan_record_s > duration + 1e-9:
             raise field_error(
                 f"must not exceed the trajectory's {duration:g} s", loc=("allan_record_s",), value=self.allan_record_s
@@ -375,6 +395,11 @@ class Scenario:
     def amplified(self) -> bool:
         return self.amplification != 1.0
 
+    @property
+    def trajectory_path(self) -> Path:
+        """The motion spec file of :attr:`trajectory` (:func:`trajectory_path`)."""
+        return trajectory_path(self.trajectory)
+
     def sensor_config(self) -> TriadConfig:
         """The validated :class:`~ins_sim.sensors.config.TriadConfig` of this scenario (a
         missing preset file is a :class:`ScenarioError` too)."""
@@ -398,6 +423,13 @@ class Scenario:
         look-ahead (:data:`compensation.compensator.LOOK_AHEAD_INTERVALS`) plus the physics mode's
         readout latency (:func:`ins_sim.sensors.triad.readout_latency_s`), s."""
         return LOOK_AHEAD_INTERVALS / self.nav_rate_hz + readout_latency_s(self.sensor_config())
+
+    def amplified_variant(self) -> Scenario:
+        """``NAME-amplified``: this scenario with the analytic dynamic error times its
+        ``[amplified] factor`` (module docstring; model mode only)."""
+        out = replace(self, name=self.name + AMPLIFIED_SUFFIX, amplification=self.amplified_factor)
+        _check_variant(out)
+        return out
 
     def with_sensor_mode(self, mode: str) -> Scenario:
         """This scenario with the sensors in ``mode`` (``"model"`` or ``"physics"``), validated as a
@@ -482,19 +514,39 @@ def _validated(d: Any, source: str) -> Scenario:
     sc = _scenario(ScenarioTable.parse(d, context={"source": source}), source)
     sc.sensor_config()  # validates the sensor part (preset, overrides, rate) now, with the file named
     _check_margin(sc)
+    _check_nav_rate(sc)
     return sc
 
 
 def _check_margin(sc: Scenario) -> None:
     """The trajectory lasts past the free-inertial window by the record's margin
     (:meth:`Scenario.record_margin_s`): no scored interval is compensated from edge values."""
-    duration = T.load_spec(T.catalogue_path(sc.trajectory)).duration_s
+    duration = T.load_spec(sc.trajectory_path).duration_s
     margin = sc.record_margin_s()
     if sc.end_s + margin > duration + 1e-9:
         raise ScenarioError(
             f"{sc.source}: free_inertial.duration_s = {sc.free_inertial_duration_s:g} is not allowed: the scored "
             f"window ends at {sc.end_s:g} s and the record must go on {1e3 * margin:.0f} ms past it (the compensated "
             f"output's look-ahead and the readout latency), but trajectory {sc.trajectory!r} ends at {duration:g} s"
+        )
+
+
+#: The navigation rate must be at least ``1 / NAV_RATE_FRACTION`` times the motion's highest
+#: frequency (:meth:`trajectories.program.Program.f_max_hz` over the record): the Nyquist rate of
+#: the navigation grid. Below it the increments sample the motion too coarsely for the coning and
+#: sculling algorithms' low-order model of the rates over an update (a 20 Hz motion navigated at
+#: 10 Hz drifts hundreds of metres in seconds) and for the regressors' differentiator.
+NAV_RATE_FRACTION = 0.5
+
+
+def _check_nav_rate(sc: Scenario) -> None:
+    """The motion's highest frequency is at most :data:`NAV_RATE_FRACTION` of the navigation rate."""
+    f_max = compile_spec(T.load_spec(sc.trajectory_path)).f_max_hz(0.0, sc.end_s + sc.record_margin_s())
+    if f_max > NAV_RATE_FRACTION * sc.nav_rate_hz:
+        raise ScenarioError(
+            f"{sc.source}: sensors.nav_rate_hz = {sc.nav_rate_hz:g} is not allowed: trajectory {sc.trajectory!r} "
+            f"moves at up to {f_max:g} Hz, so the navigation rate must be at least {f_max / NAV_RATE_FRACTION:g} Hz "
+            "(twice the motion's highest frequency: the Nyquist rate of the navigation grid)"
         )
 
 
@@ -546,6 +598,7 @@ def apply_quick(sc: Scenario) -> Scenario:
     )
     out.sensor_config()
     _check_margin(out)
+    _check_nav_rate(out)
     return out
 
 
@@ -582,6 +635,5 @@ def load_scenario(name_or_path: str | Path, quick: bool = False) -> Scenario:
         raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
     sc = scenario_from_dict(d, str(p))
     if amplified:
-        sc = replace(sc, name=sc.name + AMPLIFIED_SUFFIX, amplification=sc.amplified_factor)
-        _check_variant(sc)
+        sc = sc.amplified_variant()
     return apply_quick(sc) if quick else sc

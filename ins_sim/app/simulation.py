@@ -41,7 +41,7 @@ def _seeds(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
 
 
 def trajectory_of(sc: Scenario):
-    return Trajectory.from_catalogue(sc.trajectory)
+    return Trajectory.from_toml(sc.trajectory_path)
 
 
 def simulate_imu(sc: Scenario, progress: bool = False, traj=None) -> ImuData:

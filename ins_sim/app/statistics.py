@@ -4,8 +4,12 @@ free-inertial errors with their reduction against raw navigation."""
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
+from typing import Any
+
 import numpy as np
-from scipy.stats import chi2
+from scipy.stats import bootstrap, chi2
 
 from compensation.measurements import MODELS
 from ins_sim.core.metrics import NavErrors
@@ -91,6 +95,37 @@ def regime_label(sigma_over_K: float) -> str:
 
 #: the free-inertial quantities scored, with the summary keys of :meth:`ins_sim.core.metrics.NavErrors.summary`
 QUANTITIES = ("position_m", "velocity_m_per_s", "attitude_rad")
+#: rad -> arcsec
+ARCSEC_PER_RAD = 180.0 * 3600.0 / math.pi
+#: the scores a study and a map report: name -> (NavErrors summary key, factor to the unit, unit)
+SCORES: dict[str, tuple[str, float, str]] = {
+    "pos_rms_m": ("position_m_rms", 1.0, "m"),
+    "att_rms_arcsec": ("attitude_rad_rms", ARCSEC_PER_RAD, "arcsec"),
+}
+
+
+#: bootstrap resamples of every interval (fixed generator: the same runs give the same intervals)
+N_RESAMPLES = 2000
+
+
+def median_ci(x: Sequence[float]) -> dict[str, Any]:
+    """``{"median", "ci95", "n"}`` of the finite values of ``x``: the median and its 95% percentile
+    bootstrap interval (:func:`scipy.stats.bootstrap`, :data:`N_RESAMPLES` resamples, generator 0;
+    None where fewer than two values, the value twice where all are equal)."""
+    v = np.asarray([a for a in x if a is not None and math.isfinite(a)], dtype=float)
+    if v.size == 0:
+        return {"median": None, "ci95": None, "n": 0}
+    if v.size < 2 or np.ptp(v) == 0.0:
+        return {"median": float(np.median(v)), "ci95": None if v.size < 2 else [float(v[0])] * 2, "n": int(v.size)}
+    ci = bootstrap(
+        (v,),
+        np.median,
+        confidence_level=0.95,
+        n_resamples=N_RESAMPLES,
+        method="percentile",
+        rng=np.random.default_rng(0),
+    ).confidence_interval
+    return {"median": float(np.median(v)), "ci95": [float(ci.low), float(ci.high)], "n": int(v.size)}
 
 
 def free_inertial_metrics(errs: dict[str, NavErrors]) -> dict:
