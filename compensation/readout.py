@@ -76,6 +76,7 @@ from .regressors import (
     FIR_PASS,
     FIR_STOP,
     design_differentiator,
+    rate_derivatives,
     w1_noise_variance,
 )
 
@@ -243,6 +244,27 @@ def injected_noise_variance(
             for j in range(3)
         ]
     )
+
+
+def regressor_snr(
+    dtheta: np.ndarray, dt: float, readout: ReadoutModel, quantum_rad: float, arw_rad_per_sqrt_s: float
+) -> np.ndarray:
+    """``(3,)``: per gyro, how far its regressor stands above its own noise over the record:
+    ``var(w1_j) / var(n_w1_j) - 1``, with ``w1_j`` the angular acceleration about its input axis
+    estimated from the (equalised) output by its own differentiator and ``var(n_w1_j)`` that
+    estimate's quantization and angle-random-walk variance (:func:`injected_noise_variance`).
+    Near 0 (or below: a still gyro's carried remainder is quieter than white) the regressor is
+    the gyro's own readout noise, and a K estimated from it is biased by that noise (errors in
+    variables); tens and more: the gyro is excited."""
+    y = readout.equalise(np.asarray(dtheta, dtype=float), dt)
+    taps = readout.differentiators(dt)
+    noise = injected_noise_variance(readout, dt, quantum_rad, arw_rad_per_sqrt_s)
+    L = FIR_HALF_LENGTH
+    out = np.empty(3)
+    for j in range(3):
+        w1 = rate_derivatives(y, dt, _FIR if taps is None else taps[j])[0][L : len(y) - L + 1, j]
+        out[j] = float(np.var(w1)) / noise[j] - 1.0 if noise[j] > 0.0 and len(w1) > 1 else np.inf
+    return out
 
 
 @dataclass(frozen=True)

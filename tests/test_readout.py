@@ -96,3 +96,26 @@ def test_physics_gyro_k1_with_the_readout_chain_and_without():
     assert abs(err) < 0.02 and abs(z) < 3.0, (err, z)
     err_free, _ = _lab_k1x(readout_free=True)
     assert abs(err_free) > 0.10, err_free
+
+
+def test_an_idle_gyros_coefficients_are_not_applied():
+    """The quick lab calibration vibrates x alone: the regressors of y and z are their own
+    readout noise (``regressor_snr`` below 0), x's stands hundreds of times above it; an
+    estimate of y or z, however many sigmas from zero, is then not applied (its K is biased by
+    that noise: errors in variables), x's is."""
+    from compensation.readout import regressor_snr
+    from ins_sim.app import simulation
+    from ins_sim.app.runner import determined_K
+
+    sc = load_scenario("lab-calibration", quick=True)
+    traj = simulation.trajectory_of(sc)
+    imu, _ = simulation.simulate(sc, False, traj)
+    cal, _ = simulation.calibration_window(sc, imu)
+    pr = estimator_priors(sc)
+    snr = regressor_snr(cal.dtheta_b, cal.dt, pr.readout, pr.gyro_quantum_rad, pr.arw_rad_per_sqrt_s)
+    assert snr[0] > 100.0 and snr[1] < 1.0 and snr[2] < 1.0, snr
+    K_hat = np.array([[-1.75e-7, 0.0, 0.0], [-1.3e-7, 0.0, 0.0], [-1.29e-6, 0.0, 0.0]])
+    K_sigma = np.full((3, 3), 1e-9)
+    K = determined_K(K_hat, K_sigma, snr)
+    assert K[0, 0] == K_hat[0, 0] and not K[1:].any()
+    assert determined_K(K_hat, K_sigma)[2, 0] == K_hat[2, 0]  # without the regressor test it would be

@@ -204,3 +204,18 @@ def test_bad_configuration_errors():
     s.process(c)
     with pytest.raises(ValueError, match="expected 100"):
         s.process(c)
+
+
+def test_fir_length_follows_the_counter_rate_and_never_amplifies():
+    """The default FIR spans 20 ms at any counter rate (201 taps at 10 kHz, 401 at 20 kHz) and its
+    gain stays <= 1.05 at every frequency; 201 taps at 20 kHz with a 560 Hz dither would reach
+    169 near 1 kHz (amplifying out-of-band vibration) and is refused."""
+    from scipy import signal
+
+    for fs in (10_000.0, 20_000.0):
+        p = RlgPhysicsParams(natural_frequency_hz=560.0, counter_rate_hz=fs)
+        s = FirStripper(p, 1000.0)
+        assert len(s.taps) == round(0.02 * fs) + 1
+        assert np.abs(signal.freqz(s.taps, worN=8192, fs=fs)[1]).max() <= 1.05
+    with pytest.raises(ValueError, match="amplify out-of-band motion"):
+        FirStripper(RlgPhysicsParams(natural_frequency_hz=560.0, counter_rate_hz=20_000.0), 1000.0, FirDesign(taps=201))

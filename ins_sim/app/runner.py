@@ -42,7 +42,7 @@ import numpy as np
 
 from compensation.compensator import compensate, output_regressors
 from compensation.priors import EstimatorPriors
-from compensation.readout import IDEAL, ReadoutModel
+from compensation.readout import IDEAL, ReadoutModel, regressor_snr
 from ins_sim.core.imu_data import ImuData
 from ins_sim.strapdown.free_inertial import navigate_record
 
@@ -61,15 +61,23 @@ from .statistics import estimator_metrics, free_inertial_metrics, observability
 
 #: an estimated coefficient is applied where it stands this many sigmas from zero
 APPLY_N_SIGMA = 3.0
+#: ... and its gyro's regressor stands at least this far above its noise
+#: (:func:`compensation.readout.regressor_snr`)
+MIN_REGRESSOR_SNR = 1.0
 
 
-def determined_K(K_hat: np.ndarray, K_sigma: np.ndarray) -> np.ndarray:
+def determined_K(K_hat: np.ndarray, K_sigma: np.ndarray, regressor_snr=None) -> np.ndarray:
     """The coefficients a deployed compensator applies: each estimate that stands more than
     :data:`APPLY_N_SIGMA` of its own sigma from zero, zero for the others (an undetermined
     coefficient is the estimator's noise: applied, it adds error; a unit's calibration report
-    gives the same rule with its sigmas). See docs/decisions.md D45."""
+    gives the same rule with its sigmas), and none of a gyro whose ``regressor_snr`` (per gyro,
+    of the calibration record) is below :data:`MIN_REGRESSOR_SNR`: its regressor is its own
+    readout noise and its K biased by it. See docs/decisions.md D45."""
     K_hat = np.asarray(K_hat, dtype=float)
-    return np.where(np.abs(K_hat) > APPLY_N_SIGMA * np.asarray(K_sigma, dtype=float), K_hat, 0.0)
+    K = np.where(np.abs(K_hat) > APPLY_N_SIGMA * np.asarray(K_sigma, dtype=float), K_hat, 0.0)
+    if regressor_snr is not None and K.size:
+        K = np.where((np.asarray(regressor_snr, dtype=float) >= MIN_REGRESSOR_SNR)[:, None], K, 0.0)
+    return K
 
 
 def _gyro_matrix(sensor_hat: dict) -> np.ndarray:
@@ -85,6 +93,7 @@ def free_inertial_variants(
     estimates: dict,
     applied_K: Mapping[str, np.ndarray] | None = None,
     readout: ReadoutModel = IDEAL,
+    regressor_snr: np.ndarray | None = None,
 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """The increments of intervals ``k1 .. k2-1`` of ``rec`` navigated in stage 4 (module
     docstring), and ``<name>_K`` for each coefficient set of ``applied_K`` (e.g. ``{"lab": K}``,
@@ -92,7 +101,8 @@ def free_inertial_variants(
     computed over the window widened by ``MARGIN_INTERVALS`` (interior estimates), then cut. With a
     physics ``readout`` (the estimators', :mod:`compensation.readout`) the K-compensated
     variants are the equalised output minus ``R K`` of its own regressors, as the estimators
-    model it; ``raw`` stays the output as it is."""
+    model it; ``raw`` stays the output as it is. An estimate applies :func:`determined_K` of its
+    coefficients (with the calibration record's ``regressor_snr``)."""
     a, b = max(0, k1 - MARGIN_INTERVALS), min(rec.n_intervals, k2 + MARGIN_INTERVALS)
     wide = rec.slice(a, b)
     imu = rec.slice(k1, k2)
@@ -114,7 +124,7 @@ def free_inertial_variants(
             out[f"{name}_K"] = (y - np.einsum("njp,jp->nj", regressors(K), K), imu.dv_b)
     for name, res in estimates.items():
         use_k = has_k and res.K_hat.size > 0
-        K = determined_K(res.K_hat, res.K_sigma) if use_k else res.K_hat
+        K = determined_K(res.K_hat, res.K_sigma, regressor_snr) if use_k else res.K_hat
         R = regressors(K) if use_k else None
         if R is not None:
             out[f"{name}_K"] = (y - np.einsum("njp,jp->nj", R, K), imu.dv_b)
@@ -192,19 +202,25 @@ def run_scenario(
     cal, k0 = calibration_window(sc, imu)
     estimates, est_summary = {}, {}
     priors = priors or estimator_priors(sc)
+    snr = regressor_snr(cal.dtheta_b, cal.dt, priors.readout, priors.gyro_quantum_rad, priors.arw_rad_per_sqrt_s)
     for name in sc.estimators:
         t0 = time.perf_counter()
         try:
             res = run_estimator(name, sc, cal, meas, true_state(imu, k0), earth, priors)
             estimates[name] = res
-            est_summary[name] = {"status": "ok", **estimator_metrics(res), "observability": observability(res)}
+            est_summary[name] = {
+                "status": "ok",
+                **estimator_metrics(res),
+                "observability": observability(res),
+                "regressor_snr": snr.tolist(),
+            }
         except Exception as exc:  # recorded, the run goes on with the other stages
             est_summary[name] = {"status": "failed", "message": f"{type(exc).__name__}: {exc}"}
         wall[name] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     free = imu.slice(k1, k2)
-    variants = free_inertial_variants(imu, k1, k2, estimates, applied_K, priors.readout)
+    variants = free_inertial_variants(imu, k1, k2, estimates, applied_K, priors.readout, snr)
     errs = {k: navigate_record(free, dth, dv, earth, sc.coning) for k, (dth, dv) in variants.items()}
     fi = free_inertial_metrics(errs)
     wall["free_inertial"] = time.perf_counter() - t0

@@ -112,12 +112,17 @@ def run_task(task: Task) -> dict[str, Any]:
         return {"scenario": task.record["name"], "seed": task.seed, "status": "failed", "message": f"{exc}"}
     m = res.summary["metrics"]
     est = {
-        name: {k: e[k] for k in ("status", "message", "K_hat", "K_sigma", "K_true", "observability") if k in e}
+        name: {
+            k: e[k]
+            for k in ("status", "message", "K_hat", "K_sigma", "K_true", "observability", "regressor_snr")
+            if k in e
+        }
         for name, e in m["estimators"].items()
     }
     for e in est.values():  # how many coefficients the compensation applies (runner.determined_K)
         if e.get("status") == "ok" and e.get("K_hat"):
-            e["n_applied"] = int(np.count_nonzero(determined_K(np.asarray(e["K_hat"]), np.asarray(e["K_sigma"]))))
+            K = determined_K(np.asarray(e["K_hat"]), np.asarray(e["K_sigma"]), e.get("regressor_snr"))
+            e["n_applied"] = int(np.count_nonzero(K))
     errors = {v: {q: s[key] * f for q, (key, f, _) in SCORES.items()} for v, s in m["free_inertial"]["errors"].items()}
     return {
         "scenario": res.summary["scenario"],
@@ -135,7 +140,7 @@ def lab_K(run: Mapping[str, Any]) -> tuple[list | None, str]:
     for name in ("ekf", "smoother"):
         e = run.get("estimators", {}).get(name, {})
         if e.get("status") == "ok" and e.get("K_hat"):
-            return determined_K(np.asarray(e["K_hat"]), np.asarray(e["K_sigma"])).tolist(), name
+            return determined_K(np.asarray(e["K_hat"]), np.asarray(e["K_sigma"]), e.get("regressor_snr")).tolist(), name
     return None, f"the lab calibration failed ({run.get('message') or 'no estimator result'})"
 
 

@@ -26,7 +26,8 @@ Three streaming methods, selectable by name through :func:`make_stripper`:
 ``"fir"``
     Linear-phase FIR low-pass (:func:`design_fir`) applied to the cumulative count and evaluated
     *centred* on the output epochs (zero phase; latency ``(L - 1)/2`` counter intervals, 10 ms
-    for the default 201 taps at 10 kHz). Constrained least squares: unit DC gain, a maximally
+    for the default span of 20 ms: 201 taps at 10 kHz, 401 at 20 kHz; a design whose gain exceeds
+    ``FIR_MAX_GAIN`` anywhere is refused). Constrained least squares: unit DC gain, a maximally
     flat pass band (``H = 1 + O(f^8)``: the 2nd, 4th and 6th moments of the taps vanish), exact
     zeros at 9 frequencies across ``f_d +- 25 Hz``, and weighted least squares elsewhere (pass
     band 0-120 Hz, notch ``f_d +- 25 Hz`` weight 1e6, ``1.8 f_d`` to Nyquist weight 1).
@@ -85,18 +86,29 @@ class StrippedIncrements:
 FIR_NOTCH_ZEROS = 9
 #: least FIR attenuation over the dither notch: a 100-pulse dither leaves < 1e-3 pulse
 FIR_MIN_NOTCH_DB = 100.0
+#: FIR span (s) when the design leaves the length to the counter rate: 201 taps at 10 kHz
+FIR_SPAN_S = 0.02
+#: largest FIR gain at any frequency: beyond it the design amplifies out-of-band motion (201
+#: taps at 20 kHz with a 560 Hz dither: 169 at 994 Hz; 401 taps: 1.0)
+FIR_MAX_GAIN = 1.05
 
 
 @dataclass(frozen=True)
 class FirDesign:
-    """The FIR stripping filter's design choices (:func:`design_fir`): odd length ``taps``, the
-    pass band edge ``passband_hz``, the notch ``f_d +- notch_half_width_hz`` and the order of
-    flatness at DC ``flat_order``."""
+    """The FIR stripping filter's design choices (:func:`design_fir`): odd length ``taps`` (None:
+    a span of :data:`FIR_SPAN_S` at the counter rate, :meth:`length`), the pass band edge
+    ``passband_hz``, the notch ``f_d +- notch_half_width_hz`` and the order of flatness at DC
+    ``flat_order``."""
 
-    taps: int = 201
+    taps: int | None = None
     passband_hz: float = 120.0
     notch_half_width_hz: float = 25.0
     flat_order: int = 3
+
+    def length(self, fs_hz: float) -> int:
+        """The number of taps at the counter rate ``fs_hz``: ``taps``, or the odd length spanning
+        :data:`FIR_SPAN_S`."""
+        return self.taps if self.taps is not None else 2 * round(FIR_SPAN_S * fs_hz / 2.0) + 1
 
 
 @functools.lru_cache(maxsize=64)
@@ -125,7 +137,7 @@ def design_fir(
     return _design_fir_cached(
         float(fs_hz),
         float(fd_hz),
-        int(design.taps),
+        int(design.length(fs_hz)),
         float(design.passband_hz),
         float(design.notch_half_width_hz),
         int(design.flat_order),
@@ -345,6 +357,8 @@ class FirStripper(_Stripper):
     def __init__(self, params: RlgPhysicsParams, output_rate_hz: float = 200.0, design: FirDesign = FirDesign()):
         super().__init__(params, output_rate_hz)
         taps, passband_hz = design.taps, design.passband_hz
+        if taps is None:
+            taps = design.length(params.counter_rate_hz)
         notch_half_width_hz, flat_order = design.notch_half_width_hz, design.flat_order
         fs = params.counter_rate_hz
         fd = params.natural_frequency_hz
@@ -371,6 +385,12 @@ class FirStripper(_Stripper):
             raise ValueError(
                 f"FIR design for f_d = {fd} Hz with {taps} taps reaches only {att:.1f} dB over "
                 f"f_d +- {notch_half_width_hz} Hz (need >= {FIR_MIN_NOTCH_DB} dB); use more taps"
+            )
+        gain = float(np.abs(signal.freqz(self.taps, worN=8192, fs=fs)[1]).max())
+        if gain > FIR_MAX_GAIN:
+            raise ValueError(
+                f"FIR design for f_d = {fd} Hz with {taps} taps at {fs} Hz has a gain of {gain:.3g} "
+                f"(allowed <= {FIR_MAX_GAIN}: it would amplify out-of-band motion); use more taps"
             )
         self._half = (len(self.taps) - 1) // 2
         self._hist: np.ndarray | None = None  # cumulative counts (float) of global indices index - taps + 2 .. index
