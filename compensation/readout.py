@@ -97,6 +97,10 @@ FLEXURE_MAX_RATIO = 0.6
 #: Degree of the polynomial in ``sin^2(W/2)`` standing for the flexure's response in the
 #: compensation kernel (:meth:`ReadoutModel.flexure_polynomial`).
 FLEXURE_DEGREE = 6
+#: Angular-acceleration RMS (rad/s^2) below which a motion's band excess is not scored
+#: (:meth:`ReadoutModel.band_excess`): its dynamic error is below 2e-7 rad with a navigation-grade K1.
+ACCEL_FLOOR = 1.0
+
 _GRID = 2048  # frequency grid of the equaliser design, [0, pi] rad/sample
 
 
@@ -215,6 +219,29 @@ class ReadoutModel:
         :func:`compensation.fixed_point.rigid_compensation_kernel`); None in model mode."""
         d = _design(self, 1.0 / dt)
         return None if d.flexure_polynomial is None else d.flexure_polynomial.copy()
+
+    def band_excess(self, dtheta_b: np.ndarray, dt: float) -> np.ndarray:
+        """``(3,)``: per gyro, the fraction of the motion's angular-acceleration power about its
+        input axis (``W^4 |Theta(W)|^2 / (4 sin^2(W/2) dt^4)`` of the periodogram of the exact
+        increments ``dtheta_b``, an increment being the rate times ``dt sinc(W/2)``; the rigid
+        dynamic error is ``K1`` times it, docs/physics.md §3.1) that lies above its band
+        (:meth:`band_hz`), where the dynamic error is neither estimated nor compensated; 0 where
+        the angular acceleration's RMS is below :data:`ACCEL_FLOOR`. Nominal gyro axes (the body
+        axes)."""
+        y = np.asarray(dtheta_b, dtype=float)
+        n = len(y)
+        if n < 2 * FIR_HALF_LENGTH:
+            return np.zeros(3)
+        Y = np.fft.rfft(y - y.mean(axis=0), axis=0)
+        W = 2.0 * np.pi * np.fft.rfftfreq(n)
+        # an increment of a tone is its rate times dt sinc(W / 2): undone, then times W / dt
+        s2 = 4.0 * np.sin(W / 2.0) ** 2
+        gain = np.divide(W**4, s2, out=np.zeros_like(W), where=s2 > 0.0)
+        acc = np.abs(Y) ** 2 * gain[:, None] / dt**4 * (2.0 / n**2)  # per bin, (rad/s^2)^2
+        band = self.band_hz(1.0 / dt) * dt * 2.0 * np.pi  # rad/sample
+        total = acc.sum(axis=0)
+        above = np.array([acc[W > band[j], j].sum() for j in range(3)])
+        return np.where(total >= ACCEL_FLOOR**2, above / np.maximum(total, ACCEL_FLOOR**2), 0.0)
 
 
 #: The model-mode readout: the estimators' model as it is.

@@ -119,3 +119,19 @@ def test_an_idle_gyros_coefficients_are_not_applied():
     K = determined_K(K_hat, K_sigma, snr)
     assert K[0, 0] == K_hat[0, 0] and not K[1:].any()
     assert determined_K(K_hat, K_sigma)[2, 0] == K_hat[2, 0]  # without the regressor test it would be
+
+
+def test_band_excess_is_the_share_of_angular_acceleration_power_beyond_the_band():
+    """Two tones about x, one inside the model-mode band (0.22 of the rate) and one beyond, of
+    angular-acceleration amplitudes a1 and a2: the excess is a2^2 / (a1^2 + a2^2) (exact
+    increments of sin tones, whole periods); a motion below 1 rad/s^2 is not scored."""
+    rate, n = 1000.0, 10_000
+    t = np.arange(n + 1) / rate
+    (f1, a1), (f2, a2) = (50.0, 30.0), (400.0, 20.0)  # Hz, rad/s^2
+    angle = sum(a / (2 * np.pi * f) ** 2 * np.sin(2 * np.pi * f * t) for f, a in ((f1, a1), (f2, a2)))
+    dtheta = np.zeros((n, 3))
+    dtheta[:, 0] = np.diff(angle)
+    ex = IDEAL.band_excess(dtheta, 1.0 / rate)
+    assert ex[0] == pytest.approx(a2**2 / (a1**2 + a2**2), rel=0.02)
+    assert ex[1] == ex[2] == 0.0
+    assert IDEAL.band_excess(dtheta * 1e-3, 1.0 / rate)[0] == 0.0  # 0.036 rad/s^2 RMS: not scored

@@ -267,3 +267,15 @@ def test_the_lab_environment_is_its_own_lab_calibration_run(monkeypatch):
     )
     lab_env = study["environments"][0]
     assert lab_env["metrics"]["lab_K"]["att_rms_arcsec"]["median"] == 3.0  # the EKF's variant
+
+
+def test_an_environment_beyond_the_band_is_said_so():
+    runs = [_run(s, 10.0 + s, {"true_K": 10.0 + s}) for s in range(4)]
+    for r in runs:
+        r["band_excess"], r["band_hz"] = [0.66, 0.1, 0.2], [880.0, 880.0, 880.0]
+    env = _summary(runs)["environments"][0]
+    assert env["band"]["excess_median"] == [0.66, 0.1, 0.2]
+    assert (
+        "66% of the motion's angular-acceleration power about gyro x lies beyond the estimators' band (880 Hz)"
+        in (env["conclusion"])
+    )

@@ -242,6 +242,9 @@ def run_scenario(
             "observability": observability(ref) if ref is not None else {"regime": "no estimator result"},
             "n_measurements": {k: sum(m.kind == k for m in meas) for k in {m.kind for m in meas}},
             "n_samples": int(imu.n_intervals),
+            # the free-inertial motion's angular-acceleration power beyond the estimators' band, per gyro
+            "band_excess": priors.readout.band_excess(free.dtheta_true_b, free.dt).tolist() if free.has_truth else None,
+            "band_hz": priors.readout.band_hz(1.0 / imu.dt).tolist(),
             "free_inertial_end_s": sc.end_s,
         },
         "wall_s": wall,

@@ -131,6 +131,8 @@ def run_task(task: Task) -> dict[str, Any]:
         "errors": errors,
         "estimators": est,
         "wall_s": float(sum(res.summary["wall_s"].values())),
+        "band_excess": m.get("band_excess"),
+        "band_hz": m.get("band_hz"),
     }
 
 
@@ -389,6 +391,7 @@ def summarise(envs: Sequence[tuple[str, Scenario]], per_env: Sequence[Sequence[d
             "reduction": {},
             "estimators": _estimator_statistics(ok),
             "runs": [{k: r[k] for k in ("seed", "status", "errors", "wall_s") if k in r} for r in ok],
+            "band": _band_statistics(ok),
         }
         for mode in MODES:
             vals = {q: [r["errors"][mode][q] for r in ok if mode in r["errors"]] for q in SCORES}
@@ -423,6 +426,20 @@ def summarise(envs: Sequence[tuple[str, Scenario]], per_env: Sequence[Sequence[d
         for (p, s), r in labs.items()
     ]
     return out
+
+
+#: Above this fraction of the motion's angular-acceleration power beyond the estimators' band (any gyro,
+#: median over the units) the study says that the environment exceeds the band.
+BAND_EXCESS_NOTE = 0.1
+
+
+def _band_statistics(runs: Sequence[dict]) -> dict[str, Any] | None:
+    """Median over the runs of each gyro's band excess
+    (:meth:`compensation.readout.ReadoutModel.band_excess`) and the band (Hz); None without truth."""
+    ex = [r["band_excess"] for r in runs if r.get("band_excess") is not None]
+    if not ex:
+        return None
+    return {"excess_median": np.median(np.asarray(ex, dtype=float), axis=0).tolist(), "band_hz": runs[0].get("band_hz")}
 
 
 def _estimator_statistics(runs: Sequence[dict]) -> dict[str, Any]:
@@ -485,6 +502,14 @@ def conclusion(env: Mapping[str, Any]) -> str:
     for name, st in env["estimators"].items():
         if st.get("failed"):
             parts.append(f"the {name} failed in {len(st['failed'])} of {st['runs']} runs ({st['failed'][0]})")
+    band = env.get("band")
+    if band and max(band["excess_median"]) > BAND_EXCESS_NOTE:
+        j = int(np.argmax(band["excess_median"]))
+        parts.append(
+            f"{100 * band['excess_median'][j]:.0f}% of the motion's angular-acceleration power about gyro "
+            f"{'xyz'[j]} lies beyond the estimators' band ({band['band_hz'][j]:.0f} Hz), where the dynamic "
+            "error is neither estimated nor compensated"
+        )
     if env["failed"]:
         parts.append(f"{len(env['failed'])} runs failed ({env['failed'][0]['message']})")
     kind = "estimator stress test (amplified K, not a realistic benefit)" if env["stress"] else "realistic unit"
