@@ -103,29 +103,36 @@ def _check_array(key: str, x: np.ndarray, n: int) -> None:
 
 
 def _check_grid(t: np.ndarray) -> None:
-    """``t`` finite, strictly increasing and uniform."""
-    bad = np.flatnonzero(~np.isfinite(t))
-    if bad.size:
-        raise ImuDataError(f"t[{bad[0]}] = {float(t[bad[0]])!r} is not finite")
+    """``t`` finite, strictly increasing and uniform (one pass over the steps when it is; the
+    first offending point is located only on failure)."""
+    if not np.isfinite(t.sum()):  # a non-finite point makes the sum non-finite
+        bad = np.flatnonzero(~np.isfinite(t))
+        if bad.size:
+            raise ImuDataError(f"t[{bad[0]}] = {float(t[bad[0]])!r} is not finite")
     if len(t) < 2:
         return
     d = np.diff(t)
     step = d[0]
-    if not np.all(d > 0):
+    if not d.min() > 0:
         k = int(np.flatnonzero(~(d > 0))[0])
         raise ImuDataError(
             f"t is not strictly increasing: t[{k}] = {float(t[k])!r} s, t[{k + 1}] = {float(t[k + 1])!r} s"
         )
-    off = np.abs(d - step) > UNIFORM_TOLERANCE * step
-    if np.any(off):
+    d -= step
+    if max(d.max(), -d.min()) > UNIFORM_TOLERANCE * step:
+        off = np.abs(d) > UNIFORM_TOLERANCE * step
         k = int(np.flatnonzero(off)[0])
         raise ImuDataError(
-            f"t is not uniform: step {k} is {float(d[k])!r} s, the first is {float(step)!r} s (allowed: within "
-            f"{UNIFORM_TOLERANCE:g} of a step)"
+            f"t is not uniform: step {k} is {float(d[k] + step)!r} s, the first is {float(step)!r} s (allowed: "
+            f"within {UNIFORM_TOLERANCE:g} of a step)"
         )
 
 
 def _check_finite(key: str, x: np.ndarray) -> None:
+    """Every value of ``x`` finite (the sum first: a non-finite value makes it non-finite; the
+    values are searched only then)."""
+    if np.isfinite(x.sum()):
+        return
     bad = np.argwhere(~np.isfinite(x))
     if bad.size:
         i = tuple(int(v) for v in bad[0])
