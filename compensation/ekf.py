@@ -323,11 +323,13 @@ class AugmentedEkf:
         estimated = bool(self.p) and regressors is None  # regressors from the measured output
         if estimated:
             self._w1_var = injected_noise_variance(pr.readout, dt, pr.gyro_quantum_rad, pr.arw_rad_per_sqrt_s)
-            w = rate_derivatives(imu.dtheta_b, dt)
             run.R_raw = measured_regressors(
                 self._dynamic_error(), self.axes, imu.dtheta_b, dt, pr.readout.differentiators(dt)
             )
-            kf.P[0:3, 0:3] += self._start_attitude_cov(w[0][: START_INTERVALS + FIR_HALF_LENGTH + 1], initial.C_nb)
+            # w1 over the start only: its first START_INTERVALS + L + 1 points need L increments beyond
+            head = imu.dtheta_b[: START_INTERVALS + 2 * FIR_HALF_LENGTH + 1]
+            w1_start = rate_derivatives(head, dt)[0][: START_INTERVALS + FIR_HALF_LENGTH + 1]
+            kf.P[0:3, 0:3] += self._start_attitude_cov(w1_start, initial.C_nb)
         self._record(run, initial.pos, initial.v_n, initial.C_nb)
         # the regressor estimate looks ahead FIR_HALF_LENGTH samples: the filter ends that early
         usable = N - (FIR_HALF_LENGTH + 1 if estimated else 0)

@@ -92,9 +92,9 @@ def rigid_compensation_kernel(
 ) -> np.ndarray:
     """Convolution kernel ``g (2 G + 1, 3, 3)`` with ``dtheta_c[k] = sum_m g_m dtheta_m[k - m]``
     (module docstring), cut where the tail beyond ``G`` sums below ``KERNEL_TAIL``. With a
-    physics ``readout`` gyro ``j``'s error is shaped by its ``Q_j(W)``
+    physics ``readout`` gyro ``j``'s error is shaped by ``P_j``
     (:meth:`~compensation.readout.ReadoutModel.flexure_polynomial`: the flexure's response as a
-    polynomial ``P_j`` in ``sin^2(W/2)``), ``G_K(W) = (I - (W/dt)^2 diag(P(W)) A)^-1``: the exact
+    polynomial in ``sin^2(W/2)``), ``G_K(W) = (I - (W/dt)^2 diag(P(W)) A)^-1``: the exact
     inverse of the physical output within the band, smooth beyond it.
 
     Raises ValueError where ``I - (W/dt)^2 A`` comes near singular below Nyquist (an

@@ -256,7 +256,9 @@ def _environment(name: str, quick: bool, preset: str | None) -> Scenario:
             raise StudyError(f"{name}: not valid TOML: {exc}") from None
         if "trajectory" not in d and "segment" in d:
             sc = environment_scenario(name, d, preset or "navigation-grade")
-            return apply_quick(sc) if quick else sc
+        else:
+            sc = scenario_from_dict(d, name)
+        return apply_quick(sc) if quick else sc
     return load_scenario(name, quick=quick)
 
 
